@@ -1,0 +1,56 @@
+"""The ``companion`` command: ``sim``, ``fly``, ``detect`` and ``bench``.
+
+Each sub-command lives in its own module under :mod:`companion.commands` with ``add_parser`` and
+``run``; this module only wires them up, so ``companion --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from typing import Sequence
+
+from companion.errors import PassageError
+
+#: Sub-command name -> module under companion.commands (imported only when the command runs).
+COMMANDS = {
+    "sim": "Fly the passage mission in the embedded SITL world (the main job).",
+    "detect": "Run Part 1 (the entrance detector) on still images; one JSON line per image.",
+    "bench": "Measure per-frame latency of Part 1 and Part 2 at 480x360 on one core.",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="companion",
+        description="Vision-based flight through narrow passages (Kumar et al.), for the companion computer.",
+    )
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, help_text in COMMANDS.items():
+        module = importlib.import_module(f"companion.commands.{name}")
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        return int(args._run(args) or 0)
+    except PassageError as exc:
+        print(f"companion {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"companion {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

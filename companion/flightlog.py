@@ -1,0 +1,158 @@
+"""Flight outputs: one folder per flight with the tick log, the paper's plots and an annotated video.
+
+* ``log.jsonl``: one JSON object per control tick (phase, observation, errors, command, telemetry,
+  timings), written as the flight goes, so a crash keeps what happened before it;
+* ``plots.png``: Y error, Z error, yaw error and depth against time with the phases marked (the paper's
+  Fig. 11-14), drawn with matplotlib;
+* ``video.mp4``: the camera frames with the detection, the reference point and the phase drawn on them,
+  encoded H.264 with PyAV;
+* ``summary.json``: the flight's summary (the same object ``companion sim --json`` prints).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion.config import CameraModel
+from companion.vision.observation import WindowObservation
+
+log = logging.getLogger(__name__)
+
+PHASE_COLOURS = {
+    "TAKEOFF": "#999999", "SEARCH": "#c49c00", "ALIGN": "#1f77b4", "ENTER": "#2ca02c", "TURN": "#9467bd",
+    "ALIGN_EXIT": "#d62728", "EXIT": "#17becf", "LAND": "#555555", "HOLD": "#555555",
+}
+
+
+class FlightRecorder:
+    """Writes one flight's folder.  Use as a context manager or call :meth:`close`."""
+
+    def __init__(self, out_dir: str | Path, camera: CameraModel, *, video: bool = True, fps: float = 30.0):
+        self.out = Path(out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.camera = camera
+        self._log = (self.out / "log.jsonl").open("w", encoding="utf-8")
+        self._rows: list[dict[str, Any]] = []
+        self._video = None
+        self._stream = None
+        self._fps = fps
+        if video:
+            self._open_video()
+
+    def _open_video(self) -> None:
+        try:
+            import av
+        except ImportError:  # pragma: no cover - av is a base dependency
+            log.warning("PyAV is not installed: no video")
+            return
+        self._video = av.open(str(self.out / "video.mp4"), "w")
+        codec = "libx264" if "libx264" in av.codecs_available else "mpeg4"
+        options = {"preset": "ultrafast", "crf": "26", "tune": "zerolatency"} if codec == "libx264" else {}
+        self._stream = self._video.add_stream(codec, rate=int(round(self._fps)), options=options)
+        self._stream.width = self.camera.width - self.camera.width % 2
+        self._stream.height = self.camera.height - self.camera.height % 2
+        self._stream.pix_fmt = "yuv420p"
+        self._stream.codec_context.thread_count = 1
+
+    def record(self, row: dict[str, Any]) -> None:
+        """Append one tick to the log."""
+        self._rows.append(row)
+        self._log.write(json.dumps(row, separators=(",", ":")) + "\n")
+
+    def frame(self, image: np.ndarray, obs: WindowObservation | None, text: str) -> None:
+        """Annotate and encode one camera frame."""
+        if self._stream is None:
+            return
+        import av
+        import cv2
+
+        img = image.copy()
+        ref = (int(round(self.camera.cx)), int(round(self.camera.cy)))
+        if obs is not None:
+            quad = np.round(obs.corners_px).astype(np.int32).reshape(-1, 1, 2)
+            colour = (0, 200, 255) if obs.source == "homography" else (0, 255, 0)
+            cv2.polylines(img, [quad], True, colour, 2, cv2.LINE_AA)
+            c = (int(round(obs.center_px[0])), int(round(obs.center_px[1])))
+            cv2.circle(img, c, 7, (0, 255, 255), 2, cv2.LINE_AA)
+            cv2.line(img, ref, c, (0, 255, 255), 1, cv2.LINE_AA)
+        cv2.circle(img, ref, 4, (0, 0, 255), -1, cv2.LINE_AA)
+        for i, line in enumerate(text.split("\n")):
+            y = 16 + 16 * i
+            cv2.putText(img, line, (6, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
+            cv2.putText(img, line, (6, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
+        img = img[: self._stream.height, : self._stream.width]
+        for packet in self._stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="bgr24")):
+            self._video.mux(packet)
+
+    def close(self, summary: dict[str, Any] | None = None) -> None:
+        """Flush the video, draw the plots and write the summary."""
+        if self._log.closed:
+            return
+        self._log.close()
+        if self._stream is not None:
+            for packet in self._stream.encode():
+                self._video.mux(packet)
+            self._video.close()
+            self._stream = None
+        try:
+            plot_flight(self._rows, self.out / "plots.png")
+        except Exception:  # a plot must never hide the flight's result
+            log.exception("could not draw the flight plots")
+        if summary is not None:
+            (self.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+
+    def __enter__(self) -> "FlightRecorder":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def read_log(path: str | Path) -> list[dict[str, Any]]:
+    """The rows of a ``log.jsonl``."""
+    with Path(path).open(encoding="utf-8") as fh:
+        return [json.loads(line) for line in fh if line.strip()]
+
+
+def plot_flight(rows: list[dict[str, Any]], path: str | Path) -> None:
+    """The paper's plots: Y error, Z error, yaw error and depth against time, phases shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.array([r["t_s"] for r in rows], dtype=float) if rows else np.zeros(0)
+
+    def series(key: str) -> np.ndarray:
+        return np.array([r.get(key) if r.get(key) is not None else math.nan for r in rows], dtype=float)
+
+    fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    panels = [("y_error_m", "Y error [m]"), ("z_error_m", "Z error [m]"), ("yaw_error_px", "yaw error [px]"),
+              ("depth_m", "depth D [m]")]
+    spans: list[tuple[str, float, float]] = []
+    for r in rows:
+        if not spans or spans[-1][0] != r["phase"]:
+            spans.append((r["phase"], r["t_s"], r["t_s"]))
+        else:
+            spans[-1] = (spans[-1][0], spans[-1][1], r["t_s"])
+    for ax, (key, label) in zip(axes, panels):
+        ax.plot(t, series(key), ".-", ms=2, lw=0.8, color="black")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        for phase, t0, t1 in spans:
+            ax.axvspan(t0, max(t1, t0 + 1e-3), color=PHASE_COLOURS.get(phase, "#cccccc"), alpha=0.12, lw=0)
+    top = axes[0]
+    for phase, t0, _ in spans:
+        top.annotate(phase, (t0, 1.0), xycoords=("data", "axes fraction"), fontsize=7, rotation=90,
+                     va="top", ha="left", color=PHASE_COLOURS.get(phase, "black"))
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle("Passage flight: errors and depth against time")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

@@ -1,0 +1,114 @@
+"""Pinhole geometry: pixels to metres, depth from a known width, camera to body to level frame.
+
+Frames (see DESIGN.md):
+
+* camera (OpenCV): x right, y down, z forward along the optical axis;
+* body FRD: x forward, y right, z down; with the camera looking straight ahead, body = (z_c, x_c, y_c);
+* level: the body frame with roll and pitch taken out (yaw kept): x forward along the heading, y right,
+  z down along gravity.  The paper's "UAV frame" for the errors Y_e, Z_e is this frame: a lateral or
+  vertical velocity command acts in it.
+
+Equations of the paper implemented here: Eq. 1 and 5 (:func:`pixel_to_camera`), Eq. 7
+(:func:`depth_from_width`), Eq. 2, 3 and 6 (:func:`camera_to_level`).  The paper multiplies
+R_C^U by (X_ec, Y_ec, 1); we rotate the full camera-frame point (X_ec, Y_ec, D), which is what the
+rotation means geometrically and gives the same result when roll and pitch are zero.
+
+Angles are radians.  This module is a leaf (numpy only): ``sitl`` uses it too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.config import CameraModel
+
+#: Rotation taking camera-frame vectors to body-frame vectors for a camera looking straight ahead.
+R_BODY_FROM_CAMERA = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+def pixel_to_camera(u_px: float, v_px: float, depth_m: float, camera: CameraModel) -> np.ndarray:
+    """Camera-frame point (x_c, y_c, z_c = depth) of the pixel (u, v) at depth ``depth_m`` (Eq. 1, 5).
+
+    The offsets are taken from the principal point: x_c = D (u - c_x) / f_x, y_c = D (v - c_y) / f_y.
+    """
+    if not depth_m > 0:
+        raise ValueError(f"depth must be > 0 m, got {depth_m!r}")
+    return np.array([depth_m * (u_px - camera.cx) / camera.fx,
+                     depth_m * (v_px - camera.cy) / camera.fy,
+                     depth_m])
+
+
+def depth_from_width(width_px: float, width_m: float, fx: float) -> float:
+    """Distance along the optical axis of an object of known width (Eq. 7): D = f_x W_r / W_i."""
+    if not width_px > 0:
+        raise ValueError(f"apparent width must be > 0 px, got {width_px!r}")
+    return fx * width_m / width_px
+
+
+def rot_x(angle_rad: float) -> np.ndarray:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(angle_rad: float) -> np.ndarray:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(angle_rad: float) -> np.ndarray:
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def body_from_camera(camera_tilt_rad: float = 0.0) -> np.ndarray:
+    """R_B^C for a camera fixed to the body and pitched up by ``camera_tilt_rad`` (down if negative)."""
+    return rot_y(camera_tilt_rad) @ R_BODY_FROM_CAMERA
+
+
+def level_from_body(roll_rad: float, pitch_rad: float) -> np.ndarray:
+    """R(theta) R(phi) of Eq. 2: body FRD vectors to the level frame (ZYX Euler angles, yaw removed)."""
+    return rot_y(pitch_rad) @ rot_x(roll_rad)
+
+
+def camera_to_level(point_cam: np.ndarray, roll_rad: float = 0.0, pitch_rad: float = 0.0,
+                    camera_tilt_rad: float = 0.0) -> np.ndarray:
+    """Rotate a camera-frame vector into the level frame with the vehicle's roll and pitch (Eq. 3, 6)."""
+    r = level_from_body(roll_rad, pitch_rad) @ body_from_camera(camera_tilt_rad)
+    return r @ np.asarray(point_cam, dtype=np.float64).reshape(3)
+
+
+@dataclass(frozen=True)
+class LevelErrors:
+    """Where the target is relative to the vehicle, in the level frame, metres.
+
+    ``forward_m`` is X_e (along the heading), ``right_m`` is Y_e, ``down_m`` is Z_e; positive values mean
+    the target is ahead, to the right and below.
+    """
+
+    forward_m: float
+    right_m: float
+    down_m: float
+
+
+def target_errors(center_px: tuple[float, float], depth_m: float, camera: CameraModel,
+                  roll_rad: float = 0.0, pitch_rad: float = 0.0, camera_tilt_rad: float = 0.0,
+                  reference_px: tuple[float, float] | None = None) -> LevelErrors:
+    """The paper's positional errors (Eq. 4-6) of a target seen at ``center_px`` at ``depth_m``.
+
+    ``reference_px`` is the reference point (x_ri, y_ri) of Eq. 4; by default the principal point, so the
+    errors are the target's offsets from the optical axis.  Roll and pitch rotate the camera-frame
+    point into the level frame so that a tilted vehicle does not see a false lateral or vertical error.
+    """
+    ref_u, ref_v = (camera.cx, camera.cy) if reference_px is None else reference_px
+    u = center_px[0] - ref_u + camera.cx
+    v = center_px[1] - ref_v + camera.cy
+    p = camera_to_level(pixel_to_camera(u, v, depth_m, camera), roll_rad, pitch_rad, camera_tilt_rad)
+    return LevelErrors(forward_m=float(p[0]), right_m=float(p[1]), down_m=float(p[2]))
+
+
+def wrap_angle(angle_rad: float) -> float:
+    """The angle in [-pi, pi)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi

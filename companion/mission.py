@@ -1,0 +1,373 @@
+"""The mission loop: vehicle frames -> vision -> phase machine -> vehicle commands, with failsafes.
+
+``await fly(vehicle, config)`` flies the whole passage on any connected :class:`vehicles.Vehicle`:
+
+* one control tick per camera frame; the newest frame only: frames older than ``max_frame_age_s`` on
+  the vehicle clock are dropped and counted (``stale_frames``), as are frames the backend skipped
+  because the loop was slower than the camera (gaps in ``Frame.seq``: ``skipped_frames``);
+* vision runs in a worker thread, off the event loop, so telemetry and command I/O keep flowing;
+* timestamps end to end: each tick logs the frame's exposure time, its age when it arrived, the
+  vision time and the frame-to-command latency (wall clock, excluding the camera's own latency);
+* any exception, cancellation (Ctrl-C) or vehicle error ends in hold and then land: never a vehicle
+  left with its last velocity.
+
+The Part 2 reference comes from ``reference=`` (an image of the exit and its corners) or, when there is
+none, is captured in flight: once turned to face the exit with the whole opening in view, the frame in
+which the bright opening is detected becomes the reference and its corners the reference corners.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import contextlib
+import logging
+import math
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from companion.config import CameraModel, MissionConfig, Window
+from companion.control.passage import (
+    Decision,
+    Hold,
+    Land,
+    Move,
+    Outcome,
+    PassageController,
+    Phase,
+    Takeoff,
+    Turn,
+    Velocity,
+)
+from companion.errors import PassageError
+from companion.flightlog import FlightRecorder
+from companion.vision.observation import WindowObservation
+from vehicles.base import Frame, Telemetry, Vehicle, VehicleError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class ExitReference:
+    """A reference image of the exit for Part 2 and the opening's corners in it (TL, TR, BR, BL)."""
+
+    image: np.ndarray
+    corners_px: np.ndarray
+
+    @staticmethod
+    def load(image_path: str | Path, corners_px: Any) -> "ExitReference":
+        import cv2
+
+        img = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
+        if img is None:
+            raise PassageError(f"cannot read the reference image {image_path}: give a PNG or JPEG file")
+        corners = np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
+        return ExitReference(img, corners)
+
+
+class Perception:
+    """The vision the current phase needs: Part 1 outside, Part 2 (with in-flight capture) inside."""
+
+    #: A captured reference needs the whole opening at least this far inside the frame (pixels).
+    capture_margin_px = 6.0
+    capture_min_confidence = 0.5
+
+    def __init__(self, camera: CameraModel, window: Window, reference: ExitReference | None = None):
+        from companion.vision.detector import WindowDetector
+
+        self.camera = camera
+        self.window = window
+        self.entrance = WindowDetector(camera, window)
+        self.inside = WindowDetector(camera, window, opening="bright")
+        self.locator = None
+        self.reference_captured_at: float | None = None
+        if reference is not None:
+            self._make_locator(reference.image, reference.corners_px)
+
+    def _make_locator(self, image: np.ndarray, corners: np.ndarray) -> None:
+        from companion.vision.homography import HomographyLocator
+
+        self.locator = HomographyLocator(image, corners, self.camera, self.window)
+
+    def observe(self, mode: str, image: np.ndarray, time_s: float) -> WindowObservation | None:
+        if mode == "entrance":
+            return self.entrance.detect(image)
+        if mode != "exit":
+            return None
+        if self.locator is not None:
+            obs = self.locator.locate(image)
+            if obs is not None:
+                return obs
+        # No reference yet, or the homography was rejected on this frame: the bright opening seen from
+        # inside, when all of it is in view.
+        obs = self.inside.detect(image)
+        if obs is None:
+            return None
+        if self.locator is None and self._capturable(obs):
+            self._make_locator(image, obs.corners_px)
+            self.reference_captured_at = time_s
+            log.info("Part 2 reference captured in flight at t=%.2f s", time_s)
+        return obs
+
+    def _capturable(self, obs: WindowObservation) -> bool:
+        c = np.asarray(obs.corners_px)
+        m = self.capture_margin_px
+        inside = (c[:, 0] >= m).all() and (c[:, 0] <= self.camera.width - 1 - m).all() and \
+            (c[:, 1] >= m).all() and (c[:, 1] <= self.camera.height - 1 - m).all()
+        return bool(inside and not obs.partial and obs.confidence >= self.capture_min_confidence)
+
+
+@dataclass(frozen=True)
+class FlightResult:
+    """How a flight ended, with the figures the command line reports."""
+
+    success: bool
+    phase: str
+    reason: str
+    duration_s: float
+    ticks: int
+    stale_frames: int
+    skipped_frames: int
+    phase_durations_s: dict[str, float]
+    latency_ms_p50: float | None
+    latency_ms_p99: float | None
+    vision_ms_p50: float | None
+    reference_captured: bool
+    out: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        d = {
+            "success": self.success, "phase": self.phase, "reason": self.reason,
+            "duration_s": round(self.duration_s, 3), "ticks": self.ticks, "stale_frames": self.stale_frames,
+            "skipped_frames": self.skipped_frames,
+            "phase_durations_s": {k: round(v, 3) for k, v in self.phase_durations_s.items()},
+            "latency_ms_p50": _round(self.latency_ms_p50), "latency_ms_p99": _round(self.latency_ms_p99),
+            "vision_ms_p50": _round(self.vision_ms_p50), "reference_captured": self.reference_captured,
+            "out": self.out,
+        }
+        d.update(self.extra)
+        return d
+
+
+def _round(x: float | None, nd: int = 2) -> float | None:
+    return None if x is None else round(x, nd)
+
+
+def _telemetry_json(tel: Telemetry) -> dict[str, Any]:
+    return {
+        "roll_deg": round(math.degrees(tel.roll_rad), 2), "pitch_deg": round(math.degrees(tel.pitch_rad), 2),
+        "yaw_deg": round(math.degrees(tel.yaw_rad), 2),
+        "pos_ned_m": [round(p, 3) for p in tel.position_ned_m],
+        "vel_body_m_s": [round(v, 3) for v in tel.velocity_body_m_s],
+    }
+
+
+class _Mission:
+    """One flight's state; :func:`fly` is the public entry point."""
+
+    def __init__(self, vehicle: Vehicle, config: MissionConfig, reference: ExitReference | None,
+                 out_dir: Path | None, video: bool, max_frame_age_s: float,
+                 on_tick: Callable[[dict[str, Any]], None] | None):
+        camera = vehicle.camera or config.camera
+        if camera != config.camera:
+            config = replace(config, camera=camera)
+        self.vehicle = vehicle
+        self.config = config
+        self.controller = PassageController(config)
+        self.perception = Perception(camera, config.window, reference)
+        self.recorder = FlightRecorder(out_dir, camera, video=video) if out_dir is not None else None
+        self.max_frame_age_s = max_frame_age_s
+        self.on_tick = on_tick
+        self.executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="vision")
+        self.ticks = 0
+        self.stale = 0
+        self.skipped = 0
+        self.latencies_ms: list[float] = []
+        self.vision_ms: list[float] = []
+        self._last_seq: int | None = None
+        self._stale_since: float | None = None
+        self.started_s: float | None = None
+
+    async def run(self) -> FlightResult:
+        frames = self.vehicle.frames().__aiter__()
+        self.started_s = self.vehicle.clock()
+        try:
+            while not self.controller.finished:
+                await self._tick(frames)
+        except (Exception, asyncio.CancelledError) as exc:
+            reason = "cancelled" if isinstance(exc, asyncio.CancelledError) else f"{type(exc).__name__}: {exc}"
+            log.error("mission stopped by %s: holding and landing", reason)
+            await asyncio.shield(self._safe_stop(reason))
+            if isinstance(exc, asyncio.CancelledError) or not isinstance(exc, (PassageError, OSError)):
+                raise
+        finally:
+            self.executor.shutdown(wait=False, cancel_futures=True)
+            with contextlib.suppress(Exception):
+                await frames.aclose()  # type: ignore[attr-defined]
+        return self._result()
+
+    async def _safe_stop(self, reason: str) -> None:
+        """Hold, then land; each step tried even if the one before failed."""
+        self.controller.abort(reason, self.vehicle.clock())
+        for step in (self.vehicle.hold, self.vehicle.land):
+            try:
+                await step()
+            except Exception as exc:  # keep going: landing matters more than the error
+                log.error("%s failed during the safe stop: %s", step.__name__, exc)
+        self.controller.stopped()
+
+    async def _tick(self, frames) -> None:
+        ctl = self.controller
+        frame: Frame | None = None
+        obs: WindowObservation | None = None
+        vision_ms = None
+        t_frame_wall = time.perf_counter()
+        if ctl.vision != "none":
+            frame = await frames.__anext__()
+            t_frame_wall = time.perf_counter()
+            now = self.vehicle.clock()
+            self._count_skips(frame)
+            age = now - frame.time_s
+            if age > self.max_frame_age_s:
+                self.stale += 1
+                self._stale_since = self._stale_since if self._stale_since is not None else now
+                if now - self._stale_since < self.config.timeouts.lost_hold_after_s:
+                    return  # drop it and take the next one
+            else:
+                self._stale_since = None
+                mode = ctl.vision
+                t0 = time.perf_counter()
+                obs = await asyncio.get_running_loop().run_in_executor(
+                    self.executor, self.perception.observe, mode, frame.image, frame.time_s)
+                vision_ms = (time.perf_counter() - t0) * 1000.0
+                self.vision_ms.append(vision_ms)
+        tel = self.vehicle.telemetry()
+        now = self.vehicle.clock()
+        decision = ctl.step(obs, tel, now)
+        latency_ms = await self._execute(decision, t_frame_wall if frame is not None else None)
+        self._record(frame, obs, tel, now, decision, vision_ms, latency_ms)
+
+    def _count_skips(self, frame: Frame) -> None:
+        if self._last_seq is not None and frame.seq > self._last_seq + 1:
+            self.skipped += frame.seq - self._last_seq - 1
+        self._last_seq = frame.seq
+
+    async def _execute(self, decision: Decision, t_frame_wall: float | None) -> float | None:
+        v, ctl = self.vehicle, self.controller
+        if isinstance(decision, Velocity):
+            await v.send_velocity(decision.command)
+            if t_frame_wall is None:
+                return None
+            ms = (time.perf_counter() - t_frame_wall) * 1000.0
+            self.latencies_ms.append(ms)
+            return ms
+        try:
+            if isinstance(decision, Takeoff):
+                await v.takeoff(decision.height_m)
+            elif isinstance(decision, Move):
+                await v.move_relative(decision.forward_m, decision.right_m, decision.down_m, decision.speed_m_s)
+            elif isinstance(decision, Turn):
+                await v.turn(decision.yaw_rad, decision.rate_rad_s)
+            elif isinstance(decision, Land):
+                await v.land()
+            elif isinstance(decision, Hold):
+                await v.hold()
+        except VehicleError as exc:
+            log.error("%s failed: %s", type(decision).__name__, exc)
+            ctl.action_failed(v.clock(), exc)
+            if not isinstance(decision, Land):
+                with contextlib.suppress(VehicleError):
+                    await v.hold()
+            return None
+        ctl.action_done(v.clock())
+        return None
+
+    def _record(self, frame: Frame | None, obs: WindowObservation | None, tel: Telemetry, now: float,
+                decision: Decision, vision_ms: float | None, latency_ms: float | None) -> None:
+        self.ticks += 1
+        info = self.controller.info
+        row: dict[str, Any] = {
+            "t_s": round(now - (self.started_s or 0.0), 4), "phase": info.phase.value,
+            "y_error_m": _round(info.y_error_m, 5), "z_error_m": _round(info.z_error_m, 5),
+            "yaw_error_px": _round(info.yaw_error_px, 2), "depth_m": _round(info.depth_m, 4),
+            "aligned": info.aligned, "lost_s": round(info.lost_s, 3),
+        }
+        if frame is not None:
+            row.update(frame_seq=frame.seq, frame_age_s=round(now - frame.time_s, 4))
+        if obs is not None:
+            row["obs"] = obs.to_json()
+        if isinstance(decision, Velocity):
+            c = decision.command
+            row["cmd"] = {"forward_m_s": round(c.forward_m_s, 4), "right_m_s": round(c.right_m_s, 4),
+                          "down_m_s": round(c.down_m_s, 4), "yaw_rate_deg_s": round(math.degrees(c.yaw_rate_rad_s), 3)}
+        else:
+            row["action"] = {"type": type(decision).__name__, **{k: round(v, 4) if isinstance(v, float) else v
+                                                                 for k, v in vars(decision).items()}}
+        row["tel"] = _telemetry_json(tel)
+        row["vision_ms"] = _round(vision_ms, 3)
+        row["latency_ms"] = _round(latency_ms, 3)
+        if self.recorder is not None:
+            self.recorder.record(row)
+            if frame is not None:
+                text = f"{info.phase.value}  t={row['t_s']:.2f}s"
+                if info.depth_m is not None:
+                    text += f"\nD={info.depth_m:.2f}m Y={info.y_error_m * 100:+.1f}cm Z={info.z_error_m * 100:+.1f}cm"
+                self.recorder.frame(frame.image, obs, text)
+        if self.on_tick is not None:
+            self.on_tick(row)
+
+    def _result(self) -> FlightResult:
+        ctl = self.controller
+        end = self.vehicle.clock()
+        outcome = ctl.outcome or Outcome(False, "mission ended without an outcome")
+        durations: dict[str, float] = {}
+        log_ = ctl.phase_log
+        for i, (phase, t0) in enumerate(log_):
+            t1 = log_[i + 1][1] if i + 1 < len(log_) else end
+            durations[phase.value] = durations.get(phase.value, 0.0) + (t1 - t0)
+        last = [p for p, _ in log_ if p not in (Phase.LAND, Phase.HOLD)]
+        reached = last[-1].value if not outcome.success and last else ctl.phase.value
+
+        def pct(xs: list[float], q: float) -> float | None:
+            return float(np.percentile(xs, q)) if xs else None
+
+        return FlightResult(
+            success=outcome.success, phase=reached, reason=outcome.reason,
+            duration_s=end - (self.started_s or end), ticks=self.ticks, stale_frames=self.stale,
+            skipped_frames=self.skipped, phase_durations_s=durations,
+            latency_ms_p50=pct(self.latencies_ms, 50), latency_ms_p99=pct(self.latencies_ms, 99),
+            vision_ms_p50=pct(self.vision_ms, 50),
+            reference_captured=self.perception.reference_captured_at is not None,
+            out=str(self.recorder.out) if self.recorder is not None else None,
+        )
+
+
+async def fly(vehicle: Vehicle, config: MissionConfig | None = None, *, reference: ExitReference | None = None,
+              out_dir: str | Path | None = None, video: bool = True, max_frame_age_s: float = 0.5,
+              on_tick: Callable[[dict[str, Any]], None] | None = None) -> FlightResult:
+    """Fly the passage mission on a connected ``vehicle`` and return how it ended.
+
+    ``out_dir`` gets the flight log, plots and video (see :mod:`companion.flightlog`); ``on_tick`` is
+    called with each tick's log row (for progress display).  Vehicle errors and failsafes end the flight
+    in a landing and are reported in the result; cancellation lands and re-raises.
+    """
+    mission = _Mission(vehicle, config or MissionConfig(), reference,
+                       Path(out_dir) if out_dir is not None else None, video, max_frame_age_s, on_tick)
+    try:
+        result = await mission.run()
+    finally:
+        if mission.recorder is not None:
+            mission.recorder.close()
+    if mission.recorder is not None:
+        import json
+
+        (mission.recorder.out / "summary.json").write_text(json.dumps(result.to_json(), indent=2) + "\n")
+    return result
+
+
+__all__ = ["ExitReference", "FlightResult", "Perception", "fly"]
