@@ -1,7 +1,7 @@
 """The ``companion`` command: ``sim``, ``fly``, ``detect`` and ``bench``.
 
-Each sub-command lives in its own module under :mod:`companion.commands` with ``add_parser`` and
-``run``; this module only wires them up, so ``companion --help`` stays fast.
+Each sub-command lives in its own module under :mod:`companion.commands` with ``add_arguments`` and
+``run``; those modules import their heavy dependencies inside ``run``, so ``companion --help`` stays fast.
 """
 
 from __future__ import annotations

@@ -30,8 +30,10 @@ class WindowObservation:
     * ``center_px``: the projection of the entrance centre, the intersection of the quad's diagonals (the
       paper's moments centre is in ``moments_center_px``; it is biased under perspective);
     * ``corners_px``: 4 x 2 float array, TL, TR, BR, BL in the image;
-    * ``depth_m``: distance along the optical axis from the known width (Eq. 7), using the mean of the
-      top and bottom edge lengths so that yaw does not bias it;
+    * ``depth_m``: distance along the optical axis to the entrance centre; the metric pose from the four
+      corners (solvePnP IPPE) where it could be computed, else Eq. 7 (D = f_x W_r / W_i with the mean of
+      the top and bottom edge lengths).  The paper's Eq. 7 value is always in ``extra["depth_width_m"]``;
+      it reads a few percent long when the entrance is seen obliquely;
     * ``yaw_error_px``: Eq. 8, right edge height minus left edge height; positive means yaw right;
     * ``confidence``: 0..1, how well the quad fits the known entrance;
     * ``partial``: some corners lie outside the image (Part 2 projects them from the homography);

@@ -1,0 +1,82 @@
+"""``companion detect IMAGE... [--json]``: Part 1 (the entrance detector) on still images.
+
+One line per image: with ``--json`` a JSON object ``{"image": path, "found": bool, ...observation}``
+(the fields of :meth:`WindowObservation.to_json` when found), otherwise a short human line.  The camera is
+the paper's by default, or ``--config FILE.toml`` (its ``camera`` and ``window``), with ``--fx/--fy/--cx/
+--cy`` overriding single intrinsics.  An image of another size than the camera is handled with the camera
+scaled to it.  An unreadable image gives a line with ``"error"`` and the exit status is 1 at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("images", nargs="+", metavar="IMAGE", help="image files (PNG, JPEG, ...)")
+    parser.add_argument("--json", action="store_true", help="one JSON object per line")
+    parser.add_argument("--config", metavar="FILE.toml", help="mission config: its camera and window are used")
+    for name in ("fx", "fy", "cx", "cy"):
+        parser.add_argument(f"--{name}", type=float, help=f"camera {name} in pixels (overrides the config)")
+    parser.add_argument("--width", type=int, default=None,
+                        help="image width the intrinsics are given for (default: the camera's, 480)")
+    parser.add_argument("--height", type=int, default=None, help="image height for the intrinsics (default 360)")
+    parser.add_argument("--polarity", choices=("dark", "bright", "either"), default="dark",
+                        help="inside of the opening darker (seen from outside, default) or brighter than its frame")
+
+
+def _camera_and_window(args):
+    from companion.config import PAPER_CAMERA, Window, load_config
+
+    camera, window = PAPER_CAMERA, Window()
+    if args.config:
+        cfg = load_config(args.config)
+        camera, window = cfg.camera, cfg.window
+    changes = {k: getattr(args, k) for k in ("fx", "fy", "cx", "cy", "width", "height")
+               if getattr(args, k) is not None}
+    if changes:
+        camera = dataclasses.replace(camera, **changes)
+    return camera, window
+
+
+def run(args) -> int:
+    import cv2
+
+    from companion.vision.detector import WindowDetector
+
+    camera, window = _camera_and_window(args)
+    detectors: dict[tuple[int, int], WindowDetector] = {}
+    failed = 0
+    for path in args.images:
+        is_file = os.path.isfile(path)
+        img = cv2.imread(path, cv2.IMREAD_COLOR) if is_file else None
+        if img is None:
+            failed += 1
+            why = "cannot read the image file" if is_file else "no such file"
+            if args.json:
+                print(json.dumps({"image": path, "found": False, "error": why}))
+            else:
+                print(f"{path}: error: {why}", file=sys.stderr)
+            continue
+        h, w = img.shape[:2]
+        det = detectors.get((w, h))
+        if det is None:
+            cam = camera if (w, h) == camera.size else camera.scaled(w, h)
+            det = detectors[(w, h)] = WindowDetector(cam, window, polarity=args.polarity)
+        obs = det.detect(img)
+        if args.json:
+            out: dict[str, object] = {"image": path, "found": obs is not None}
+            if obs is not None:
+                out.update(obs.to_json())
+            print(json.dumps(out))
+        elif obs is None:
+            print(f"{path}: no entrance")
+        else:
+            print(f"{path}: entrance at ({obs.center_px[0]:.1f}, {obs.center_px[1]:.1f}) px, "
+                  f"depth {obs.depth_m:.3f} m, yaw error {obs.yaw_error_px:+.1f} px, "
+                  f"confidence {obs.confidence:.2f}")
+    return 1 if failed else 0

@@ -1,0 +1,327 @@
+"""Part 1: the entrance detector (the paper's Segmentation, Navigation and Control sections).
+
+The paper's pipeline, made to hold up on real frames:
+
+1. grey, downscaled by ``scale`` (0.5: 240 x 180 for the paper's camera) with area averaging, which
+   also averages sensor noise and JPEG blocks away, then a 3 x 3 Gaussian;
+2. Canny (L2 gradient) and a 3 x 3 dilation that closes one-pixel gaps in the entrance outline;
+3. border following (``cv2.findContours``, ``RETR_LIST`` so that the inner side of the entrance's edge
+   loop is a contour of its own, free of the wall texture outside it);
+4. every contour long enough to be the entrance between ``min_range_m`` and ``max_range_m`` is turned into
+   a quad (convex hull, then ``approxPolyDP``), and kept only if it is convex with sane angles, of a
+   plausible size, and the image of a W x H rectangle through this camera (the perspective-aware aspect
+   test :func:`~companion.vision.quad.rectangle_error`);
+5. each surviving quad is refined at full resolution: along each side, intensity profiles across the
+   edge are sampled, the gradient peak of the expected polarity (inside darker than the frame by default,
+   ``polarity="bright"`` from inside the box, ``"either"``) is located to sub-pixel precision, a line is
+   fitted to each side with outlier rejection, and the corners are the intersections of adjacent lines;
+   the fraction of profiles that support each side is the edge evidence;
+6. the consistency score (edge support of the weakest side, line residuals, rectangle error) is the
+   ``confidence``; the best candidate above ``min_confidence`` wins (the search stops at the first one
+   above ``good_confidence``), otherwise ``None``: a false detection is worse than none;
+7. when the Canny contours give no accepted candidate (texture or marks touching the outline break the
+   edge loop), the same filter runs on the contours of an adaptive-threshold segmentation (regions darker,
+   or brighter, than their neighbourhood) before giving up (``fallback=True``).
+
+A flat printed rectangle of exactly the entrance's shape and polarity cannot be told from the opening in
+one frame; everything else (other aspect ratios, sizes outside ``min_range_m``..``max_range_m``, the
+other polarity, a partly visible entrance) is rejected.
+
+Corners come back TL, TR, BR, BL; the centre is the intersection of the diagonals (the paper's moments
+centre is in ``moments_center_px``); ``depth_m`` is the PnP distance (see
+:func:`~companion.vision.quad.make_observation`), with Eq. 7 in ``extra["depth_width_m"]``; the yaw error
+is Eq. 8 (right edge height minus left edge height, positive: yaw right).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from companion.config import PAPER_CAMERA, CameraModel, Window
+from companion.vision import quad as Q
+from companion.vision.checks import check_bgr
+from companion.vision.observation import WindowObservation
+
+_POLARITIES = ("dark", "bright", "either")
+
+
+@dataclass
+class Candidate:
+    """A refined quad and its evidence (for debugging and tests)."""
+
+    corners: np.ndarray
+    support: np.ndarray        # per side, fraction of profiles on the fitted line
+    residual_px: float         # RMS distance of the edge points to their side's line
+    rect_error: float
+    contrast: float            # frame band mean minus inside band mean (grey levels), signed
+    confidence: float
+
+
+class WindowDetector:
+    """Find the known rectangular entrance in a BGR frame (Part 1).
+
+    Tuning keywords (all optional): ``polarity`` ("dark" | "bright" | "either"), ``scale`` (contour
+    stage downscale, 0.5), ``canny_low``/``canny_high`` (on the downscaled, blurred image),
+    ``min_range_m``/``max_range_m`` (plausible distances), ``max_rect_error`` (tolerance of the
+    rectangle test, 0.12 ~ 12 % aspect error), ``min_support`` (per side), ``min_confidence``,
+    ``min_contrast`` (grey levels across the outline), ``max_candidates`` (refined per frame),
+    ``border_px`` (the whole entrance must be this far inside the image), ``refine_passes`` (1; 2 adds a
+    narrower pass on the winner), ``fallback`` (adaptive-threshold segmentation when Canny finds
+    nothing), ``good_confidence`` (stop searching at the first candidate this good).
+    """
+
+    def __init__(self, camera: CameraModel = PAPER_CAMERA, window: Window = Window(), *,
+                 polarity: str = "dark", scale: float = 0.5, canny_low: float = 25.0, canny_high: float = 70.0,
+                 min_range_m: float = 0.5, max_range_m: float = 4.0, max_rect_error: float = 0.12,
+                 min_support: float = 0.55, min_confidence: float = 0.45, min_contrast: float = 12.0,
+                 max_candidates: int = 6, border_px: float = 1.0, refine_passes: int = 1,
+                 fallback: bool = True, good_confidence: float = 0.85) -> None:
+        if polarity not in _POLARITIES:
+            raise ValueError(f"polarity must be one of {_POLARITIES}, got {polarity!r}")
+        if not 0.1 <= scale <= 1.0:
+            raise ValueError(f"scale must be in 0.1..1, got {scale!r}")
+        if not 0 < min_range_m < max_range_m:
+            raise ValueError("need 0 < min_range_m < max_range_m")
+        self.camera, self.window = camera, window
+        self.polarity = polarity
+        self.scale = float(scale)
+        self.canny_low, self.canny_high = float(canny_low), float(canny_high)
+        self.min_range_m, self.max_range_m = float(min_range_m), float(max_range_m)
+        self.max_rect_error = float(max_rect_error)
+        self.min_support = float(min_support)
+        self.min_confidence = float(min_confidence)
+        self.min_contrast = float(min_contrast)
+        self.max_candidates = int(max_candidates)
+        self.border_px = float(border_px)
+        self.refine_passes = int(refine_passes)
+        self.fallback = bool(fallback)
+        self.good_confidence = float(good_confidence)
+        self._kernel = np.ones((3, 3), np.uint8)
+        # shortest outline (in downscaled px) of an entrance at max range, with a margin for tilt
+        w_min = camera.fx * window.width_m / self.max_range_m * self.scale
+        h_min = camera.fy * window.height_m / self.max_range_m * self.scale
+        self._min_len = int(1.4 * (w_min + h_min))
+        w_max = camera.fx * window.width_m / self.min_range_m * self.scale
+        h_max = camera.fy * window.height_m / self.min_range_m * self.scale
+        self._max_len = int(2.6 * (w_max + h_max)) + 16
+        self._min_area = 0.6 * w_min * h_min
+        # adaptive-threshold block: about the height of the entrance at 1.5 m (downscaled px)
+        self._block = max(15, int(camera.fy * window.height_m / 1.5 * self.scale))
+        self._max_area = 1.3 * w_max * h_max
+
+    # ------------------------------------------------------------------------------------------
+    def detect(self, bgr: np.ndarray) -> WindowObservation | None:
+        """The entrance in ``bgr`` (H x W x 3 uint8, the camera's size), or None if it is not in view."""
+        img = check_bgr(bgr, self.camera)
+        gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        grayf = gray.astype(np.float32)
+        best = None
+        for cand in self.candidates(gray, grayf, passes=1):
+            if best is None or (cand.confidence, Q.width_px(cand.corners)) > \
+                    (best.confidence, Q.width_px(best.corners)):
+                best = cand
+        if best is None:
+            return None
+        if self.refine_passes > 1:  # a final, narrower pass on the winner only
+            fine = self._refine(grayf, best.corners, radius=2)
+            if fine is not None and self._accept(fine):
+                best = fine
+        return Q.make_observation(
+            best.corners, self.camera, self.window, source="contour", confidence=best.confidence,
+            partial=False,
+            extra={"support_min": float(best.support.min()), "edge_residual_px": best.residual_px,
+                   "rect_error": best.rect_error, "contrast": best.contrast})
+
+    # ------------------------------------------------------------------------------------------
+    def coarse_quads(self, gray: np.ndarray, method: str = "canny") -> list[np.ndarray]:
+        """Quads (full-resolution pixels, TL, TR, BR, BL) before refinement.
+
+        ``method="canny"``: the paper's Canny + border following.  ``method="threshold"``: the fallback
+        segmentation, contours of the regions darker (or brighter, by polarity) than their
+        neighbourhood (adaptive mean threshold), which survives texture that breaks the edge loop.
+        """
+        s = self.scale
+        small = gray if s == 1.0 else cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+        small = cv2.GaussianBlur(small, (3, 3), 0)
+        if method == "canny":
+            edges = cv2.Canny(small, self.canny_low, self.canny_high, L2gradient=True)
+            edges = cv2.dilate(edges, self._kernel)
+            contours = list(cv2.findContours(edges, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)[0])
+        else:
+            contours = []
+            block = int(2 * (self._block // 2) + 1)
+            modes = {"dark": (cv2.THRESH_BINARY_INV,), "bright": (cv2.THRESH_BINARY,),
+                     "either": (cv2.THRESH_BINARY_INV, cv2.THRESH_BINARY)}[self.polarity]
+            for mode in modes:
+                c = -self.min_contrast / 2 if mode == cv2.THRESH_BINARY else self.min_contrast / 2
+                mask = cv2.adaptiveThreshold(small, 255, cv2.ADAPTIVE_THRESH_MEAN_C, mode, block, c)
+                mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
+                contours += list(cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)[0])
+        lo, hi = self._min_len, self._max_len
+        quads: list[tuple[float, np.ndarray]] = []
+        bw_lo = self._min_len / 3.0
+        for c in contours:
+            n = len(c)
+            if n < lo or n > hi:
+                continue
+            _, _, bw, bh = cv2.boundingRect(c)
+            if bw < bw_lo or bh < 3:
+                continue
+            hull = cv2.convexHull(c)
+            area = cv2.contourArea(hull)
+            if area < self._min_area or area > self._max_area:
+                continue
+            if cv2.contourArea(c) < 0.75 * area:  # ragged outline (texture edges attached)
+                continue
+            peri = cv2.arcLength(hull, True)
+            approx = None
+            for eps in (0.03, 0.05, 0.08):
+                a = cv2.approxPolyDP(hull, eps * peri, True)
+                if len(a) == 4:
+                    approx = a
+                    break
+                if len(a) < 4:
+                    break
+            if approx is None:
+                continue
+            pts = (approx.reshape(4, 2).astype(np.float64) + 0.5) / s - 0.5
+            quad = Q.order_corners(pts)
+            if not Q.quad_shape_ok(quad, 40.0, 140.0, 4.0):
+                continue
+            if not Q.plausible_size(quad, self.camera, self.window, 0.8 * self.min_range_m,
+                                    1.25 * self.max_range_m):
+                continue
+            err = Q.rectangle_error(quad, self.camera, self.window)
+            if err > 2.0 * self.max_rect_error:
+                continue
+            quads.append((err, quad))
+        quads.sort(key=lambda q: q[0])
+        kept: list[np.ndarray] = []
+        for _, q in quads:  # drop near-duplicates (the refinement converges from either)
+            if any(np.abs(k - q).max() < 5.0 for k in kept):
+                continue
+            kept.append(q)
+            if len(kept) >= self.max_candidates:
+                break
+        return kept
+
+    def candidates(self, gray: np.ndarray, grayf: np.ndarray | None = None,
+                   passes: int | None = None) -> list[Candidate]:
+        """Refined, accepted candidates in a grey frame (the camera's size)."""
+        out = []
+        grayf = gray.astype(np.float32) if grayf is None else grayf
+        passes = self.refine_passes if passes is None else passes
+        for method in ("canny", "threshold"):
+            for q in self.coarse_quads(gray, method):
+                cand = self._refine(grayf, q, radius=max(4, int(math.ceil(3.0 / self.scale))))
+                if cand is not None and passes > 1:
+                    cand = self._refine(grayf, cand.corners, radius=2)
+                if cand is not None and self._accept(cand):
+                    out.append(cand)
+                    if cand.confidence >= self.good_confidence:
+                        return out  # good enough: do not spend time on the rest
+            if out or not self.fallback:
+                break
+        return out
+
+    # ------------------------------------------------------------------------------------------
+    def _accept(self, c: Candidate) -> bool:
+        if c.support.min() < self.min_support or c.rect_error > self.max_rect_error:
+            return False
+        if abs(c.contrast) < self.min_contrast:
+            return False
+        if self.polarity == "dark" and c.contrast <= 0 or self.polarity == "bright" and c.contrast >= 0:
+            return False
+        if not Q.quad_shape_ok(c.corners, 45.0, 135.0, 6.0):
+            return False
+        if not Q.plausible_size(c.corners, self.camera, self.window, self.min_range_m, self.max_range_m):
+            return False
+        if not Q.corners_inside(c.corners, self.camera, self.border_px).all():
+            return False
+        return c.confidence >= self.min_confidence
+
+    def _refine(self, grayf: np.ndarray, quad: np.ndarray, radius: int) -> Candidate | None:
+        """Fit a line to each side from gradient peaks across it; corners = intersections of the lines.
+
+        All four sides are processed at once: ``_SAMPLES`` profiles per side, each ``2 * radius + 3``
+        px long across the edge, sampled with one ``cv2.remap``.
+        """
+        a = np.asarray(quad, np.float64).reshape(4, 2)
+        d = a[_NEXT] - a
+        length = np.hypot(d[:, 0], d[:, 1])
+        if length.min() < 4:
+            return None
+        d /= length[:, None]
+        n = d[:, ::-1] * _FLIP  # (d_y, -d_x): outward normals for clockwise order (v down)
+        offs = np.arange(-radius - 1, radius + 2, dtype=np.float64)
+        p = a[:, None, :] + (_T[None, :, None] * length[:, None, None]) * d[:, None, :]  # 4 x K x 2
+        mx = (p[:, :, 0, None] + offs[None, None, :] * n[:, None, None, 0]).reshape(-1, offs.size)
+        my = (p[:, :, 1, None] + offs[None, None, :] * n[:, None, None, 1]).reshape(-1, offs.size)
+        prof = cv2.remap(grayf, mx.astype(np.float32), my.astype(np.float32), cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE)
+        contrast = float(prof[:, -radius:].mean() - prof[:, :radius].mean())  # > 0: inside darker
+        if self.polarity == "dark":
+            sign = 1.0
+        elif self.polarity == "bright":
+            sign = -1.0
+        else:
+            sign = 1.0 if contrast >= 0 else -1.0
+        g = (0.5 * sign) * (prof[:, 2:] - prof[:, :-2])  # derivative along the outward normal
+        rows = np.arange(g.shape[0])
+        kmax = np.argmax(g, axis=1)
+        km = np.clip(kmax, 1, g.shape[1] - 2)
+        y0, y1, y2 = g[rows, km - 1], g[rows, km], g[rows, km + 1]
+        den = y0 - 2.0 * y1 + y2
+        ok_den = (kmax == km) & (den < -1e-6)
+        frac = np.where(ok_den, 0.5 * (y0 - y2) / np.where(ok_den, den, -1.0), 0.0)
+        shift = (offs[1:-1][kmax] + np.clip(frac, -0.5, 0.5)).reshape(4, _K)
+        w = (g[rows, kmax] >= max(3.0, 0.25 * self.min_contrast)).reshape(4, _K)
+        if (w.sum(axis=1) < 4).any():
+            return None
+        pts = p + shift[:, :, None] * n[:, None, :]  # 4 x K x 2 edge points
+        for thr in (None, 1.0):  # fit, drop points > 2 px off, refit; inliers within 1 px
+            sw = w.sum(axis=1)
+            if (sw < 3).any():
+                return None
+            m = (pts * w[:, :, None]).sum(axis=1) / sw[:, None]
+            q = pts - m[:, None, :]
+            sxx = (w * q[:, :, 0] ** 2).sum(axis=1)
+            syy = (w * q[:, :, 1] ** 2).sum(axis=1)
+            sxy = (w * q[:, :, 0] * q[:, :, 1]).sum(axis=1)
+            th = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # direction of the line
+            ln = np.empty((4, 2))
+            ln[:, 0], ln[:, 1] = -np.sin(th), np.cos(th)  # line normals
+            dist = np.abs((q * ln[:, None, :]).sum(axis=2))
+            if thr is None:
+                w = w & (dist <= 2.0)
+            else:
+                inl = w & (dist <= thr)
+        support = inl.sum(axis=1) / _K
+        res = float(np.sqrt((dist[inl] ** 2).mean())) if inl.any() else float("inf")
+        c = (ln * m).sum(axis=1)  # line i: ln_i . x = c_i
+        n0, c0 = ln[_PREV], c[_PREV]  # the previous side meets this side at corner i
+        det = n0[:, 0] * ln[:, 1] - n0[:, 1] * ln[:, 0]
+        if np.abs(det).min() < 1e-6:
+            return None
+        corners = np.empty((4, 2))
+        corners[:, 0] = (c0 * ln[:, 1] - n0[:, 1] * c) / det
+        corners[:, 1] = (n0[:, 0] * c - c0 * ln[:, 0]) / det
+        if not Q.is_convex_clockwise(corners):
+            return None
+        rect_err = Q.rectangle_error(corners, self.camera, self.window)
+        conf = (float(support.min()) * math.exp(-((rect_err / self.max_rect_error) ** 2))
+                * math.exp(-((res / 1.5) ** 2)))
+        return Candidate(corners=corners, support=support, residual_px=res, rect_error=rect_err,
+                         contrast=contrast, confidence=conf)
+
+
+#: Profiles per side and where along the side they are taken (clear of the corners).
+_K = 20
+_T = np.linspace(0.1, 0.9, _K)
+_NEXT = np.array([1, 2, 3, 0])
+_PREV = np.array([3, 0, 1, 2])
+_FLIP = np.array([1.0, -1.0])

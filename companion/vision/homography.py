@@ -1,0 +1,358 @@
+"""Part 2: the exit locator (the paper's Homography section), made fast and careful.
+
+The paper: SIFT on a reference image of the exit and on the live frame, kNN matching, the closest pairs
+kept, a RANSAC homography, the reference contour of the opening transformed into the live frame, its
+centre.  Here:
+
+* the reference is described **once**: SIFT on the grey reference downscaled by ``scale``, with the
+  opening itself masked out (what is seen through it is not on the wall's plane and would break the
+  homography) and a margin around it; keypoints are scaled back to full-resolution pixels;
+* live frames are downscaled by the same ``scale`` (area averaging), SIFT-described (``nfeatures``
+  strongest), matched with kNN k=2 (brute force L2 for small sets, FLANN KD-tree for large ones) and the
+  Lowe ratio test, and the homography is fitted with ``cv2.USAC_MAGSAC`` (or RANSAC);
+* optionally (``roi=True``) SIFT runs on a crop around the last projected quad, with a fallback to the
+  full frame when that fails;
+* optionally (``track=True``, the default) the inlier points are tracked with pyramidal Lucas-Kanade
+  between SIFT key frames (every ``keyframe_interval`` frames, or sooner when tracking weakens); each
+  tracked point keeps its reference position, so every homography is still reference -> live frame and
+  no error accumulates from frame to frame;
+* **every homography is validated** before it is trusted (:func:`check_homography`): enough inliers and
+  inlier ratio, median reprojection error, orientation-preserving ``det(H[:2,:2])`` within bounds, the
+  condition number of H in normalised coordinates, and a convex, clockwise, non-degenerate projected
+  quad of plausible size and angles that is the image of the W x H entrance through this camera.  On
+  any failure the answer is ``None``, never a guess;
+* the reference corners projected into the frame give the centre (diagonal intersection), the depth
+  (PnP, and Eq. 7 in ``extra``) and Eq. 8, also when part of the opening is outside the frame
+  (``partial=True``).
+
+:func:`plain_locate` is the paper's plain way (SIFT on both images every frame), kept for the benchmark.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from companion.config import PAPER_CAMERA, CameraModel, Window
+from companion.errors import VisionInputError
+from companion.vision import quad as Q
+from companion.vision.checks import check_bgr, check_corners
+from companion.vision.observation import WindowObservation
+
+_METHODS = {"magsac": cv2.USAC_MAGSAC, "ransac": cv2.RANSAC, "usac": cv2.USAC_DEFAULT}
+
+
+@dataclass
+class HomographyCheck:
+    """Outcome of :func:`check_homography`: ``ok`` and, if not, the first ``reason`` it failed."""
+
+    ok: bool
+    reason: str = ""
+    inliers: int = 0
+    inlier_ratio: float = 0.0
+    median_error_px: float = float("inf")
+    det: float = 0.0
+    condition: float = float("inf")
+
+
+def normalised_condition(h: np.ndarray, width: int, height: int) -> float:
+    """Condition number (sigma_1 / sigma_3) of H expressed in coordinates scaled to about [-1, 1]."""
+    s = 2.0 / max(width, height)
+    t = np.array([[s, 0, -s * width / 2], [0, s, -s * height / 2], [0, 0, 1.0]])
+    hn = t @ h @ np.linalg.inv(t)
+    sv = np.linalg.svd(hn, compute_uv=False)
+    return float(sv[0] / sv[2]) if sv[2] > 0 else float("inf")
+
+
+def check_homography(h: np.ndarray | None, src: np.ndarray, dst: np.ndarray, inlier_mask: np.ndarray | None,
+                     camera: CameraModel, *, min_inliers: int = 15, min_inlier_ratio: float = 0.3,
+                     max_median_error_px: float = 2.0, det_range: tuple[float, float] = (0.1, 10.0),
+                     max_condition: float = 1e4) -> HomographyCheck:
+    """Validate a reference -> frame homography fitted to ``src`` -> ``dst`` (N x 2, full-res px)."""
+    if h is None or not np.all(np.isfinite(h)) or abs(h[2, 2]) < 1e-12:
+        return HomographyCheck(False, "no homography")
+    h = h / h[2, 2]
+    n = len(src)
+    inl = np.ones(n, bool) if inlier_mask is None else np.asarray(inlier_mask).reshape(-1).astype(bool)
+    k = int(inl.sum())
+    ratio = k / n if n else 0.0
+    if k < min_inliers:
+        return HomographyCheck(False, f"{k} inliers < {min_inliers}", k, ratio)
+    if ratio < min_inlier_ratio:
+        return HomographyCheck(False, f"inlier ratio {ratio:.2f} < {min_inlier_ratio}", k, ratio)
+    p = cv2.perspectiveTransform(src[inl].reshape(-1, 1, 2).astype(np.float64), h).reshape(-1, 2)
+    med = float(np.median(np.hypot(*(p - dst[inl]).T)))
+    if med > max_median_error_px:
+        return HomographyCheck(False, f"median reprojection error {med:.2f} px", k, ratio, med)
+    det = float(np.linalg.det(h[:2, :2]))
+    if not det_range[0] <= det <= det_range[1]:
+        return HomographyCheck(False, f"det(H[:2,:2]) = {det:.3g} outside {det_range}", k, ratio, med, det)
+    cond = normalised_condition(h, camera.width, camera.height)
+    if cond > max_condition:
+        return HomographyCheck(False, f"condition number {cond:.3g}", k, ratio, med, det, cond)
+    return HomographyCheck(True, "", k, ratio, med, det, cond)
+
+
+def projected_quad_ok(corners: np.ndarray, camera: CameraModel, window: Window, *,
+                      max_rect_error: float = 0.3, min_range_m: float = 0.25, max_range_m: float = 4.0) -> str:
+    """'' if the projected reference corners form a plausible image of the entrance, else why not."""
+    if not np.all(np.isfinite(corners)):
+        return "projected corners not finite"
+    if not Q.quad_shape_ok(corners, 30.0, 150.0, 4.0):
+        return "projected quad not convex/clockwise or angles outside 30..150 deg"
+    if not Q.plausible_size(corners, camera, window, min_range_m, max_range_m):
+        return "projected quad of implausible size"
+    err = Q.rectangle_error(corners, camera, window)
+    if err > max_rect_error:
+        return f"projected quad is not the entrance's shape (rectangle error {err:.2f})"
+    return ""
+
+
+def _to_gray(bgr: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+
+
+def _down(gray: np.ndarray, scale: float) -> np.ndarray:
+    if scale == 1.0:
+        return gray
+    return cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+
+
+def _kp_full(kps, scale: float, offset=(0.0, 0.0)) -> np.ndarray:
+    """Keypoint coordinates of a downscaled (and cropped) image back in full-resolution pixels."""
+    if not kps:
+        return np.zeros((0, 2), np.float64)
+    p = np.array([k.pt for k in kps], dtype=np.float64)
+    p[:, 0] += offset[0]
+    p[:, 1] += offset[1]
+    return (p + 0.5) / scale - 0.5
+
+
+class HomographyLocator:
+    """Locate the exit in live frames from a reference image of it (Part 2).
+
+    ``reference_corners_px``: 4 x 2, TL, TR, BR, BL of the opening in ``reference_bgr``.
+
+    Tuning keywords: ``scale`` (0.5: SIFT on 240 x 180), ``nfeatures`` (live frame), ``ref_nfeatures``,
+    ``contrast_threshold``, ``n_octave_layers``, ``ratio`` (Lowe, 0.75), ``method`` ("magsac" | "ransac" |
+    "usac"), ``reproj_threshold_px`` (full-res px), ``min_inliers``, ``min_inlier_ratio``,
+    ``max_median_error_px``, ``det_range``, ``max_condition``, ``max_rect_error``, ``mask_margin_px``
+    (around the opening in the reference), ``matcher`` ("auto" | "bf" | "flann"; auto = BF up to
+    ``flann_above`` reference descriptors), ``roi`` / ``roi_margin`` (crop around the last quad, as a
+    fraction of its size), ``track`` / ``keyframe_interval`` / ``min_track_points`` (Lucas-Kanade between
+    SIFT frames).
+    """
+
+    def __init__(self, reference_bgr: np.ndarray, reference_corners_px: np.ndarray,
+                 camera: CameraModel = PAPER_CAMERA, window: Window = Window(), *, scale: float = 0.5,
+                 nfeatures: int = 400, ref_nfeatures: int = 600, contrast_threshold: float = 0.03,
+                 n_octave_layers: int = 3, ratio: float = 0.75, method: str = "magsac",
+                 reproj_threshold_px: float = 3.0, min_inliers: int = 10, min_inlier_ratio: float = 0.3,
+                 max_median_error_px: float = 2.0, det_range: tuple[float, float] = (0.1, 10.0),
+                 max_condition: float = 1e4, max_rect_error: float = 0.3, mask_margin_px: float = 6.0,
+                 matcher: str = "auto", flann_above: int = 1500, roi: bool = False, roi_margin: float = 0.6,
+                 track: bool = True, keyframe_interval: int = 6, min_track_points: int = 30,
+                 max_track_points: int = 120) -> None:
+        ref = check_bgr(reference_bgr, camera, what="reference image")
+        corners = check_corners(reference_corners_px, what="reference_corners_px")
+        if not 0.1 <= scale <= 1.0:
+            raise ValueError(f"scale must be in 0.1..1, got {scale!r}")
+        if method not in _METHODS:
+            raise ValueError(f"method must be one of {sorted(_METHODS)}, got {method!r}")
+        if matcher not in ("auto", "bf", "flann"):
+            raise ValueError(f"matcher must be 'auto', 'bf' or 'flann', got {matcher!r}")
+        self.camera, self.window = camera, window
+        self.reference_corners = Q.order_corners(corners)  # TL, TR, BR, BL whatever order was given
+        self.scale = float(scale)
+        self.ratio = float(ratio)
+        self.method = _METHODS[method]
+        self.reproj_threshold_px = float(reproj_threshold_px)
+        self.min_inliers, self.min_inlier_ratio = int(min_inliers), float(min_inlier_ratio)
+        self.max_median_error_px = float(max_median_error_px)
+        self.det_range = (float(det_range[0]), float(det_range[1]))
+        self.max_condition = float(max_condition)
+        self.max_rect_error = float(max_rect_error)
+        self.roi, self.roi_margin = bool(roi), float(roi_margin)
+        self.track, self.keyframe_interval = bool(track), max(1, int(keyframe_interval))
+        self.min_track_points, self.max_track_points = int(min_track_points), int(max_track_points)
+        self._sift = cv2.SIFT_create(nfeatures=int(nfeatures), nOctaveLayers=int(n_octave_layers),
+                                     contrastThreshold=float(contrast_threshold))
+        ref_sift = cv2.SIFT_create(nfeatures=int(ref_nfeatures), nOctaveLayers=int(n_octave_layers),
+                                   contrastThreshold=float(contrast_threshold))
+        # the reference, once: the opening (and a margin) masked out
+        small = _down(_to_gray(ref), self.scale)
+        mask = np.full(small.shape, 255, np.uint8)
+        c_small = (self.reference_corners + 0.5) * self.scale - 0.5
+        centre = c_small.mean(axis=0)
+        grow = c_small + (c_small - centre) / (np.linalg.norm(c_small - centre, axis=1)[:, None] + 1e-9) \
+            * mask_margin_px * self.scale * math.sqrt(2)
+        cv2.fillPoly(mask, [np.round(grow).astype(np.int32)], 0)
+        kps, desc = ref_sift.detectAndCompute(small, mask)
+        if desc is None or len(kps) < self.min_inliers:
+            raise VisionInputError(
+                f"the reference image has only {0 if desc is None else len(kps)} usable SIFT features on the "
+                f"wall around the opening; at least {self.min_inliers} are needed (more texture or light)")
+        self.ref_points = _kp_full(kps, self.scale)
+        self.ref_desc = desc.astype(np.float32)
+        use_flann = matcher == "flann" or (matcher == "auto" and len(kps) > flann_above)
+        if use_flann:
+            self._matcher = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 32})
+        else:
+            self._matcher = cv2.BFMatcher(cv2.NORM_L2)
+        self._matcher.add([self.ref_desc])
+        self._matcher.train()
+        self.matcher_name = "flann" if use_flann else "bf"
+        self.reset()
+
+    @classmethod
+    def from_frame(cls, bgr: np.ndarray, corners_px: np.ndarray, camera: CameraModel = PAPER_CAMERA,
+                   window: Window = Window(), **tuning) -> "HomographyLocator":
+        """Build the reference from a live frame in which the whole opening is in view.
+
+        ``corners_px`` (any order) are the opening's corners in ``bgr``, e.g. from
+        ``WindowDetector(camera, window, polarity="bright").detect(bgr).corners_px`` (from inside the box
+        the opening is a bright quad).  Refuses a frame where a corner is outside the image.
+        """
+        c = Q.order_corners(check_corners(corners_px, what="corners_px"))
+        if not Q.corners_inside(c, camera, 2.0).all():
+            raise VisionInputError("the whole opening must be in view to capture the reference "
+                                   f"(corners {np.round(c, 1).tolist()} in a {camera.width} x {camera.height} frame)")
+        return cls(bgr, c, camera, window, **tuning)
+
+    def reset(self) -> None:
+        """Forget the last quad and the tracked points (e.g. after a jump or a long gap)."""
+        self._last_quad: np.ndarray | None = None
+        self._prev_gray: np.ndarray | None = None
+        self._trk_cur: np.ndarray | None = None
+        self._trk_ref: np.ndarray | None = None
+        self._since_key = 0
+        self.last_check: HomographyCheck | None = None
+
+    # ------------------------------------------------------------------------------------------
+    def locate(self, bgr: np.ndarray) -> WindowObservation | None:
+        """The exit in ``bgr`` (H x W x 3 uint8, the camera's size), or None when it cannot be trusted."""
+        img = check_bgr(bgr, self.camera)
+        gray = _to_gray(img)
+        result = None
+        if self.track and self._trk_cur is not None and self._since_key < self.keyframe_interval:
+            result = self._from_tracks(gray)
+        if result is None:
+            result = self._from_sift(gray)
+        if result is None:
+            self._last_quad, self._trk_cur, self._trk_ref, self._prev_gray = None, None, None, None
+            return None
+        corners, chk, mode, cur_in, ref_in = result
+        self._last_quad = corners
+        if self.track:
+            if len(cur_in) > self.max_track_points:  # keep a spread-out subset
+                idx = np.linspace(0, len(cur_in) - 1, self.max_track_points).astype(int)
+                cur_in, ref_in = cur_in[idx], ref_in[idx]
+            self._trk_cur, self._trk_ref = cur_in.astype(np.float32), ref_in
+            self._prev_gray = gray
+        conf = min(1.0, chk.inlier_ratio) * math.exp(-((chk.median_error_px / self.max_median_error_px) ** 2) / 2)
+        return Q.make_observation(
+            corners, self.camera, self.window, source="homography", confidence=conf, inliers=chk.inliers,
+            extra={"inlier_ratio": chk.inlier_ratio, "median_error_px": chk.median_error_px,
+                   "h_det": chk.det, "h_condition": chk.condition, "tracked": 1.0 if mode == "track" else 0.0})
+
+    # ------------------------------------------------------------------------------------------
+    def _finish(self, src: np.ndarray, dst: np.ndarray, threshold: float, mode: str):
+        """Fit + validate + project; returns (corners, check, mode, dst_inliers, src_inliers) or None."""
+        if len(src) < 4:
+            self.last_check = HomographyCheck(False, f"{len(src)} matches")
+            return None
+        h, inl = cv2.findHomography(src, dst, self.method, threshold, maxIters=2000, confidence=0.995)
+        chk = check_homography(h, src, dst, inl, self.camera, min_inliers=self.min_inliers,
+                               min_inlier_ratio=self.min_inlier_ratio if mode == "sift" else 0.6,
+                               max_median_error_px=self.max_median_error_px, det_range=self.det_range,
+                               max_condition=self.max_condition)
+        self.last_check = chk
+        if not chk.ok:
+            return None
+        h = h / h[2, 2]
+        corners = cv2.perspectiveTransform(self.reference_corners.reshape(-1, 1, 2), h).reshape(4, 2)
+        why = projected_quad_ok(corners, self.camera, self.window, max_rect_error=self.max_rect_error)
+        if why:
+            self.last_check = HomographyCheck(False, why, chk.inliers, chk.inlier_ratio, chk.median_error_px,
+                                              chk.det, chk.condition)
+            return None
+        m = inl.reshape(-1).astype(bool)
+        return corners, chk, mode, dst[m], src[m]
+
+    def _from_tracks(self, gray: np.ndarray):
+        nxt, st, _ = cv2.calcOpticalFlowPyrLK(self._prev_gray, gray, self._trk_cur.reshape(-1, 1, 2), None,
+                                              winSize=(11, 11), maxLevel=2,
+                                              criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03))
+        self._since_key += 1
+        if nxt is None:
+            return None
+        ok = st.reshape(-1).astype(bool)
+        cur = nxt.reshape(-1, 2).astype(np.float64)
+        h, w = gray.shape
+        ok &= (cur[:, 0] >= 0) & (cur[:, 0] <= w - 1) & (cur[:, 1] >= 0) & (cur[:, 1] <= h - 1)
+        if ok.sum() < self.min_track_points:
+            return None
+        return self._finish(self._trk_ref[ok], cur[ok], 2.0, "track")
+
+    def _from_sift(self, gray: np.ndarray):
+        self._since_key = 0
+        if self.roi and self._last_quad is not None:
+            res = self._sift_in(gray, self._roi_box(gray.shape))
+            if res is not None:
+                return res
+        return self._sift_in(gray, None)
+
+    def _roi_box(self, shape) -> tuple[int, int, int, int]:
+        q = self._last_quad
+        x0, y0 = q.min(axis=0)
+        x1, y1 = q.max(axis=0)
+        mx, my = self.roi_margin * (x1 - x0), self.roi_margin * (y1 - y0)
+        h, w = shape
+        return (int(max(0, x0 - mx)), int(max(0, y0 - my)), int(min(w, x1 + mx + 1)), int(min(h, y1 + my + 1)))
+
+    def _sift_in(self, gray: np.ndarray, box):
+        if box is not None:
+            x0, y0, x1, y1 = box
+            if (x1 - x0) * (y1 - y0) > 0.8 * gray.size:  # the crop would not save anything
+                return None
+            small = _down(gray[y0:y1, x0:x1], self.scale)
+            off = (x0 * self.scale, y0 * self.scale)
+        else:
+            small, off = _down(gray, self.scale), (0.0, 0.0)
+        kps, desc = self._sift.detectAndCompute(small, None)
+        if desc is None or len(kps) < self.min_inliers:
+            self.last_check = HomographyCheck(False, f"{0 if desc is None else len(kps)} features in the frame")
+            return None
+        pairs = self._matcher.knnMatch(desc.astype(np.float32), k=2)
+        good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < self.ratio * p[1].distance]
+        if len(good) < self.min_inliers:
+            self.last_check = HomographyCheck(False, f"{len(good)} matches pass the ratio test")
+            return None
+        pts = _kp_full(kps, self.scale, off)
+        src = self.ref_points[[m.trainIdx for m in good]]
+        dst = pts[[m.queryIdx for m in good]]
+        return self._finish(src, dst, self.reproj_threshold_px, "sift")
+
+
+def plain_locate(reference_gray: np.ndarray, reference_corners_px: np.ndarray, frame_gray: np.ndarray,
+                 ratio: float = 0.75) -> np.ndarray | None:
+    """The paper's plain way, for comparison: default SIFT on the full reference and the full frame
+    every frame, brute-force kNN + ratio test, RANSAC (3 px); the projected corners or None."""
+    sift = cv2.SIFT_create()
+    k1, d1 = sift.detectAndCompute(reference_gray, None)
+    k2, d2 = sift.detectAndCompute(frame_gray, None)
+    if d1 is None or d2 is None or len(k1) < 4 or len(k2) < 4:
+        return None
+    pairs = cv2.BFMatcher(cv2.NORM_L2).knnMatch(d1, d2, k=2)
+    good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < ratio * p[1].distance]
+    if len(good) < 4:
+        return None
+    src = np.array([k1[m.queryIdx].pt for m in good], np.float64)
+    dst = np.array([k2[m.trainIdx].pt for m in good], np.float64)
+    h, _ = cv2.findHomography(src, dst, cv2.RANSAC, 3.0)
+    if h is None:
+        return None
+    return cv2.perspectiveTransform(np.asarray(reference_corners_px, np.float64).reshape(-1, 1, 2), h).reshape(4, 2)

@@ -1,0 +1,63 @@
+"""The import rules of DESIGN.md: companion uses vehicles; sitl never imports the controller or mission.
+
+Only the leaf modules companion.config, companion.errors and companion.geometry are shared vocabulary
+that vehicles and sitl may import.  Checked on the source (ast), so it holds for every module, imported
+or not.
+"""
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_LEAVES = {"companion.config", "companion.errors", "companion.geometry"}
+
+
+def imports_of(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+    return names
+
+
+def modules(package: str) -> list[Path]:
+    return sorted((ROOT / package).rglob("*.py"))
+
+
+def test_sitl_never_imports_controller_mission_or_vehicles():
+    for path in modules("sitl"):
+        for name in imports_of(path):
+            if name.startswith("companion"):
+                assert name in SHARED_LEAVES, f"{path.relative_to(ROOT)} imports {name}"
+            assert not name.startswith("vehicles"), f"{path.relative_to(ROOT)} imports {name}"
+
+
+def test_vehicles_use_only_the_shared_leaves_and_only_sim_uses_sitl():
+    for path in modules("vehicles"):
+        for name in imports_of(path):
+            if name.startswith("companion"):
+                assert name in SHARED_LEAVES, f"{path.relative_to(ROOT)} imports {name}"
+            if name.startswith("sitl"):
+                assert path.name == "sim.py" or "sim" in path.parts, f"{path.relative_to(ROOT)} imports {name}"
+
+
+def test_shared_leaves_import_nothing_else_from_the_project():
+    for leaf in SHARED_LEAVES:
+        path = ROOT / (leaf.replace(".", "/") + ".py")
+        for name in imports_of(path):
+            assert not name.startswith(("vehicles", "sitl")), f"{leaf} imports {name}"
+            if name.startswith("companion"):
+                assert name in SHARED_LEAVES, f"{leaf} imports {name}"
+
+
+def test_library_code_does_not_print():
+    for package in ("companion", "vehicles", "sitl"):
+        for path in modules(package):
+            if "commands" in path.parts or path.name in ("cli.py", "__main__.py") or path.name == "bench.py":
+                continue
+            tree = ast.parse(path.read_text())
+            calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", None) == "print"]
+            assert not calls, f"{path.relative_to(ROOT)} prints; use logging"
