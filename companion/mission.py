@@ -82,7 +82,7 @@ class Perception:
         self.camera = camera
         self.window = window
         self.entrance = WindowDetector(camera, window)
-        self.inside = WindowDetector(camera, window, opening="bright")
+        self.inside = WindowDetector(camera, window, polarity="bright")
         self.locator = None
         self.reference_captured_at: float | None = None
         if reference is not None:
@@ -91,7 +91,7 @@ class Perception:
     def _make_locator(self, image: np.ndarray, corners: np.ndarray) -> None:
         from companion.vision.homography import HomographyLocator
 
-        self.locator = HomographyLocator(image, corners, self.camera, self.window)
+        self.locator = HomographyLocator.from_frame(image, corners, self.camera, self.window)
 
     def observe(self, mode: str, image: np.ndarray, time_s: float) -> WindowObservation | None:
         if mode == "entrance":
@@ -191,7 +191,7 @@ class _Mission:
         self.vision_ms: list[float] = []
         self._last_seq: int | None = None
         self._stale_since: float | None = None
-        self.started_s: float | None = None
+        self.started_s = 0.0
 
     async def run(self) -> FlightResult:
         frames = self.vehicle.frames().__aiter__()
@@ -236,7 +236,11 @@ class _Mission:
             if age > self.max_frame_age_s:
                 self.stale += 1
                 self._stale_since = self._stale_since if self._stale_since is not None else now
-                if now - self._stale_since < self.config.timeouts.lost_hold_after_s:
+                stale_for = now - self._stale_since
+                if stale_for >= self.config.timeouts.lost_abort_after_s:
+                    ctl.abort(f"camera frames have arrived {age:.2f} s old (limit {self.max_frame_age_s} s) "
+                              f"for {stale_for:.1f} s: check the video link", now)
+                elif stale_for < self.config.timeouts.lost_hold_after_s:
                     return  # drop it and take the next one
             else:
                 self._stale_since = None
@@ -292,7 +296,7 @@ class _Mission:
         self.ticks += 1
         info = self.controller.info
         row: dict[str, Any] = {
-            "t_s": round(now - (self.started_s or 0.0), 4), "phase": info.phase.value,
+            "t_s": round(now - self.started_s, 4), "phase": info.phase.value,
             "y_error_m": _round(info.y_error_m, 5), "z_error_m": _round(info.z_error_m, 5),
             "yaw_error_px": _round(info.yaw_error_px, 2), "depth_m": _round(info.depth_m, 4),
             "aligned": info.aligned, "lost_s": round(info.lost_s, 3),
@@ -338,7 +342,7 @@ class _Mission:
 
         return FlightResult(
             success=outcome.success, phase=reached, reason=outcome.reason,
-            duration_s=end - (self.started_s or end), ticks=self.ticks, stale_frames=self.stale,
+            duration_s=end - self.started_s, ticks=self.ticks, stale_frames=self.stale,
             skipped_frames=self.skipped, phase_durations_s=durations,
             latency_ms_p50=pct(self.latencies_ms, 50), latency_ms_p99=pct(self.latencies_ms, 99),
             vision_ms_p50=pct(self.vision_ms, 50),

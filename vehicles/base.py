@@ -192,7 +192,12 @@ class Vehicle(abc.ABC):
 
     @abc.abstractmethod
     def frames(self) -> AsyncIterator[Frame]:
-        """Camera frames, oldest first; a consumer that falls behind should keep only the newest."""
+        """Camera frames in time order.
+
+        Each pull yields the newest frame not yet yielded; a backend with its own receiver keeps only the
+        newest decoded frame, so frames a slow consumer missed show up as gaps in :attr:`Frame.seq`.
+        A backend raises :class:`VehicleTimeout` when its camera delivers nothing for a few seconds.
+        """
 
     @abc.abstractmethod
     def clock(self) -> float:

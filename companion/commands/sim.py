@@ -1,0 +1,169 @@
+"""``companion sim``: the whole passage flight in the embedded SITL world (the main job).
+
+    companion sim [--scenario NAME|FILE.toml] [--trials N] [--seed S] [--json] [--out DIR]
+                  [--config FILE.toml] [--jobs J] [--no-video] [--realtime]
+
+One flight prints progress (phase changes) to stderr and a summary; ``--json`` prints one JSON object
+with ``success``, ``phase``, ``collisions``, ``min_clearance_m``, ``duration_s`` and ``out`` (and more).
+Several flights (``--scenario paper``, ``--trials``) print one object with ``trials``, ``success_rate``
+and ``flights``.  A flight succeeds when the mission says so, the vehicle truly went in and back out,
+and it touched nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import statistics
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="paper-1",
+                   help="paper-1 .. paper-6, paper (all six), random, default, or a scenario TOML file "
+                        "(default: paper-1)")
+    p.add_argument("--trials", type=int, default=1, help="number of flights (random scenarios: N draws)")
+    p.add_argument("--seed", type=int, default=0, help="seed for --scenario random / repeated trials")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    p.add_argument("--out", type=Path, default=None,
+                   help="folder for the flight log, plots and video (default: flights/<time>-<scenario>)")
+    p.add_argument("--config", type=Path, default=None, help="mission config TOML (thresholds, gains, ...)")
+    p.add_argument("--jobs", type=int, default=1, help="flights flown in parallel processes (default 1)")
+    p.add_argument("--no-video", action="store_true", help="do not write the annotated video")
+    p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
+
+
+def run(args: argparse.Namespace) -> int:
+    from companion.config import MissionConfig, load_config
+    from companion.errors import ConfigError
+    from sitl.scenarios import resolve
+
+    if args.jobs < 1:
+        raise ConfigError(f"--jobs must be >= 1, got {args.jobs}")
+    config = load_config(args.config) if args.config else MissionConfig()
+    scenarios = resolve(args.scenario, trials=args.trials, seed=args.seed)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    base = args.out or Path("flights") / f"{stamp}-{Path(args.scenario).stem}"
+    single = len(scenarios) == 1
+    outs = [base if single else base / f"{i:03d}-{s.name.replace('#', '-')}" for i, s in enumerate(scenarios)]
+    video = not args.no_video
+    progress = None if args.json or not single else _progress_printer()
+    jobs = [(s, o, config, video, args.realtime) for s, o in zip(scenarios, outs)]
+    flights: list[dict[str, Any]] = []
+    if args.jobs == 1 or single:
+        for i, job in enumerate(jobs):
+            flights.append(asyncio.run(fly_scenario(*job, on_tick=progress)))
+            if not args.json and not single:
+                _print_flight_line(i, len(jobs), flights[-1])
+    else:
+        import concurrent.futures
+
+        with concurrent.futures.ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            futures = [pool.submit(_fly_in_process, job) for job in jobs]
+            for i, fut in enumerate(futures):
+                flights.append(fut.result())
+                if not args.json:
+                    _print_flight_line(i, len(jobs), flights[-1])
+    if single:
+        report: dict[str, Any] = flights[0]
+    else:
+        ok = [f for f in flights if f["success"]]
+        report = {
+            "trials": len(flights),
+            "success_rate": round(len(ok) / len(flights), 4),
+            "collisions": sum(f["collisions"] for f in flights),
+            "collisions_in_successful": sum(f["collisions"] for f in ok),
+            "median_duration_s": round(statistics.median(f["duration_s"] for f in flights), 3),
+            "min_clearance_m": round(min(f["min_clearance_m"] for f in flights), 4),
+            "out": str(base),
+            "flights": flights,
+        }
+        base.mkdir(parents=True, exist_ok=True)
+        (base / "summary.json").write_text(json.dumps(report, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(report))
+    else:
+        _print_summary(report, single)
+    return 0 if (report["success"] if single else report["success_rate"] == 1.0) else 1
+
+
+async def fly_scenario(scenario, out: Path, config, video: bool = True, realtime: bool = False,
+                       on_tick=None) -> dict[str, Any]:
+    """Fly one scenario on a fresh :class:`vehicles.sim.SimVehicle`; the flight's JSON summary."""
+    from companion.mission import fly
+    from vehicles.sim import SimVehicle
+
+    # The mission flies with the scenario's own geometry: camera, entrance, box and airframe.
+    config = replace(config, camera=scenario.camera.model, window=scenario.box.window, box=scenario.box.box,
+                     airframe=scenario.vehicle.airframe)
+    async with SimVehicle(scenario, realtime=realtime) as vehicle:
+        result = await fly(vehicle, config, out_dir=out, video=video, on_tick=on_tick)
+        truth = vehicle.truth
+    summary = result.to_json()
+    success = result.success and truth.passed_through and not truth.collided
+    reason = result.reason
+    if result.success and truth.collided:
+        reason = f"collided with {truth.collisions[0].surface} at t={truth.collisions[0].time_s:.2f} s"
+    elif result.success and not truth.passed_through:
+        reason = "the mission believed it passed, but the vehicle did not go in and back out"
+    summary.update(
+        scenario=scenario.name,
+        success=success,
+        reason=reason,
+        collisions=len(truth.collisions),
+        collision_surfaces=sorted({c.surface for c in truth.collisions}),
+        min_clearance_m=round(float(truth.min_clearance_m), 4),
+        passed_through=truth.passed_through,
+    )
+    (Path(out) / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _fly_in_process(job: tuple) -> dict[str, Any]:
+    import cv2
+
+    cv2.setNumThreads(1)
+    return asyncio.run(fly_scenario(*job))
+
+
+def _progress_printer():
+    last = {"phase": None}
+
+    def on_tick(row: dict[str, Any]) -> None:
+        if row["phase"] != last["phase"]:
+            last["phase"] = row["phase"]
+            extra = f"  D={row['depth_m']:.2f} m" if row.get("depth_m") is not None else ""
+            print(f"  t={row['t_s']:6.2f} s  {row['phase']}{extra}", file=sys.stderr, flush=True)
+
+    return on_tick
+
+
+def _print_flight_line(i: int, n: int, f: dict[str, Any]) -> None:
+    status = "ok  " if f["success"] else "FAIL"
+    print(f"[{i + 1:3d}/{n}] {status} {f['scenario']:<14} {f['duration_s']:6.1f} s  phase {f['phase']:<10} "
+          f"collisions {f['collisions']}  min clearance {f['min_clearance_m'] * 100:5.1f} cm"
+          + ("" if f["success"] else f"  ({f['reason']})"), flush=True)
+
+
+def _print_summary(report: dict[str, Any], single: bool) -> None:
+    if single:
+        f = report
+        print(f"{'SUCCESS' if f['success'] else 'FAILED'}: {f['scenario']} in {f['duration_s']:.1f} s, "
+              f"last phase {f['phase']}, {f['collisions']} collisions, "
+              f"min clearance {f['min_clearance_m'] * 100:.1f} cm")
+        if not f["success"]:
+            print(f"  reason: {f['reason']}")
+        times = ", ".join(f"{k} {v:.1f}s" for k, v in f["phase_durations_s"].items())
+        print(f"  phases: {times}")
+        if f.get("latency_ms_p99") is not None:
+            print(f"  frame-to-command latency p50 {f['latency_ms_p50']:.1f} ms, p99 {f['latency_ms_p99']:.1f} ms")
+        print(f"  log, plots and video: {f['out']}")
+    else:
+        print(f"{report['trials']} flights: success rate {report['success_rate']:.2f}, "
+              f"{report['collisions']} collisions, median duration {report['median_duration_s']:.1f} s, "
+              f"min clearance {report['min_clearance_m'] * 100:.1f} cm; summary in {report['out']}")

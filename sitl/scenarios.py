@@ -1,0 +1,684 @@
+"""SITL scenarios: everything that defines one simulated flight, as a frozen dataclass with TOML I/O.
+
+A :class:`Scenario` holds the start pose, the box and room geometry and pose, the vehicle's dynamics,
+the camera (model, tilt, rate, latency, noise, blur, exposure), lighting and texture seeds, wind and gusts,
+the proximity-aerodynamics switches, the odometry drift, the physics rates, a time limit and the random
+seed.  A run is reproducible from its TOML file alone: every random draw in the world (textures, lights,
+gusts, noise, odometry drift, turbulence, frame drops) comes from a seed stored in the scenario.
+
+Units: metres, seconds, radians (keys say ``_m``, ``_s``, ``_rad``; no degrees in files), pixel values in
+0..255 digital numbers (``_dn``).  Positions are world NED (see :mod:`sitl.world`).
+
+Named scenarios (:func:`builtin`):
+
+* ``paper-1`` ... ``paper-4``: the paper's four start positions (0, 0, -0.4), (0, 1.5, -0.4),
+  (0, -1.5, -0.4), (0, 1.5, -2) with yaw 0;
+* ``paper-5`` / ``paper-6``: (1.25, 0, -0.4) with yaw -20 deg / +20 deg (NED yaw, clockwise-positive);
+* ``paper``: all six;
+* ``default``: ``paper-1``.
+
+Random scenarios (:func:`random_scenarios`) draw the start from the region :data:`RANDOM_START_REGION`
+(rejecting starts from which the entrance is not fully in view of the camera at the hover pose), plus yaw,
+lighting, textures, noise, latency, gusts and wall-effect switches.
+
+This module is a leaf (numpy, the standard library and ``companion.config``/``companion.errors``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from companion.config import (
+    PAPER_CAMERA,
+    Airframe,
+    Box,
+    CameraModel,
+    Window,
+    dumps_toml,
+    from_dict,
+    read_toml,
+    to_dict,
+)
+from companion.errors import ConfigError
+
+__all__ = [
+    "AeroConfig",
+    "BoxPlacement",
+    "CameraConfig",
+    "LightingConfig",
+    "OdometryConfig",
+    "PhysicsConfig",
+    "RANDOM_START_REGION",
+    "RoomConfig",
+    "Scenario",
+    "StartPose",
+    "TextureConfig",
+    "VehicleConfig",
+    "WindConfig",
+    "builtin",
+    "builtin_names",
+    "dumps",
+    "entrance_in_view",
+    "load",
+    "loads",
+    "random_scenarios",
+    "resolve",
+    "save",
+]
+
+
+def _req(cond: bool, message: str) -> None:
+    if not cond:
+        raise ConfigError(message)
+
+
+def _finite(name: str, value: float) -> None:
+    _req(isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value),
+         f"{name} must be a finite number, got {value!r}")
+
+
+def _nonneg(name: str, value: float) -> None:
+    _finite(name, value)
+    _req(value >= 0, f"{name} must be >= 0, got {value!r}")
+
+
+def _pos(name: str, value: float) -> None:
+    _finite(name, value)
+    _req(value > 0, f"{name} must be > 0, got {value!r}")
+
+
+def _prob(name: str, value: float) -> None:
+    _finite(name, value)
+    _req(0.0 <= value <= 1.0, f"{name} must be in [0, 1], got {value!r}")
+
+
+def _seed(name: str, value: int) -> None:
+    _req(isinstance(value, int) and not isinstance(value, bool) and 0 <= value < 2**63,
+         f"{name} must be a whole number in 0 .. 2**63-1, got {value!r}")
+
+
+# --------------------------------------------------------------------------------------------------
+# Parts of a scenario
+
+
+@dataclass(frozen=True)
+class StartPose:
+    """The hover pose after take-off (world NED).  The vehicle spawns landed on the floor under it.
+
+    ``takeoff_height_m`` is the height above the floor that ``takeoff()`` climbs to by default; None means
+    ``-position_ned_m[2]`` (the start's own height).
+    """
+
+    position_ned_m: tuple[float, float, float] = (0.0, 0.0, -0.4)
+    yaw_rad: float = 0.0
+    takeoff_height_m: float | None = None
+
+    def __post_init__(self) -> None:
+        for i, v in enumerate(self.position_ned_m):
+            _finite(f"start.position_ned_m[{i}]", v)
+        _finite("start.yaw_rad", self.yaw_rad)
+        _req(self.position_ned_m[2] < 0, "start.position_ned_m[2] (down) must be < 0: the hover pose is "
+             "above the floor (z = 0)")
+        if self.takeoff_height_m is not None:
+            _pos("start.takeoff_height_m", self.takeoff_height_m)
+
+    @property
+    def height_m(self) -> float:
+        """The take-off height above the floor."""
+        return -self.position_ned_m[2] if self.takeoff_height_m is None else self.takeoff_height_m
+
+
+@dataclass(frozen=True)
+class BoxPlacement:
+    """The box (``companion.config.Box``), its entrance (``Window``) and where the box stands.
+
+    ``front_x_m`` is the world x of the front (entrance) face's outer plane, ``center_y_m`` the world y of
+    the entrance centre, ``entrance_height_m`` the entrance centre's height above the floor and
+    ``yaw_rad`` the box's heading (the direction it is entered along, NED yaw about the entrance centre).
+    The box's bottom rests on a stand (a solid block) from the floor up.
+    """
+
+    box: Box = field(default_factory=Box)
+    window: Window = field(default_factory=Window)
+    front_x_m: float = 3.5
+    center_y_m: float = 0.0
+    entrance_height_m: float = 1.0
+    yaw_rad: float = 0.0
+    stand: bool = True
+
+    def __post_init__(self) -> None:
+        for n in ("front_x_m", "center_y_m", "yaw_rad"):
+            _finite(f"box.{n}", getattr(self, n))
+        _pos("box.entrance_height_m", self.entrance_height_m)
+        _req(self.window.width_m < self.box.width_m - 2 * self.box.wall_thickness_m
+             and self.window.height_m < self.box.height_m - 2 * self.box.wall_thickness_m,
+             "box.window must be smaller than the box's front face")
+        _req(self.entrance_height_m >= self.box.height_m / 2,
+             f"box.entrance_height_m ({self.entrance_height_m}) must be >= half the box height "
+             f"({self.box.height_m / 2}): the box cannot sink into the floor")
+
+
+@dataclass(frozen=True)
+class RoomConfig:
+    """The room around the box: floor at z = 0, walls at x_min/x_max and y = +-half_width, a ceiling."""
+
+    x_min_m: float = -2.5
+    x_max_m: float = 7.0
+    half_width_m: float = 4.0
+    height_m: float = 3.0
+
+    def __post_init__(self) -> None:
+        for n in ("x_min_m", "x_max_m"):
+            _finite(f"room.{n}", getattr(self, n))
+        _pos("room.half_width_m", self.half_width_m)
+        _pos("room.height_m", self.height_m)
+        _req(self.x_max_m - self.x_min_m > 1.0, "room.x_max_m must be at least 1 m beyond room.x_min_m")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """A Tello-class quad and its inner loop (velocity -> attitude -> thrust/torques).
+
+    The airframe (hull for contacts) is ``airframe`` (17 x 17 cm with guards, 5 cm tall).  Rotor centres are
+    at (+-rotor_offset_m, +-rotor_offset_m) in the body, their discs ``prop_height_m`` above the body
+    centre.  ``velocity_time_constant_s`` is the designed first-order time constant of the velocity loop.
+    """
+
+    airframe: Airframe = field(default_factory=Airframe)
+    mass_kg: float = 0.08
+    inertia_kg_m2: tuple[float, float, float] = (9.0e-5, 9.0e-5, 1.6e-4)
+    prop_radius_m: float = 0.038
+    rotor_offset_m: float = 0.042
+    prop_height_m: float = 0.015
+    velocity_time_constant_s: float = 0.4
+    vertical_time_constant_s: float = 0.3
+    yaw_rate_time_constant_s: float = 0.12
+    attitude_time_constant_s: float = 0.06
+    motor_time_constant_s: float = 0.02
+    max_tilt_rad: float = math.radians(25.0)
+    max_speed_m_s: float = 1.0
+    max_vertical_speed_m_s: float = 0.8
+    max_yaw_rate_rad_s: float = math.radians(100.0)
+    max_thrust_to_weight: float = 2.0
+    drag_n_per_m_s: float = 0.03
+    vertical_drag_n_per_m_s: float = 0.05
+    velocity_integral_gain: float = 1.0
+    vertical_integral_gain: float = 2.5
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            if f.name in ("airframe", "inertia_kg_m2"):
+                continue
+            v = getattr(self, f.name)
+            if f.name in ("drag_n_per_m_s", "vertical_drag_n_per_m_s", "velocity_integral_gain",
+                          "vertical_integral_gain"):
+                _nonneg(f"vehicle.{f.name}", v)
+            else:
+                _pos(f"vehicle.{f.name}", v)
+        for i, v in enumerate(self.inertia_kg_m2):
+            _pos(f"vehicle.inertia_kg_m2[{i}]", v)
+        _req(self.max_tilt_rad < math.radians(60), "vehicle.max_tilt_rad must be < 60 deg")
+        _req(self.max_thrust_to_weight > 1.2, "vehicle.max_thrust_to_weight must be > 1.2")
+        _req(self.rotor_offset_m + self.prop_radius_m <= self.airframe.size_m / 2 + 0.01,
+             "vehicle: rotor_offset_m + prop_radius_m must fit inside the airframe (guards)")
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """The forward camera: intrinsics, mount, timing and the sensor model.
+
+    * ``model``: pinhole intrinsics; the renderer maps fx, fy, cx, cy exactly (``sitl.render``).
+    * ``tilt_rad``: pitched up (down if negative) from the body x axis; ``offset_m``: body FRD position.
+    * ``fps``: exposure rate; ``latency_s``: exposure to delivery; ``latency_jitter_s``: uniform extra delay
+      in [0, jitter); ``drop_prob``: probability a frame is never delivered.
+    * ``noise_std_dn``: Gaussian sensor noise (0..255 scale).
+    * ``motion_blur``: blur by the image motion during ``exposure_time_s``.
+    * ``gain_jitter_std``: per-frame random exposure-gain change (log scale, random walk toward 1);
+      ``auto_exposure`` (on by default, as on the Tello): a slow auto-exposure that drives the mean brightness
+      toward ``auto_exposure_target_dn`` with ``auto_exposure_time_constant_s`` (gain limited to 0.25..4), so
+      the dim inside of the box brightens after the vehicle enters.
+    """
+
+    model: CameraModel = field(default_factory=lambda: PAPER_CAMERA)
+    tilt_rad: float = 0.0
+    offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    fps: float = 30.0
+    latency_s: float = 0.12
+    latency_jitter_s: float = 0.0
+    drop_prob: float = 0.0
+    noise_std_dn: float = 2.0
+    motion_blur: bool = False
+    exposure_time_s: float = 0.012
+    gain_jitter_std: float = 0.0
+    auto_exposure: bool = True
+    auto_exposure_target_dn: float = 110.0
+    auto_exposure_time_constant_s: float = 0.6
+
+    def __post_init__(self) -> None:
+        _finite("camera.tilt_rad", self.tilt_rad)
+        _req(abs(self.tilt_rad) < math.radians(60), "camera.tilt_rad must be within +-60 deg")
+        for i, v in enumerate(self.offset_m):
+            _finite(f"camera.offset_m[{i}]", v)
+        _pos("camera.fps", self.fps)
+        _req(self.fps <= 240, "camera.fps must be <= 240")
+        _nonneg("camera.latency_s", self.latency_s)
+        _nonneg("camera.latency_jitter_s", self.latency_jitter_s)
+        _prob("camera.drop_prob", self.drop_prob)
+        _req(self.drop_prob < 1.0, "camera.drop_prob must be < 1 (no frame would ever arrive)")
+        _nonneg("camera.noise_std_dn", self.noise_std_dn)
+        _pos("camera.exposure_time_s", self.exposure_time_s)
+        _req(self.exposure_time_s <= 1.0 / self.fps, "camera.exposure_time_s must be <= 1 / camera.fps")
+        _nonneg("camera.gain_jitter_std", self.gain_jitter_std)
+        _pos("camera.auto_exposure_target_dn", self.auto_exposure_target_dn)
+        _pos("camera.auto_exposure_time_constant_s", self.auto_exposure_time_constant_s)
+
+
+@dataclass(frozen=True)
+class LightingConfig:
+    """Room lights (``lights`` directional lights from above, no shadows) and ambient light.
+
+    ``seed`` jitters the light directions, intensities and colour temperature; ``brightness`` scales all
+    lights; ``ambient`` is the global ambient level; ``box_interior`` scales the brightness of the box's
+    inside surfaces (the inside of a closed box is dim: with shadows off, this is how it stays dim; see
+    ``sitl.world``).
+    """
+
+    seed: int = 1
+    brightness: float = 1.0
+    ambient: float = 0.3
+    box_interior: float = 0.6
+    lights: int = 4
+
+    def __post_init__(self) -> None:
+        _seed("lighting.seed", self.seed)
+        _pos("lighting.brightness", self.brightness)
+        _req(self.brightness <= 3.0, "lighting.brightness must be <= 3")
+        _nonneg("lighting.ambient", self.ambient)
+        _req(self.ambient <= 1.0, "lighting.ambient must be <= 1")
+        _pos("lighting.box_interior", self.box_interior)
+        _req(self.box_interior <= 1.0, "lighting.box_interior must be <= 1")
+        _req(isinstance(self.lights, int) and 1 <= self.lights <= 7, "lighting.lights must be 1..7")
+
+
+@dataclass(frozen=True)
+class TextureConfig:
+    """Procedural textures (``sitl.textures``): ``seed`` picks them; ``distractors`` posters/rectangles on the
+    room walls; ``print_density`` scales the printed marks on the box (inside and outside)."""
+
+    seed: int = 1
+    distractors: int = 4
+    print_density: float = 1.0
+
+    def __post_init__(self) -> None:
+        _seed("textures.seed", self.seed)
+        _req(isinstance(self.distractors, int) and 0 <= self.distractors <= 16,
+             "textures.distractors must be 0..16")
+        _nonneg("textures.print_density", self.print_density)
+        _req(self.print_density <= 3.0, "textures.print_density must be <= 3")
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    """Air motion: a mean wind (world NED) plus gusts (Ornstein-Uhlenbeck, per axis; vertical at 30 %)."""
+
+    mean_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_std_m_s: float = 0.05
+    gust_time_constant_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        for i, v in enumerate(self.mean_ned_m_s):
+            _finite(f"wind.mean_ned_m_s[{i}]", v)
+        _nonneg("wind.gust_std_m_s", self.gust_std_m_s)
+        _pos("wind.gust_time_constant_s", self.gust_time_constant_s)
+
+
+@dataclass(frozen=True)
+class AeroConfig:
+    """Proximity aerodynamics (``sitl.aero``), each with its own switch; magnitudes are documented there.
+
+    * ``ground_effect``: Cheeseman-Bennett thrust ratio 1 / (1 - (R / 4h)^2) (h = prop height).
+    * ``ceiling_effect``: 0.5 + 0.5 sqrt(1 + R^2 / (8 h^2)), clamped at 1.37.
+    * ``wall_effect``: suction toward each wall, ``wall_force_ratio`` of the thrust at 1.5 R rotor-to-wall
+      distance, growing like d^-``wall_exponent`` and fading to 0 at ``wall_cutoff_radii`` R, plus the
+      vertex (two walls + floor) thrust loss to ``vertex_thrust_ratio``.
+    * ``box_turbulence``: random recirculation force inside the box (std ``turbulence_force_ratio`` of the
+      weight, 1 %, correlation time ``turbulence_time_constant_s``): a hovering vehicle wanders by 1-3 cm.
+    """
+
+    ground_effect: bool = True
+    ceiling_effect: bool = True
+    wall_effect: bool = True
+    box_turbulence: bool = True
+    wall_force_ratio: float = 0.02
+    wall_exponent: float = 3.0
+    wall_cutoff_radii: float = 3.0
+    vertex_thrust_ratio: float = 0.93
+    turbulence_force_ratio: float = 0.01
+    turbulence_time_constant_s: float = 0.3
+
+    def __post_init__(self) -> None:
+        _nonneg("aero.wall_force_ratio", self.wall_force_ratio)
+        _req(self.wall_force_ratio <= 0.2, "aero.wall_force_ratio must be <= 0.2")
+        _pos("aero.wall_exponent", self.wall_exponent)
+        _finite("aero.wall_cutoff_radii", self.wall_cutoff_radii)
+        _req(self.wall_cutoff_radii > 1.5, "aero.wall_cutoff_radii must be > 1.5")
+        _pos("aero.vertex_thrust_ratio", self.vertex_thrust_ratio)
+        _req(0.5 <= self.vertex_thrust_ratio <= 1.0, "aero.vertex_thrust_ratio must be in [0.5, 1]")
+        _nonneg("aero.turbulence_force_ratio", self.turbulence_force_ratio)
+        _pos("aero.turbulence_time_constant_s", self.turbulence_time_constant_s)
+
+
+@dataclass(frozen=True)
+class OdometryConfig:
+    """How the vehicle's own odometry (visual-inertial / optical-flow like) drifts from the truth.
+
+    The estimate integrates the true velocity with: a fixed scale error drawn from N(0, scale_error_std),
+    a horizontal velocity bias that starts from N(0, velocity_bias_std_m_s) and random-walks with
+    ``velocity_bias_walk_m_s_per_sqrt_s``, the same for the vertical axis with the ``vertical_`` values, and a
+    yaw error that grows at a fixed rate drawn from N(0, yaw_drift_rate_std_rad_s) plus a random walk.
+    ``enabled = false`` makes odometry perfect.  ``height_noise_std_m`` is the downward range sensor's noise.
+    """
+
+    enabled: bool = True
+    scale_error_std: float = 0.02
+    velocity_bias_std_m_s: float = 0.003
+    velocity_bias_walk_m_s_per_sqrt_s: float = 0.002
+    vertical_bias_std_m_s: float = 0.002
+    vertical_bias_walk_m_s_per_sqrt_s: float = 0.001
+    yaw_drift_rate_std_rad_s: float = math.radians(0.05)
+    yaw_walk_rad_per_sqrt_s: float = math.radians(0.05)
+    height_noise_std_m: float = 0.003
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            if f.name != "enabled":
+                _nonneg(f"odometry.{f.name}", getattr(self, f.name))
+        _req(self.scale_error_std <= 0.2, "odometry.scale_error_std must be <= 0.2")
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """MuJoCo timestep and the inner loop's rate (every ``control_decimation`` physics steps)."""
+
+    timestep_s: float = 0.002
+    control_decimation: int = 2
+
+    def __post_init__(self) -> None:
+        _pos("physics.timestep_s", self.timestep_s)
+        _req(self.timestep_s <= 1.0 / 200.0, "physics.timestep_s must be <= 0.005 (physics >= 200 Hz)")
+        _req(isinstance(self.control_decimation, int) and 1 <= self.control_decimation <= 10,
+             "physics.control_decimation must be 1..10")
+
+    @property
+    def rate_hz(self) -> float:
+        return 1.0 / self.timestep_s
+
+    @property
+    def control_dt_s(self) -> float:
+        return self.timestep_s * self.control_decimation
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One simulated flight, reproducible from its TOML file alone (see the module docstring)."""
+
+    name: str = "default"
+    seed: int = 0
+    time_limit_s: float = 180.0
+    start: StartPose = field(default_factory=StartPose)
+    box: BoxPlacement = field(default_factory=BoxPlacement)
+    room: RoomConfig = field(default_factory=RoomConfig)
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    lighting: LightingConfig = field(default_factory=LightingConfig)
+    textures: TextureConfig = field(default_factory=TextureConfig)
+    wind: WindConfig = field(default_factory=WindConfig)
+    aero: AeroConfig = field(default_factory=AeroConfig)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+
+    def __post_init__(self) -> None:
+        _req(isinstance(self.name, str) and self.name != "", "name must be a non-empty string")
+        _seed("seed", self.seed)
+        _pos("time_limit_s", self.time_limit_s)
+        r, b = self.room, self.box
+        x, y, z = self.start.position_ned_m
+        margin = self.vehicle.airframe.radius_m
+        _req(r.x_min_m + margin < x < r.x_max_m - margin and abs(y) < r.half_width_m - margin,
+             f"start.position_ned_m {self.start.position_ned_m} must lie inside the room")
+        _req(self.start.height_m < r.height_m - self.vehicle.airframe.height_m,
+             f"the take-off height ({self.start.height_m} m) must be below the ceiling ({r.height_m} m)")
+        # the box's footprint (rotated) must fit in the room
+        c, s = math.cos(b.yaw_rad), math.sin(b.yaw_rad)
+        for dx in (0.0, b.box.depth_m):
+            for dy in (-b.box.width_m / 2, b.box.width_m / 2):
+                px, py = b.front_x_m + c * dx - s * dy, b.center_y_m + s * dx + c * dy
+                _req(r.x_min_m < px < r.x_max_m and abs(py) < r.half_width_m,
+                     "the box must stand inside the room (check box.front_x_m, box.center_y_m, room)")
+        _req(b.entrance_height_m + b.box.height_m / 2 < r.height_m,
+             "the box must fit under the ceiling (box.entrance_height_m, room.height_m)")
+        # the start must not be inside the box or its stand
+        bx = c * (x - b.front_x_m) + s * (y - b.center_y_m)
+        by = -s * (x - b.front_x_m) + c * (y - b.center_y_m)
+        _req(not (-margin < bx < b.box.depth_m + margin and abs(by) < b.box.width_m / 2 + margin),
+             f"start.position_ned_m {self.start.position_ned_m} is on or in the box's footprint")
+
+    # -- conversions -----------------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        return to_dict(self)
+
+    @staticmethod
+    def from_dict(data: Mapping[str, Any]) -> "Scenario":
+        return from_dict(Scenario, data)
+
+    def replace(self, **changes: Any) -> "Scenario":
+        """A copy with top-level fields replaced (``dataclasses.replace``)."""
+        return dataclasses.replace(self, **changes)
+
+
+# --------------------------------------------------------------------------------------------------
+# TOML
+
+
+def dumps(scenario: Scenario) -> str:
+    """The scenario as TOML text (every value written, so the file alone reproduces the run)."""
+    header = (f"# SITL scenario {scenario.name!r} (sitl.scenarios.Scenario); units: m, s, rad; world NED.\n")
+    return header + dumps_toml(to_dict(scenario))
+
+
+def loads(text: str, *, source: str = "<string>") -> Scenario:
+    import tomllib
+
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source} is not valid TOML: {exc}") from None
+    try:
+        return from_dict(Scenario, data)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+
+
+def save(scenario: Scenario, path: str | Path) -> Path:
+    p = Path(path)
+    p.write_text(dumps(scenario), encoding="utf-8")
+    return p
+
+
+def load(path: str | Path) -> Scenario:
+    """Load a scenario file; keys left out keep their defaults, unknown keys raise ConfigError."""
+    data = read_toml(path)
+    try:
+        return from_dict(Scenario, data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+# --------------------------------------------------------------------------------------------------
+# Named scenarios
+
+#: The paper's six initial conditions: name -> (position NED, yaw).
+PAPER_STARTS: dict[str, tuple[tuple[float, float, float], float]] = {
+    "paper-1": ((0.0, 0.0, -0.4), 0.0),
+    "paper-2": ((0.0, 1.5, -0.4), 0.0),
+    "paper-3": ((0.0, -1.5, -0.4), 0.0),
+    "paper-4": ((0.0, 1.5, -2.0), 0.0),
+    "paper-5": ((1.25, 0.0, -0.4), math.radians(-20.0)),
+    "paper-6": ((1.25, 0.0, -0.4), math.radians(20.0)),
+}
+
+_PACKAGED = Path(__file__).resolve().parent / "scenarios"
+
+
+def builtin_names() -> list[str]:
+    """Every name :func:`builtin` accepts (plus packaged ``sitl/scenarios/*.toml`` stems)."""
+    names = ["default", "paper", *PAPER_STARTS]
+    if _PACKAGED.is_dir():
+        names += sorted(p.stem for p in _PACKAGED.glob("*.toml") if p.stem not in names)
+    return names
+
+
+def _paper(name: str) -> Scenario:
+    pos, yaw = PAPER_STARTS[name]
+    index = int(name.split("-")[1])
+    return Scenario(name=name, seed=index, start=StartPose(position_ned_m=pos, yaw_rad=yaw),
+                    lighting=LightingConfig(seed=index), textures=TextureConfig(seed=index))
+
+
+def builtin(name: str) -> list[Scenario]:
+    """The named scenario(s): ``paper-1`` .. ``paper-6``, ``paper`` (all six), ``default`` (= paper-1), or a
+    packaged ``sitl/scenarios/NAME.toml``."""
+    if name == "paper":
+        return [_paper(n) for n in PAPER_STARTS]
+    if name in PAPER_STARTS:
+        return [_paper(name)]
+    if name == "default":
+        return [dataclasses.replace(_paper("paper-1"), name="default")]
+    packaged = _PACKAGED / f"{name}.toml"
+    if packaged.is_file():
+        return [load(packaged)]
+    raise ConfigError(f"unknown scenario {name!r}; known: {', '.join(builtin_names())}, 'random', "
+                      f"or a path to a .toml file")
+
+
+# --------------------------------------------------------------------------------------------------
+# Random scenarios
+
+#: Region random starts are drawn from (world NED, the default box pose): x, y, hover height (m), |yaw|.
+#: Starts from which any entrance corner would project closer than ``margin_px`` to the image border (or
+#: behind the camera) at the hover pose are rejected and drawn again.
+RANDOM_START_REGION = {
+    "x_m": (-0.5, 1.5),
+    "y_m": (-1.5, 1.5),
+    "height_m": (0.3, 2.0),
+    "abs_yaw_rad": math.radians(20.0),
+    "margin_px": 8.0,
+}
+
+
+def entrance_in_view(scenario: Scenario, margin_px: float = 0.0) -> bool:
+    """Whether all four entrance corners project inside the image (by ``margin_px``) from the hover pose.
+
+    Uses the camera mount (offset, tilt) with the vehicle level at the start position and yaw.
+    """
+    from companion.geometry import body_from_camera, rot_z
+
+    b = scenario.box
+    cy, sy = math.cos(b.yaw_rad), math.sin(b.yaw_rad)
+    p0 = np.array([b.front_x_m, b.center_y_m, -b.entrance_height_m])
+    corners = []
+    for u, v in b.window.corners_m():
+        corners.append(p0 + np.array([-sy * u, cy * u, v]))
+    x, y, z = scenario.start.position_ned_m
+    z = -scenario.start.height_m
+    r_wb = rot_z(scenario.start.yaw_rad)
+    r_wc = r_wb @ body_from_camera(scenario.camera.tilt_rad)
+    cam_pos = np.array([x, y, z]) + r_wb @ np.asarray(scenario.camera.offset_m)
+    pc = (np.asarray(corners) - cam_pos) @ r_wc  # rows: R_wc^T (p - c)
+    if np.any(pc[:, 2] <= 0.05):
+        return False
+    uv = scenario.camera.model.project(pc)
+    m = scenario.camera.model
+    return bool(np.all((uv[:, 0] >= margin_px) & (uv[:, 0] <= m.width - 1 - margin_px)
+                       & (uv[:, 1] >= margin_px) & (uv[:, 1] <= m.height - 1 - margin_px)))
+
+
+def random_scenarios(n: int, seed: int = 0) -> list[Scenario]:
+    """``n`` randomized scenarios, reproducible from ``seed``.
+
+    Varied: start position (within :data:`RANDOM_START_REGION`, entrance in view), yaw, lighting (seed,
+    brightness, ambient, interior dimness), textures (seed, distractors, print density), sensor noise,
+    latency (60-200 ms), exposure jitter and auto-exposure, gusts (0-0.15 m/s) and the wall-effect
+    switches (each on with probability 0.8).  The paper's box and camera are kept.
+    """
+    if not isinstance(n, int) or n < 0:
+        raise ConfigError(f"the number of random scenarios must be a whole number >= 0, got {n!r}")
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5C3A]))
+    reg = RANDOM_START_REGION
+    out: list[Scenario] = []
+    for i in range(n):
+        sub = int(rng.integers(0, 2**62))
+        for _attempt in range(200):
+            x = float(rng.uniform(*reg["x_m"]))
+            y = float(rng.uniform(*reg["y_m"]))
+            h = float(rng.uniform(*reg["height_m"]))
+            yaw = float(rng.uniform(-reg["abs_yaw_rad"], reg["abs_yaw_rad"]))
+            cand = Scenario(name=f"random-{seed}-{i}", seed=sub % 2**31,
+                            start=StartPose(position_ned_m=(round(x, 3), round(y, 3), -round(h, 3)),
+                                            yaw_rad=round(yaw, 4)))
+            if entrance_in_view(cand, reg["margin_px"]):
+                break
+        else:  # pragma: no cover - the region is chosen so that this does not happen
+            raise ConfigError("could not draw a random start with the entrance in view")
+        camera = CameraConfig(
+            latency_s=round(float(rng.uniform(0.06, 0.2)), 3),
+            noise_std_dn=round(float(rng.uniform(0.5, 5.0)), 2),
+            gain_jitter_std=round(float(rng.uniform(0.0, 0.03)), 3),
+            auto_exposure=bool(rng.random() < 0.8),
+            motion_blur=bool(rng.random() < 0.3),
+        )
+        lighting = LightingConfig(
+            seed=int(rng.integers(0, 2**31)),
+            brightness=round(float(rng.uniform(0.7, 1.3)), 3),
+            ambient=round(float(rng.uniform(0.2, 0.4)), 3),
+            box_interior=round(float(rng.uniform(0.45, 0.75)), 3),
+            lights=int(rng.integers(2, 6)),
+        )
+        textures = TextureConfig(seed=int(rng.integers(0, 2**31)), distractors=int(rng.integers(0, 8)),
+                                 print_density=round(float(rng.uniform(0.6, 1.5)), 3))
+        wind = WindConfig(gust_std_m_s=round(float(rng.uniform(0.0, 0.15)), 3))
+        aero = AeroConfig(ground_effect=bool(rng.random() < 0.8), ceiling_effect=bool(rng.random() < 0.8),
+                          wall_effect=bool(rng.random() < 0.8), box_turbulence=bool(rng.random() < 0.8))
+        out.append(dataclasses.replace(cand, camera=camera, lighting=lighting, textures=textures,
+                                       wind=wind, aero=aero))
+    return out
+
+
+def resolve(name_or_path: str | Path, trials: int = 1, seed: int = 0) -> list[Scenario]:
+    """Scenarios for the CLI: ``random`` (``trials`` random ones from ``seed``), a built-in name, a packaged
+    name or a TOML path.  For a fixed scenario with ``trials > 1`` the copies differ only in ``seed`` (gusts,
+    noise, odometry drift, turbulence, frame drops), set to ``seed + k`` ... and named ``NAME#k``.
+    """
+    if not isinstance(trials, int) or trials < 1:
+        raise ConfigError(f"trials must be a whole number >= 1, got {trials!r}")
+    text = str(name_or_path)
+    if text == "random":
+        return random_scenarios(trials, seed)
+    path = Path(text)
+    if text.endswith(".toml") or path.is_file():
+        base = [load(path)]
+    else:
+        base = builtin(text)
+    if trials == 1:
+        return base
+    out = []
+    for sc in base:
+        for k in range(trials):
+            out.append(dataclasses.replace(sc, name=f"{sc.name}#{k}", seed=(sc.seed + seed + k) % 2**63))
+    return out

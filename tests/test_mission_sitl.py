@@ -1,0 +1,110 @@
+"""Closed-loop flights: the mission on the embedded SITL vehicle, the main path and the failsafes.
+
+Every flight here is real: MuJoCo physics, the rendered camera with its latency, the vision, the
+controller and the mission loop, stepped in simulated time.
+"""
+
+import asyncio
+import dataclasses
+import json
+import math
+
+import pytest
+
+from companion.commands.sim import fly_scenario
+from companion.config import MissionConfig
+from companion.flightlog import read_log
+from companion.mission import fly
+from sitl.scenarios import resolve
+from vehicles.base import VehicleError
+from vehicles.sim import SimVehicle
+
+pytestmark = pytest.mark.slow
+
+
+def mission_config(scenario) -> MissionConfig:
+    return dataclasses.replace(MissionConfig(), camera=scenario.camera.model, window=scenario.box.window,
+                               box=scenario.box.box, airframe=scenario.vehicle.airframe)
+
+
+def test_paper_1_flies_in_and_out_without_touching(tmp_path):
+    scenario = resolve("paper-1")[0]
+    summary = asyncio.run(fly_scenario(scenario, tmp_path / "f", MissionConfig(), video=True))
+    assert summary["success"], summary["reason"]
+    assert summary["collisions"] == 0 and summary["passed_through"]
+    assert summary["phase"] == "LAND"
+    assert summary["min_clearance_m"] > 0.02
+    assert summary["reference_captured"]  # Part 2 reference taken in flight
+    assert 10.0 < summary["duration_s"] < 60.0
+    phases = list(summary["phase_durations_s"])
+    assert phases == ["TAKEOFF", "SEARCH", "ALIGN", "ENTER", "TURN", "ALIGN_EXIT", "EXIT", "LAND"]
+    out = tmp_path / "f"
+    for name in ("log.jsonl", "plots.png", "video.mp4"):
+        assert (out / name).stat().st_size > 10_000, name
+    rows = read_log(out / "log.jsonl")
+    assert rows == sorted(rows, key=lambda r: r["t_s"])
+    aligned = [r for r in rows if r["phase"] == "ALIGN" and r["aligned"]]
+    assert aligned and abs(aligned[-1]["y_error_m"]) < 0.015 and abs(aligned[-1]["z_error_m"]) < 0.015
+    assert 1.55 < aligned[-1]["depth_m"] < 1.65
+    exit_rows = [r for r in rows if r["phase"] == "ALIGN_EXIT" and r.get("obs")]
+    assert exit_rows and 0.7 < exit_rows[-1]["depth_m"] < 0.95
+    assert json.loads((out / "summary.json").read_text())["success"] is True
+
+
+class FailingMove(SimVehicle):
+    """The real SITL vehicle whose odometry move fails: the autopilot refuses the waypoint."""
+
+    async def move_relative(self, *args, **kwargs):
+        raise VehicleError("odometry move refused (injected)")
+
+
+def test_vehicle_error_mid_flight_ends_in_a_landing():
+    scenario = resolve("paper-1")[0]
+
+    async def go():
+        async with FailingMove(scenario) as vehicle:
+            result = await fly(vehicle, mission_config(scenario))
+            return result, vehicle.flying, vehicle.true_pose(), vehicle.truth
+
+    result, flying, pose, truth = asyncio.run(go())
+    assert not result.success and "refused (injected)" in result.reason
+    assert result.phase == "ENTER"
+    assert not flying and pose.position_ned_m[2] > -0.05  # on the floor, in front of the box
+    assert pose.position_ned_m[0] < 3.4 and not truth.collided
+
+
+def test_cancellation_lands_and_reraises():
+    scenario = resolve("paper-2")[0]
+
+    async def go():
+        async with SimVehicle(scenario) as vehicle:
+            ticks = []
+            task = asyncio.ensure_future(fly(vehicle, mission_config(scenario), on_tick=ticks.append))
+            while len(ticks) < 60:  # well into the approach, moving
+                await asyncio.sleep(0)
+            speed_before = math.hypot(*vehicle.true_pose().velocity_ned_m_s[:2])
+            task.cancel()
+            with pytest.raises(asyncio.CancelledError):
+                await task
+            return speed_before, vehicle.flying, vehicle.true_pose()
+
+    speed_before, flying, pose = asyncio.run(go())
+    assert speed_before > 0.05
+    assert not flying
+    assert pose.position_ned_m[2] > -0.05
+    assert math.hypot(*pose.velocity_ned_m_s) < 0.05
+
+
+def test_frames_too_old_count_as_lost_and_the_failsafe_lands():
+    base = resolve("paper-1")[0]
+    scenario = base.replace(camera=dataclasses.replace(base.camera, latency_s=0.9))
+
+    async def go():
+        async with SimVehicle(scenario) as vehicle:
+            result = await fly(vehicle, mission_config(scenario), max_frame_age_s=0.5)
+            return result, vehicle.flying, vehicle.truth
+
+    result, flying, truth = asyncio.run(go())
+    assert not result.success and result.stale_frames > 10
+    assert "camera frames have arrived" in result.reason and result.phase == "SEARCH"
+    assert not flying and not truth.collided

@@ -1,0 +1,252 @@
+"""Vehicle dynamics: inner-loop step responses, limits, odometry drift, moves by odometry, determinism."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from sitl.dynamics import Mode, wrap
+from sitl.scenarios import (
+    AeroConfig,
+    BoxPlacement,
+    OdometryConfig,
+    RoomConfig,
+    Scenario,
+    StartPose,
+    WindConfig,
+)
+from sitl.world import World
+
+#: A big room with the box far away: free flight for the dynamics tests.  Perfect odometry, still air.
+FREE = Scenario(name="free", seed=11, start=StartPose((0.0, 0.0, -1.5)),
+                room=RoomConfig(x_min_m=-10.0, x_max_m=40.0, half_width_m=15.0, height_m=5.0),
+                box=BoxPlacement(front_x_m=35.0), odometry=OdometryConfig(enabled=False),
+                wind=WindConfig(gust_std_m_s=0.0), aero=AeroConfig(box_turbulence=False))
+
+
+def hovering(sc: Scenario = FREE, settle_s: float = 1.5) -> World:
+    w = World(sc, render=False)
+    w.takeoff()
+    assert w.run_until(lambda: w.autopilot.done, 10.0)
+    w.run_for(settle_s)
+    return w
+
+
+def step_response(w: World, sp: tuple[float, float, float, float], signal, duration_s: float):
+    w.command_velocity(*sp, timeout_s=1e9)
+    t0 = w.time_s
+    out = []
+    while w.time_s < t0 + duration_s - 1e-9:
+        w.step()
+        out.append((w.time_s - t0, signal(w)))
+    return np.array(out)
+
+
+def metrics(resp: np.ndarray, target: float, start: float = 0.0):
+    t, y = resp[:, 0], (resp[:, 1] - start) / (target - start)
+    t63 = float(t[np.argmax(y >= 0.63)])
+    overshoot = float(y.max() - 1.0)
+    outside = np.nonzero(np.abs(y - 1.0) > 0.02)[0]
+    settle = float(t[outside[-1]]) if len(outside) else 0.0
+    return t63, overshoot, settle, float(y[-1])
+
+
+def forward_speed(w: World) -> float:
+    p = w.pose()
+    c, s = math.cos(p.yaw_rad), math.sin(p.yaw_rad)
+    return c * p.velocity_ned_m_s[0] + s * p.velocity_ned_m_s[1]
+
+
+def test_takeoff_climbs_to_the_start_height():
+    w = World(FREE, render=False)
+    assert w.autopilot.mode is Mode.OFF and w.pose().position_ned_m[2] == pytest.approx(-0.025, abs=1e-3)
+    w.takeoff()
+    assert w.run_until(lambda: w.autopilot.done, 10.0)
+    assert w.time_s < 4.0
+    w.run_for(1.0)
+    assert w.pose().position_ned_m[2] == pytest.approx(-1.5, abs=0.03)
+    assert w.autopilot.mode is Mode.HOLD
+
+
+def test_forward_velocity_step_response():
+    w = hovering()
+    v0 = forward_speed(w)
+    resp = step_response(w, (0.3, 0.0, 0.0, 0.0), forward_speed, 4.0)
+    t63, over, settle, final = metrics(resp, 0.3, v0)
+    tau = FREE.vehicle.velocity_time_constant_s
+    print(f"forward 0.3 m/s step: t63 {t63:.3f} s (tau {tau} s), overshoot {over * 100:.2f} %, "
+          f"2 % settling {settle:.2f} s, final {final:.4f}")
+    assert tau * 0.85 <= t63 <= tau * 1.3
+    assert over < 0.03
+    assert settle < 2.0
+    assert final == pytest.approx(1.0, abs=0.01)
+    # the tilt that produced it: nose down, a few degrees
+    assert -10.0 < math.degrees(min(p for p in [w.pose().pitch_rad])) < 1.0
+
+
+def test_lateral_and_vertical_steps():
+    w = hovering()
+    right = lambda w: (lambda p: -math.sin(p.yaw_rad) * p.velocity_ned_m_s[0]  # noqa: E731
+                       + math.cos(p.yaw_rad) * p.velocity_ned_m_s[1])(w.pose())
+    t63, over, settle, final = metrics(step_response(w, (0.0, 0.3, 0.0, 0.0), right, 3.0), 0.3)
+    assert 0.34 <= t63 <= 0.52 and over < 0.03 and final == pytest.approx(1.0, abs=0.02)
+    w.command_velocity(0, 0, 0, 0)
+    w.run_for(2.0)
+    up = lambda w: -w.pose().velocity_ned_m_s[2]  # noqa: E731
+    t63, over, settle, final = metrics(step_response(w, (0.0, 0.0, -0.3, 0.0), up, 2.5), 0.3)
+    tau_z = FREE.vehicle.vertical_time_constant_s
+    print(f"climb 0.3 m/s step: t63 {t63:.3f} s (tau {tau_z} s), overshoot {over * 100:.2f} %")
+    assert tau_z * 0.85 <= t63 <= tau_z * 1.4 and over < 0.05 and final == pytest.approx(1.0, abs=0.02)
+
+
+def test_yaw_rate_step_response():
+    w = hovering()
+    rate = lambda w: w.pose().rates_body_rad_s[2]  # noqa: E731
+    t63, over, settle, final = metrics(step_response(w, (0.0, 0.0, 0.0, 0.5), rate, 2.0), 0.5)
+    print(f"yaw rate 0.5 rad/s step: t63 {t63:.3f} s, overshoot {over * 100:.2f} %, final {final:.4f}")
+    assert 0.08 <= t63 <= 0.25
+    assert over < 0.05 and final == pytest.approx(1.0, abs=0.01)
+    # NED: a positive yaw rate turns clockwise seen from above (yaw increases)
+    assert w.pose().yaw_rad > 0.6
+
+
+def test_speed_and_tilt_limits():
+    w = hovering()
+    v = FREE.vehicle
+    w.command_velocity(3.0, 0, 0, 0, timeout_s=1e9)  # clipped to max_speed_m_s
+    speeds, tilts = [], []
+    for _ in range(int(4.0 / w.control_dt)):
+        w.step()
+        p = w.pose()
+        speeds.append(math.hypot(*p.velocity_ned_m_s[:2]))
+        tilts.append(math.acos(max(-1.0, min(1.0, p.R[2, 2]))))
+    assert np.mean(speeds[-100:]) == pytest.approx(v.max_speed_m_s, abs=0.02)
+    assert max(speeds) < v.max_speed_m_s * 1.03
+    assert math.degrees(max(tilts)) <= math.degrees(v.max_tilt_rad) + 0.5
+    # a vehicle limited to 12 deg saturates on a 2 m/s velocity reversal
+    sc = dataclasses.replace(FREE, vehicle=dataclasses.replace(FREE.vehicle, max_tilt_rad=math.radians(12)))
+    w = hovering(sc)
+    w.command_velocity(-1.0, 0, 0, 0, timeout_s=1e9)
+    w.run_for(3.0)
+    w.command_velocity(1.0, 0, 0, 0, timeout_s=1e9)
+    tilts = []
+    for _ in range(int(3.0 / w.control_dt)):
+        w.step()
+        tilts.append(math.acos(max(-1.0, min(1.0, w.pose().R[2, 2]))))
+    assert math.degrees(max(tilts)) == pytest.approx(12.0, abs=0.8)
+
+
+def test_gusts_push_the_vehicle_and_are_seeded():
+    gusty = dataclasses.replace(FREE, wind=WindConfig(gust_std_m_s=0.3, gust_time_constant_s=1.0))
+    calm_w, w1, w2 = hovering(), hovering(gusty), hovering(gusty)
+    for w in (calm_w, w1, w2):
+        w.command_velocity(0, 0, 0, 0, timeout_s=1e9)
+        w.run_for(8.0)
+    v_calm = np.hypot(*calm_w.pose().velocity_ned_m_s[:2])
+    speeds = []
+    for _ in range(200):
+        w1.step()
+        speeds.append(np.hypot(*w1.pose().velocity_ned_m_s[:2]))
+    w2.run_for(200 * w2.control_dt)
+    assert max(speeds) > 0.01 > v_calm
+    assert w1.pose().position_ned_m == w2.pose().position_ned_m
+
+
+def test_odometry_drift_is_bounded_and_nonzero():
+    sc = dataclasses.replace(FREE, odometry=OdometryConfig())
+    errs, yaw_errs = [], []
+    for seed in range(3):
+        w = hovering(dataclasses.replace(sc, seed=seed))
+        w.command_velocity(0.3, 0, 0, 0.1, timeout_s=1e9)
+        w.run_for(20.0)
+        p = w.pose()
+        # odometry frame: origin at the spawn point, x along the initial heading (0 here)
+        true = np.array(p.position_ned_m) - np.array([0.0, 0.0, -0.025])
+        errs.append(float(np.linalg.norm(np.array(w.odometry.position) - true)))
+        yaw_errs.append(abs(wrap(w.odometry.yaw - p.yaw_rad)))
+    print("odometry position error after ~22 s:", np.round(errs, 3), "m; yaw error (deg):",
+          np.round(np.degrees(yaw_errs), 3))
+    assert min(errs) > 0.005
+    assert max(errs) < 0.6
+    assert 0.0 < max(yaw_errs) < math.radians(3.0)
+    # perfect odometry: the estimate is the truth (up to the spawn offset)
+    w = hovering()
+    w.command_velocity(0.3, 0.1, 0, 0.1, timeout_s=1e9)
+    w.run_for(10.0)
+    true = np.array(w.pose().position_ned_m) - np.array([0.0, 0.0, -0.025])
+    assert np.allclose(w.odometry.position, true, atol=2e-3)
+
+
+def test_move_relative_lands_where_odometry_says():
+    sc = dataclasses.replace(FREE, odometry=OdometryConfig(scale_error_std=0.05, velocity_bias_std_m_s=0.01))
+    w = hovering(sc)
+    o0, p0 = np.array(w.odometry.position), np.array(w.pose().position_ned_m)
+    w.move(1.2, 0.4, -0.2, 0.3)
+    assert w.run_until(lambda: w.autopilot.done, 30.0)
+    o1, p1 = np.array(w.odometry.position), np.array(w.pose().position_ned_m)
+    cmd = np.array([1.2, 0.4, -0.2])  # initial heading 0: level frame = odometry frame = world axes
+    odo_err = np.linalg.norm((o1 - o0) - cmd)
+    true_err = np.linalg.norm((p1 - p0) - cmd)
+    print(f"move_relative: odometry error {odo_err * 100:.1f} cm, true error {true_err * 100:.1f} cm")
+    assert odo_err < 0.035  # Autopilot.MOVE_TOL_M = 3 cm
+    assert 0.01 < true_err < 0.2
+    # and with perfect odometry, the truth is on target
+    w = hovering()
+    p0 = np.array(w.pose().position_ned_m)
+    w.move(-0.8, 0.6, 0.3, 0.5)
+    assert w.run_until(lambda: w.autopilot.done, 30.0)
+    assert np.linalg.norm(np.array(w.pose().position_ned_m) - p0 - [-0.8, 0.6, 0.3]) < 0.035
+
+
+def test_turn_by_odometry():
+    w = hovering()
+    y0 = w.pose().yaw_rad
+    w.turn(math.pi, math.radians(45))
+    t0 = w.time_s
+    assert w.run_until(lambda: w.autopilot.done, 20.0)
+    assert w.time_s - t0 == pytest.approx(4.0 + 0.6, abs=1.0)  # 180 deg at 45 deg/s plus the approach
+    assert abs(wrap(w.pose().yaw_rad - y0 - math.pi)) < math.radians(1.5)
+    # turns longer than half a turn go the long way round, as commanded (here 270 deg counter-clockwise)
+    y0 = w.pose().yaw_rad
+    w.turn(-1.5 * math.pi, math.radians(90))
+    rates = []
+    while not w.autopilot.done and w.time_s < 30:
+        w.step()
+        rates.append(w.pose().rates_body_rad_s[2])
+    assert max(rates) < math.radians(5) and min(rates) < math.radians(-80)
+    assert abs(wrap(w.pose().yaw_rad - y0 + 1.5 * math.pi)) < math.radians(1.5)
+
+
+def test_land_and_emergency_stop():
+    w = hovering()
+    w.land()
+    assert w.run_until(lambda: w.autopilot.done, 20.0)
+    assert w.autopilot.mode is Mode.OFF and not w.autopilot.motors_on
+    assert w.pose().position_ned_m[2] == pytest.approx(-0.025, abs=0.003)
+    w = hovering()
+    w.estop()
+    w.run_for(1.5)
+    assert w.pose().position_ned_m[2] == pytest.approx(-0.025, abs=0.01)  # fell 1.5 m to the floor
+    assert w.autopilot.mode is Mode.ESTOP and w.truth.collisions == []
+
+
+def test_physics_is_deterministic_under_a_seed():
+    sc = dataclasses.replace(FREE, odometry=OdometryConfig(), wind=WindConfig(gust_std_m_s=0.1))
+
+    def run(s):
+        w = World(s, render=False)
+        w.takeoff()
+        w.run_until(lambda: w.autopilot.done, 10.0)
+        w.command_velocity(0.4, -0.1, 0.0, 0.2, timeout_s=1e9)
+        w.run_for(3.0)
+        w.move(0.5, 0.2, 0.0, 0.3)
+        w.run_until(lambda: w.autopilot.done, 20.0)
+        return np.array(w.data.qpos).copy(), list(w.odometry.position), w.time_s, list(w.trace)
+
+    a, b = run(sc), run(sc)
+    assert np.array_equal(a[0], b[0]) and a[1] == b[1] and a[2] == b[2] and a[3] == b[3]
+    c = run(dataclasses.replace(sc, seed=sc.seed + 1))
+    assert not np.array_equal(a[0], c[0])
