@@ -135,12 +135,14 @@ def plot_flight(rows: list[dict[str, Any]], path: str | Path) -> None:
     fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
     panels = [("y_error_m", "Y error [m]"), ("z_error_m", "Z error [m]"), ("yaw_error_px", "yaw error [px]"),
               ("depth_m", "depth D [m]")]
+    # A phase lasts from its first row to the next row of another phase (an action's row spans the action).
     spans: list[tuple[str, float, float]] = []
-    for r in rows:
-        if not spans or spans[-1][0] != r["phase"]:
-            spans.append((r["phase"], r["t_s"], r["t_s"]))
+    for i, r in enumerate(rows):
+        end = rows[i + 1]["t_s"] if i + 1 < len(rows) else r["t_s"] + r.get("action", {}).get("took_s", 0.0)
+        if spans and spans[-1][0] == r["phase"]:
+            spans[-1] = (r["phase"], spans[-1][1], end)
         else:
-            spans[-1] = (spans[-1][0], spans[-1][1], r["t_s"])
+            spans.append((r["phase"], r["t_s"], end))
     for ax, (key, label) in zip(axes, panels):
         ax.plot(t, series(key), ".-", ms=2, lw=0.8, color="black")
         ax.set_ylabel(label)

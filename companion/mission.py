@@ -40,6 +40,7 @@ from companion.control.passage import (
     PassageController,
     Phase,
     Takeoff,
+    TickInfo,
     Turn,
     Velocity,
 )
@@ -253,8 +254,9 @@ class _Mission:
         tel = self.vehicle.telemetry()
         now = self.vehicle.clock()
         decision = ctl.step(obs, tel, now)
+        info = ctl.info  # what the decision was made on, before an action moves the phase on
         latency_ms = await self._execute(decision, t_frame_wall if frame is not None else None)
-        self._record(frame, obs, tel, now, decision, vision_ms, latency_ms)
+        self._record(frame, obs, tel, now, info, decision, vision_ms, latency_ms)
 
     def _count_skips(self, frame: Frame) -> None:
         if self._last_seq is not None and frame.seq > self._last_seq + 1:
@@ -292,9 +294,8 @@ class _Mission:
         return None
 
     def _record(self, frame: Frame | None, obs: WindowObservation | None, tel: Telemetry, now: float,
-                decision: Decision, vision_ms: float | None, latency_ms: float | None) -> None:
+                info: TickInfo, decision: Decision, vision_ms: float | None, latency_ms: float | None) -> None:
         self.ticks += 1
-        info = self.controller.info
         row: dict[str, Any] = {
             "t_s": round(now - self.started_s, 4), "phase": info.phase.value,
             "y_error_m": _round(info.y_error_m, 5), "z_error_m": _round(info.z_error_m, 5),
@@ -311,7 +312,8 @@ class _Mission:
                           "down_m_s": round(c.down_m_s, 4), "yaw_rate_deg_s": round(math.degrees(c.yaw_rate_rad_s), 3)}
         else:
             row["action"] = {"type": type(decision).__name__, **{k: round(v, 4) if isinstance(v, float) else v
-                                                                 for k, v in vars(decision).items()}}
+                                                                 for k, v in vars(decision).items()},
+                             "took_s": round(self.vehicle.clock() - now, 3)}
         row["tel"] = _telemetry_json(tel)
         row["vision_ms"] = _round(vision_ms, 3)
         row["latency_ms"] = _round(latency_ms, 3)

@@ -388,7 +388,7 @@ class OdometryConfig:
     enabled: bool = True
     scale_error_std: float = 0.02
     velocity_bias_std_m_s: float = 0.003
-    velocity_bias_walk_m_s_per_sqrt_s: float = 0.002
+    velocity_bias_walk_m_s_per_sqrt_s: float = 0.001
     vertical_bias_std_m_s: float = 0.002
     vertical_bias_walk_m_s_per_sqrt_s: float = 0.001
     yaw_drift_rate_std_rad_s: float = math.radians(0.05)
@@ -647,7 +647,7 @@ def random_scenarios(n: int, seed: int = 0) -> list[Scenario]:
             seed=int(rng.integers(0, 2**31)),
             brightness=round(float(rng.uniform(0.7, 1.3)), 3),
             ambient=round(float(rng.uniform(0.2, 0.4)), 3),
-            box_interior=round(float(rng.uniform(0.45, 0.75)), 3),
+            box_interior=round(float(rng.uniform(0.4, 0.65)), 3),
             lights=int(rng.integers(2, 6)),
         )
         textures = TextureConfig(seed=int(rng.integers(0, 2**31)), distractors=int(rng.integers(0, 8)),

@@ -424,8 +424,10 @@ def build_mjcf(scenario: Scenario, layout: WorldLayout, textures: dict[str, np.n
         # front face), so its materials take most of their brightness from emission and little from the
         # lights: brightness = texture x k x INTERIOR_DIFFUSE x (INTERIOR_EMISSION + ambient + sum n.l),
         # about k x (0.5 .. 0.8) of the texture; the cut edge around the entrance (the rim) likewise.
+        # The light that gets in through the entrance scales with the room's lights, so the interior keeps
+        # its ratio to the outside (lighting.box_interior) whatever the scenario's brightness.
         if name in dim or name == "box_rim":
-            k = (k_in if name in dim else min(1.0, 0.8 * k_in + 0.1)) * INTERIOR_DIFFUSE
+            k = (k_in if name in dim else min(1.0, 0.8 * k_in + 0.1)) * INTERIOR_DIFFUSE * min(1.0, sc.lighting.brightness)
             emission = INTERIOR_EMISSION
         else:
             k, emission = 1.0, 0.0
@@ -981,11 +983,14 @@ class World:
                 ap.mode = Mode.OFF
         # drag relative to the air (always: also when falling)
         cd, cv = v.drag_n_per_m_s, v.vertical_drag_n_per_m_s
+        # The closed box shelters its inside from the room's wind; there the recirculation below acts.
+        inside = self._update_inside(x, y, z, ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)), t)
+        if inside:
+            wind = (0.0, 0.0, 0.0)
         fx -= cd * (vx - wind[0])
         fy -= cd * (vy - wind[1])
         fz -= cv * (vz - wind[2])
         # recirculation inside the box
-        inside = self._update_inside(x, y, z, ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22)), t)
         a = sc.aero
         if a.box_turbulence and inside and on and a.turbulence_force_ratio > 0:
             if not self._turb_buf:

@@ -66,8 +66,9 @@ def test_align_far_away_flies_at_c_and_corrects_towards_the_target():
     assert c.phase is Phase.ALIGN
     cmd = d.command
     # 1.4 m from the band middle: the constant speed C, slowed a little for the 10 cm offset.
-    assert cmd.forward_m_s == pytest.approx(0.3 * (1 - 0.1 / 0.5), rel=0.02)
-    assert cmd.right_m_s == pytest.approx(0.68 * 0.1, rel=0.05)   # Eq. 12, P term
+    assert cmd.forward_m_s == pytest.approx(0.4 * (1 - 0.1 / 0.5), rel=0.02)
+    # Eq. 12, P term, plus the orbit feed-forward that keeps the entrance in place while yawing.
+    assert cmd.right_m_s == pytest.approx(0.68 * 0.1 - cmd.yaw_rate_rad_s * c.info.depth_m, rel=0.05)
     assert cmd.down_m_s == pytest.approx(1.06 * -0.05, rel=0.05)   # target above: climb
     assert cmd.yaw_rate_rad_s > 0                                 # trapezoid says: yaw right
     assert c.info.depth_m == pytest.approx(3.0, rel=0.02)  # Eq. 7 reads ~1 % long at 10 deg of yaw
@@ -75,7 +76,7 @@ def test_align_far_away_flies_at_c_and_corrects_towards_the_target():
 
 def test_align_closer_than_the_band_backs_off_and_inside_band_stops():
     c = started(Phase.ALIGN)
-    assert c.step(observation(1.2), TEL, 2.2).command.forward_m_s == pytest.approx(-0.3)
+    assert c.step(observation(1.2), TEL, 2.2).command.forward_m_s == pytest.approx(-0.4)
     assert c.step(observation(1.52), TEL, 2.3).command.forward_m_s == pytest.approx(-0.08)
     assert c.step(observation(1.60, right_m=0.05), TEL, 2.4).command.forward_m_s == 0.0
     assert c.phase is Phase.ALIGN  # 5 cm off: not aligned
@@ -136,20 +137,20 @@ def test_end_action_hold():
     assert isinstance(c.step(None, TEL, 5.0), Hold)
 
 
-def test_turn_includes_the_heading_offset_from_pnp():
+def test_turn_is_half_a_turn_whatever_pnp_says():
+    from dataclasses import replace
+
     from companion.vision.observation import WindowPose
 
     c = started(Phase.ALIGN)
-    obs = observation(1.6)
-    pose = WindowPose(center_cam_m=(0, 0, 1.6), normal_yaw_rad=math.radians(4), rvec=(0, 0, 0), reprojection_px=0.1)
-    from dataclasses import replace
-
-    obs = replace(obs, pose=pose)
+    pose = WindowPose(center_cam_m=(0, 0, 1.6), normal_yaw_rad=math.radians(7), rvec=(0, 0, 0), reprojection_px=0.1)
+    obs = replace(observation(1.6), pose=pose)  # IPPE's ambiguous yaw near square-on views is not trusted
     c.step(obs, TEL, 3.0)
     c.step(obs, TEL, 3.1)
     c.action_done(9.0)
     turn = c.step(None, TEL, 9.0)
-    assert turn.yaw_rad == pytest.approx(math.pi + math.radians(4))
+    assert turn.yaw_rad == pytest.approx(math.pi)
+    assert turn.rate_rad_s == pytest.approx(math.radians(90))
 
 
 def test_lost_entrance_grace_then_hover_then_back_off_and_search():

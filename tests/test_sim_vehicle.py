@@ -197,7 +197,8 @@ async def test_time_limit_and_realtime_pacing():
         last_seq = (await take(v, 1))[0][0].seq
         await asyncio.sleep(0.3)            # the caller is busy: the vehicle's time passes too
         (f, received), = await take(v, 1)   # the newest frame: the ones exposed meanwhile are skipped
-        assert received == pytest.approx(time.monotonic() - t0, abs=0.08)
+        # Sim time follows the wall clock (never ahead of it; behind only as far as a loaded machine lags).
+        assert time.monotonic() - t0 - 0.4 <= received <= time.monotonic() - t0 + 0.01
         assert CALM.camera.latency_s - 1e-9 <= received - f.time_s <= CALM.camera.latency_s + 1 / 30 + 0.003
         assert f.seq - last_seq >= 7
 

@@ -12,8 +12,10 @@ TAKEOFF -> SEARCH -> ALIGN -> ENTER -> TURN -> ALIGN_EXIT -> EXIT -> LAND | HOLD
   vehicle is ``thresholds.exit_depth_m`` (the middle of (D_t3, D_t4)) past the entrance plane, so that
   after the turn it starts Part 2 in its band.  All distances come from the measured depth and the box
   geometry in the config.
-* TURN: turn by pi (plus the heading offset to the entrance normal measured by solvePnP, when the
-  detector gave one) to face the exit.
+* TURN: turn by pi on odometry to face the exit.  (The heading offset to the entrance normal from
+  solvePnP is not added: at 1.6 m, with the vehicle nearly square to the entrance, its two-fold IPPE
+  ambiguity makes it wrong by +-5..8 deg about as often as it helps; the trapezoid error is already
+  below psi_t when the vehicle enters.)
 * ALIGN_EXIT (Part 2, Eq. 15): PID on Y_e, Z_e from the homography estimate, depth into (D_t3, D_t4);
   no yaw control inside the box (as the paper).
 * EXIT: an odometry move out through the centre to ``exit_clearance_m`` beyond the entrance plane.
@@ -119,8 +121,8 @@ class ControllerSettings:
     back_off_m: float = 0.4
     max_reacquire: int = 2
     exit_clearance_m: float = 0.5
-    turn_rate_rad_s: float = math.radians(60.0)
-    max_heading_correction_rad: float = math.radians(15.0)
+    turn_rate_rad_s: float = math.radians(90.0)
+    orbit_feedforward: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -163,7 +165,6 @@ class PassageController:
         self._lost_since: float | None = None
         self._last_command = HOVER
         self._reacquired = 0
-        self._heading_offset_rad = 0.0
         self._entry: tuple[float, float, float] | None = None
         self._exit: tuple[float, float, float] | None = None
         self._final_action_sent = False
@@ -278,15 +279,17 @@ class PassageController:
         e = target_errors(obs.center_px, obs.depth_m, self.config.camera, tel.roll_rad, tel.pitch_rad)
         y, z, psi, d = e.right_m, e.down_m, obs.yaw_error_px, obs.depth_m
         vx = self._approach_speed(d, th.d_t1_m, th.d_t2_m, abs(y), abs(z))
-        cmd = BodyVelocity(vx, self.pid_y.update(y, t), self.pid_z.update(z, t), self.pid_yaw.update(psi, t))
+        wz = self.pid_yaw.update(psi, t)
+        # Yawing by w turns the line of sight by -w: sliding sideways by -w D keeps the entrance where it
+        # is in the image, so the yaw and lateral loops stop fighting (the vehicle orbits the entrance
+        # centre while it squares up to it).
+        vy = self.pid_y.update(y, t) - self.settings.orbit_feedforward * wz * d
+        cmd = BodyVelocity(vx, vy, self.pid_z.update(z, t), wz)
         aligned = th.d_t1_m < d < th.d_t2_m and abs(y) < th.y_t_m and abs(z) < th.z_t_m and abs(psi) < th.psi_t_px
         self._aligned_count = self._aligned_count + 1 if aligned else 0
         self.info = TickInfo(Phase.ALIGN, y, z, psi, d, aligned)
         if self._aligned_count >= self.settings.aligned_frames:
             self._entry = (e.forward_m, y, z)
-            offset = obs.pose.normal_yaw_rad if obs.pose is not None else 0.0
-            lim = self.settings.max_heading_correction_rad
-            self._heading_offset_rad = max(-lim, min(lim, offset))
             self._enter(Phase.ENTER, t)
             return self._enter_box(obs, tel, t)
         return Velocity(self._limit(cmd))
@@ -298,7 +301,7 @@ class PassageController:
         return Move(fwd + inside, right, down, self.config.limits.move_speed_m_s)
 
     def _turn(self, obs, tel, t) -> Decision:
-        return Turn(math.pi + self._heading_offset_rad, self.settings.turn_rate_rad_s)
+        return Turn(math.pi, self.settings.turn_rate_rad_s)
 
     def _align_exit(self, obs, tel, t) -> Decision:
         th = self.config.thresholds

@@ -59,6 +59,7 @@ class Candidate:
     rect_error: float
     contrast: float            # frame band mean minus inside band mean (grey levels), signed
     confidence: float
+    fill: float = 0.0          # (centre median - inside band) / (frame band - inside band): ~0 for the opening
 
 
 class WindowDetector:
@@ -76,10 +77,11 @@ class WindowDetector:
 
     def __init__(self, camera: CameraModel = PAPER_CAMERA, window: Window = Window(), *,
                  polarity: str = "dark", scale: float = 0.5, canny_low: float = 25.0, canny_high: float = 70.0,
-                 min_range_m: float = 0.5, max_range_m: float = 4.0, max_rect_error: float = 0.12,
+                 min_range_m: float = 0.5, max_range_m: float = 4.5, max_rect_error: float = 0.06,
                  min_support: float = 0.55, min_confidence: float = 0.45, min_contrast: float = 12.0,
                  max_candidates: int = 6, border_px: float = 1.0, refine_passes: int = 1,
-                 fallback: bool = True, good_confidence: float = 0.85) -> None:
+                 fallback: bool = True, good_confidence: float = 0.85,
+                 coarse_slack_px: float = 3.0, rect_slack_px: float = 1.5, max_fill: float = 0.5) -> None:
         if polarity not in _POLARITIES:
             raise ValueError(f"polarity must be one of {_POLARITIES}, got {polarity!r}")
         if not 0.1 <= scale <= 1.0:
@@ -100,6 +102,9 @@ class WindowDetector:
         self.refine_passes = int(refine_passes)
         self.fallback = bool(fallback)
         self.good_confidence = float(good_confidence)
+        self.coarse_slack_px = float(coarse_slack_px)
+        self.rect_slack_px = float(rect_slack_px)
+        self.max_fill = float(max_fill)
         self._kernel = np.ones((3, 3), np.uint8)
         # shortest outline (in downscaled px) of an entrance at max range, with a margin for tilt
         w_min = camera.fx * window.width_m / self.max_range_m * self.scale
@@ -177,16 +182,11 @@ class WindowDetector:
                 continue
             if cv2.contourArea(c) < 0.75 * area:  # ragged outline (texture edges attached)
                 continue
-            peri = cv2.arcLength(hull, True)
-            approx = None
-            for eps in (0.03, 0.05, 0.08):
-                a = cv2.approxPolyDP(hull, eps * peri, True)
-                if len(a) == 4:
-                    approx = a
-                    break
-                if len(a) < 4:
-                    break
-            if approx is None:
+            # the best circumscribed quad of the hull (sides extended over the corners that Canny,
+            # dilation and downscaling round off; approxPolyDP would cut them, badly on a small entrance);
+            # a shape that is not a quad (round, triangular, many-sided) needs much extra area
+            approx = cv2.approxPolyN(hull, 4, epsilon_percentage=-1.0, ensure_convex=True)
+            if len(approx) != 4 or cv2.contourArea(approx) > 1.2 * area:
                 continue
             pts = (approx.reshape(4, 2).astype(np.float64) + 0.5) / s - 0.5
             quad = Q.order_corners(pts)
@@ -196,7 +196,10 @@ class WindowDetector:
                                     1.25 * self.max_range_m):
                 continue
             err = Q.rectangle_error(quad, self.camera, self.window)
-            if err > 2.0 * self.max_rect_error:
+            # the coarse corners are whole pixels of the downscaled image: on a small (far) entrance
+            # one pixel is several per cent of aspect, so the coarse gate widens with 1 / size (the
+            # refined corners are held to ``max_rect_error`` in :meth:`_accept`)
+            if err > 2.0 * self.max_rect_error + self.coarse_slack_px / max(3.0, bh):
                 continue
             quads.append((err, quad))
         quads.sort(key=lambda q: q[0])
@@ -229,8 +232,17 @@ class WindowDetector:
         return out
 
     # ------------------------------------------------------------------------------------------
+    def rect_tolerance(self, corners: np.ndarray) -> float:
+        """Allowed rectangle error for a quad: ``max_rect_error`` plus ``rect_slack_px`` over its height in
+        pixels (the corners of a small, far entrance are good to a fraction of a pixel, which is several
+        per cent of its aspect)."""
+        L = Q.edge_lengths(corners)
+        return self.max_rect_error + self.rect_slack_px / max(4.0, 0.5 * float(L[1] + L[3]))
+
     def _accept(self, c: Candidate) -> bool:
-        if c.support.min() < self.min_support or c.rect_error > self.max_rect_error:
+        if c.support.min() < self.min_support or c.rect_error > self.rect_tolerance(c.corners):
+            return False
+        if c.fill > self.max_fill:  # light middle: a framed poster, not an opening
             return False
         if abs(c.contrast) < self.min_contrast:
             return False
@@ -238,7 +250,8 @@ class WindowDetector:
             return False
         if not Q.quad_shape_ok(c.corners, 45.0, 135.0, 6.0):
             return False
-        if not Q.plausible_size(c.corners, self.camera, self.window, self.min_range_m, self.max_range_m):
+        # a yawed entrance looks narrower than a frontal one at the same distance: 10 % margin at the far end
+        if not Q.plausible_size(c.corners, self.camera, self.window, self.min_range_m, 1.1 * self.max_range_m):
             return False
         if not Q.corners_inside(c.corners, self.camera, self.border_px).all():
             return False
@@ -313,10 +326,18 @@ class WindowDetector:
         if not Q.is_convex_clockwise(corners):
             return None
         rect_err = Q.rectangle_error(corners, self.camera, self.window)
-        conf = (float(support.min()) * math.exp(-((rect_err / self.max_rect_error) ** 2))
+        # the middle of the quad (bilinear grid over the central half): an opening is dark all through,
+        # a framed poster (dark frame, light middle) is light there
+        gp = corners[0] * _G00 + corners[1] * _G10 + corners[2] * _G11 + corners[3] * _G01
+        mid = cv2.remap(grayf, gp[:, 0].astype(np.float32).reshape(1, -1),
+                        gp[:, 1].astype(np.float32).reshape(1, -1), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE)
+        inside = float(prof[:, :radius].mean())
+        fill = (float(np.median(mid)) - inside) / contrast if abs(contrast) > 1e-6 else 1.0
+        conf = (float(support.min()) * math.exp(-((rect_err / self.rect_tolerance(corners)) ** 2))
                 * math.exp(-((res / 1.5) ** 2)))
         return Candidate(corners=corners, support=support, residual_px=res, rect_error=rect_err,
-                         contrast=contrast, confidence=conf)
+                         contrast=contrast, confidence=conf, fill=fill)
 
 
 #: Profiles per side and where along the side they are taken (clear of the corners).
@@ -325,3 +346,6 @@ _T = np.linspace(0.1, 0.9, _K)
 _NEXT = np.array([1, 2, 3, 0])
 _PREV = np.array([3, 0, 1, 2])
 _FLIP = np.array([1.0, -1.0])
+#: Bilinear weights of the corners (TL, TR, BR, BL) for a 7 x 5 grid over the quad's central half.
+_GU, _GV = (a.reshape(-1, 1) for a in np.meshgrid(np.linspace(0.25, 0.75, 7), np.linspace(0.25, 0.75, 5)))
+_G00, _G10, _G11, _G01 = (1 - _GU) * (1 - _GV), _GU * (1 - _GV), _GU * _GV, (1 - _GU) * _GV
