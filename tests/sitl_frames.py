@@ -28,9 +28,21 @@ class SitlFrame:
     center_px: tuple[float, float]
     in_image: bool
 
+    def inside(self, margin_px: float = 3.0, width: int = 480, height: int = 360) -> bool:
+        """All true corners at least ``margin_px`` inside the image (the detector reports only a wholly
+        visible entrance)."""
+        c = self.corners_px
+        return bool(self.in_image and c[:, 0].min() >= margin_px and c[:, 1].min() >= margin_px
+                    and c[:, 0].max() <= width - 1 - margin_px and c[:, 1].max() <= height - 1 - margin_px)
 
-def pose_frames(scenario, distances=(4.5, 3.5, 2.5, 1.6), yaw_blend=(0.5,), repeats: int = 1):
-    """Frames from poses on the start -> entrance line (see module doc)."""
+
+def pose_frames(scenario, distances=(4.5, 3.5, 2.5, 1.6), yaw_blend=(0.5,), repeats: int = 1,
+                yaw_offsets_deg=()):
+    """Frames from poses on the start -> entrance line (see module doc).
+
+    The heading is ``facing + b * (start_yaw - facing)`` for each ``b`` in ``yaw_blend`` and also
+    ``facing + o`` for each ``o`` in ``yaw_offsets_deg`` (views where the entrance leaves the image are
+    kept, with ``in_image`` False: filter them out)."""
     from sitl.world import World
 
     out: list[SitlFrame] = []
@@ -42,8 +54,9 @@ def pose_frames(scenario, distances=(4.5, 3.5, 2.5, 1.6), yaw_blend=(0.5,), repe
             v /= np.linalg.norm(v)
             p = ENTRANCE_NED + d * v
             facing = math.atan2(-v[1], -v[0])
-            for b in yaw_blend:
-                yaw = facing + b * math.atan2(math.sin(yaw0 - facing), math.cos(yaw0 - facing))
+            yaws = [facing + b * math.atan2(math.sin(yaw0 - facing), math.cos(yaw0 - facing)) for b in yaw_blend]
+            yaws += [facing + math.radians(o) for o in yaw_offsets_deg]
+            for yaw in yaws:
                 for k in range(repeats):
                     w.set_pose(p, yaw)
                     w.data.time += 0.05  # new noise / exposure state per frame

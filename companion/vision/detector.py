@@ -8,20 +8,29 @@ The paper's pipeline, made to hold up on real frames:
 3. border following (``cv2.findContours``, ``RETR_LIST`` so that the inner side of the entrance's edge
    loop is a contour of its own, free of the wall texture outside it);
 4. every contour long enough to be the entrance between ``min_range_m`` and ``max_range_m`` is turned into
-   a quad (convex hull, then ``approxPolyDP``), and kept only if it is convex with sane angles, of a
-   plausible size, and the image of a W x H rectangle through this camera (the perspective-aware aspect
-   test :func:`~companion.vision.quad.rectangle_error`);
+   a quad (convex hull, then ``approxPolyDP``, else the circumscribed ``approxPolyN`` quad, else the
+   minimum-area rectangle: a far entrance is only ~25 x 14 px here and its rounded or bumped outline
+   defeats approxPolyDP), and kept only if it is convex with sane angles, of a plausible size, and
+   roughly the image of a W x H rectangle through this camera (the perspective-aware aspect test
+   :func:`~companion.vision.quad.rectangle_error`, with a coarse gate that widens as
+   ``coarse_slack_px`` / height: whole downscaled pixels are several per cent of a small quad's aspect);
 5. each surviving quad is refined at full resolution: along each side, intensity profiles across the
    edge are sampled, the gradient peak of the expected polarity (inside darker than the frame by default,
    ``polarity="bright"`` from inside the box, ``"either"``) is located to sub-pixel precision, a line is
    fitted to each side with outlier rejection, and the corners are the intersections of adjacent lines;
    the fraction of profiles that support each side is the edge evidence;
-6. the consistency score (edge support of the weakest side, line residuals, rectangle error) is the
-   ``confidence``; the best candidate above ``min_confidence`` wins (the search stops at the first one
-   above ``good_confidence``), otherwise ``None``: a false detection is worse than none;
-7. when the Canny contours give no accepted candidate (texture or marks touching the outline break the
-   edge loop), the same filter runs on the contours of an adaptive-threshold segmentation (regions darker,
-   or brighter, than their neighbourhood) before giving up (``fallback=True``).
+   a rejected refinement that moved far from its coarse quad gets a second, narrower pass;
+6. the consistency score (edge support of the weakest side, line residuals, rectangle error against
+   :meth:`WindowDetector.rect_tolerance` = ``max_rect_error + rect_slack_px / height_px``, since refined
+   corners are good to a fraction of a pixel, which on a far entrance is several per cent of aspect) is
+   the ``confidence``; a candidate whose middle is light (``fill``, the centre median between the inside
+   and frame levels, above ``max_fill``: a framed poster, dark frame and light middle) is rejected; the
+   best candidate above ``min_confidence`` wins (the search stops at the first one above
+   ``good_confidence``), otherwise ``None``: a false detection is worse than none;
+7. unless the Canny contours gave a candidate above ``good_confidence`` (texture or marks touching the
+   outline break the edge loop; a weak candidate may be a look-alike such as a dark poster half hidden by
+   the box), the same filter runs on the contours of an adaptive-threshold segmentation (regions darker,
+   or brighter, than their neighbourhood) and the best of both wins (``fallback=True``).
 
 A flat printed rectangle of exactly the entrance's shape and polarity cannot be told from the opening in
 one frame; everything else (other aspect ratios, sizes outside ``min_range_m``..``max_range_m``, the
@@ -72,7 +81,10 @@ class WindowDetector:
     ``min_contrast`` (grey levels across the outline), ``max_candidates`` (refined per frame),
     ``border_px`` (the whole entrance must be this far inside the image), ``refine_passes`` (1; 2 adds a
     narrower pass on the winner), ``fallback`` (adaptive-threshold segmentation when Canny finds
-    nothing), ``good_confidence`` (stop searching at the first candidate this good).
+    nothing), ``good_confidence`` (stop searching at the first candidate this good), ``coarse_slack_px``
+    (coarse rectangle gate widening, px of height), ``rect_slack_px`` (refined rectangle tolerance
+    widening, px of height), ``max_fill`` (light-middle rejection).  Far limit: the width must fit
+    ``max_range_m``, or the height (which yaw does not shrink) ``1.1 * max_range_m``.
     """
 
     def __init__(self, camera: CameraModel = PAPER_CAMERA, window: Window = Window(), *,
@@ -81,7 +93,7 @@ class WindowDetector:
                  min_support: float = 0.55, min_confidence: float = 0.45, min_contrast: float = 12.0,
                  max_candidates: int = 6, border_px: float = 1.0, refine_passes: int = 1,
                  fallback: bool = True, good_confidence: float = 0.85,
-                 coarse_slack_px: float = 3.0, rect_slack_px: float = 1.5, max_fill: float = 0.5) -> None:
+                 coarse_slack_px: float = 8.0, rect_slack_px: float = 1.5, max_fill: float = 0.5) -> None:
         if polarity not in _POLARITIES:
             raise ValueError(f"polarity must be one of {_POLARITIES}, got {polarity!r}")
         if not 0.1 <= scale <= 1.0:
@@ -182,26 +194,24 @@ class WindowDetector:
                 continue
             if cv2.contourArea(c) < 0.75 * area:  # ragged outline (texture edges attached)
                 continue
-            # the best circumscribed quad of the hull (sides extended over the corners that Canny,
-            # dilation and downscaling round off; approxPolyDP would cut them, badly on a small entrance);
-            # a shape that is not a quad (round, triangular, many-sided) needs much extra area
-            approx = cv2.approxPolyN(hull, 4, epsilon_percentage=-1.0, ensure_convex=True)
-            if len(approx) != 4 or cv2.contourArea(approx) > 1.2 * area:
-                continue
-            pts = (approx.reshape(4, 2).astype(np.float64) + 0.5) / s - 0.5
-            quad = Q.order_corners(pts)
-            if not Q.quad_shape_ok(quad, 40.0, 140.0, 4.0):
-                continue
-            if not Q.plausible_size(quad, self.camera, self.window, 0.8 * self.min_range_m,
-                                    1.25 * self.max_range_m):
-                continue
-            err = Q.rectangle_error(quad, self.camera, self.window)
-            # the coarse corners are whole pixels of the downscaled image: on a small (far) entrance
-            # one pixel is several per cent of aspect, so the coarse gate widens with 1 / size (the
-            # refined corners are held to ``max_rect_error`` in :meth:`_accept`)
-            if err > 2.0 * self.max_rect_error + self.coarse_slack_px / max(3.0, bh):
-                continue
-            quads.append((err, quad))
+            # up to three quads per outline (see _hull_quads), until one passes the coarse gate well
+            for approx in self._hull_quads(hull, area):
+                pts = (approx.astype(np.float64) + 0.5) / s - 0.5
+                quad = Q.order_corners(pts)
+                if not Q.plausible_size(quad, self.camera, self.window, 0.8 * self.min_range_m,
+                                        1.25 * self.max_range_m):
+                    continue
+                if not Q.quad_shape_ok(quad, 40.0, 140.0, 4.0):
+                    continue
+                err = Q.rectangle_error(quad, self.camera, self.window)
+                # the coarse corners are whole pixels of the downscaled image: on a small (far) entrance
+                # one pixel is several per cent of aspect, so the coarse gate widens with 1 / size (the
+                # refined corners are held to :meth:`rect_tolerance` in :meth:`_accept`)
+                if err > 2.0 * self.max_rect_error + self.coarse_slack_px / max(3.0, bh):
+                    continue
+                quads.append((err, quad))
+                if err <= 2.0 * self.max_rect_error:
+                    break  # good enough: no need for the second quad of this outline
         quads.sort(key=lambda q: q[0])
         kept: list[np.ndarray] = []
         for _, q in quads:  # drop near-duplicates (the refinement converges from either)
@@ -212,6 +222,32 @@ class WindowDetector:
                 break
         return kept
 
+    @staticmethod
+    def _hull_quads(hull: np.ndarray, area: float):
+        """Quads for one outline, best guess first (a generator: the caller stops at a good one).
+
+        The Douglas-Peucker quad of the hull (the paper's); the best circumscribed quad of the hull
+        (``approxPolyN``: sides extended over the corners that Canny, dilation and downscaling round off,
+        which approxPolyDP cuts, badly on a small entrance); last, the minimum-area rectangle (on a small
+        entrance a one-pixel bump in a side tilts the others by more than the coarse gate allows; the
+        refinement restores the perspective).  A shape that is not a quad needs much extra area for any.
+        """
+        peri = cv2.arcLength(hull, True)
+        for eps in (0.03, 0.05, 0.08):
+            b = cv2.approxPolyDP(hull, eps * peri, True)
+            if len(b) == 4:
+                yield b.reshape(4, 2).astype(np.float32)
+                break
+            if len(b) < 4:
+                break
+        a = cv2.approxPolyN(hull.astype(np.float32), 4, epsilon_percentage=-1.0,
+                            ensure_convex=True).reshape(-1, 2)
+        if len(a) == 4 and cv2.contourArea(a) <= 1.2 * area:
+            yield a
+            box = cv2.boxPoints(cv2.minAreaRect(hull))
+            if cv2.contourArea(box) <= 1.2 * area:
+                yield box.astype(np.float32)
+
     def candidates(self, gray: np.ndarray, grayf: np.ndarray | None = None,
                    passes: int | None = None) -> list[Candidate]:
         """Refined, accepted candidates in a grey frame (the camera's size)."""
@@ -221,13 +257,20 @@ class WindowDetector:
         for method in ("canny", "threshold"):
             for q in self.coarse_quads(gray, method):
                 cand = self._refine(grayf, q, radius=max(4, int(math.ceil(3.0 / self.scale))))
-                if cand is not None and passes > 1:
-                    cand = self._refine(grayf, cand.corners, radius=2)
+                if cand is not None and (passes > 1 or not self._accept(cand) and self._worth_again(cand, q)):
+                    # a second, narrower pass from the refined corners (which may have moved by a few
+                    # pixels from a coarse quad that a mark or a rounded corner pulled off)
+                    again = self._refine(grayf, cand.corners, radius=3 if passes == 1 else 2)
+                    if again is not None:
+                        cand = again
                 if cand is not None and self._accept(cand):
                     out.append(cand)
                     if cand.confidence >= self.good_confidence:
                         return out  # good enough: do not spend time on the rest
-            if out or not self.fallback:
+            # the segmentation runs too unless the edges already gave a good candidate: a weak one may
+            # be a look-alike (say a dark poster half hidden by the box) while the opening's own edge
+            # loop was broken by the marks inside it
+            if not self.fallback:
                 break
         return out
 
@@ -236,13 +279,33 @@ class WindowDetector:
         """Allowed rectangle error for a quad: ``max_rect_error`` plus ``rect_slack_px`` over its height in
         pixels (the corners of a small, far entrance are good to a fraction of a pixel, which is several
         per cent of its aspect)."""
-        L = Q.edge_lengths(corners)
-        return self.max_rect_error + self.rect_slack_px / max(4.0, 0.5 * float(L[1] + L[3]))
+        (x0, y0), (x1, y1), (x2, y2), (x3, y3) = corners.tolist()
+        h = 0.5 * (math.hypot(x2 - x1, y2 - y1) + math.hypot(x0 - x3, y0 - y3))
+        return self.max_rect_error + self.rect_slack_px / max(4.0, h)
+
+    def _worth_again(self, c: Candidate, q: np.ndarray) -> bool:
+        """A rejected first refinement that moved well away from its coarse quad and came close to the
+        rectangle: a second pass from its corners may settle it."""
+        return (np.abs(c.corners - q).max() > 2.0 and c.support.min() >= 0.5 * self.min_support
+                and c.rect_error <= 3.0 * self.rect_tolerance(c.corners))
+
+    def _plausible_size(self, corners: np.ndarray) -> bool:
+        """Width within ``min_range_m``..``max_range_m``; at the far end a yawed entrance looks narrower
+        than a frontal one at the same distance, so there the mean height (which yaw does not shrink)
+        may stand in for it, with a 10 % margin."""
+        cam, win = self.camera, self.window
+        if Q.plausible_size(corners, cam, win, self.min_range_m, self.max_range_m):
+            return True
+        if Q.width_px(corners) > cam.fx * win.width_m / self.min_range_m:
+            return False
+        (x0, y0), (x1, y1), (x2, y2), (x3, y3) = corners.tolist()
+        h = 0.5 * (math.hypot(x2 - x1, y2 - y1) + math.hypot(x0 - x3, y0 - y3))
+        return h >= cam.fy * win.height_m / (1.1 * self.max_range_m)
 
     def _accept(self, c: Candidate) -> bool:
         if c.support.min() < self.min_support or c.rect_error > self.rect_tolerance(c.corners):
             return False
-        if c.fill > self.max_fill:  # light middle: a framed poster, not an opening
+        if not c.fill <= self.max_fill:  # light middle: a framed poster, not an opening
             return False
         if abs(c.contrast) < self.min_contrast:
             return False
@@ -250,8 +313,7 @@ class WindowDetector:
             return False
         if not Q.quad_shape_ok(c.corners, 45.0, 135.0, 6.0):
             return False
-        # a yawed entrance looks narrower than a frontal one at the same distance: 10 % margin at the far end
-        if not Q.plausible_size(c.corners, self.camera, self.window, self.min_range_m, 1.1 * self.max_range_m):
+        if not self._plausible_size(c.corners):
             return False
         if not Q.corners_inside(c.corners, self.camera, self.border_px).all():
             return False
@@ -328,13 +390,18 @@ class WindowDetector:
         rect_err = Q.rectangle_error(corners, self.camera, self.window)
         # the middle of the quad (bilinear grid over the central half): an opening is dark all through,
         # a framed poster (dark frame, light middle) is light there
+        tol = self.rect_tolerance(corners)
+        if support.min() < self.min_support or rect_err > tol:
+            return Candidate(corners=corners, support=support, residual_px=res, rect_error=rect_err,
+                             contrast=contrast, confidence=0.0, fill=float("nan"))
         gp = corners[0] * _G00 + corners[1] * _G10 + corners[2] * _G11 + corners[3] * _G01
         mid = cv2.remap(grayf, gp[:, 0].astype(np.float32).reshape(1, -1),
                         gp[:, 1].astype(np.float32).reshape(1, -1), cv2.INTER_LINEAR,
                         borderMode=cv2.BORDER_REPLICATE)
         inside = float(prof[:, :radius].mean())
-        fill = (float(np.median(mid)) - inside) / contrast if abs(contrast) > 1e-6 else 1.0
-        conf = (float(support.min()) * math.exp(-((rect_err / self.rect_tolerance(corners)) ** 2))
+        med = float(np.partition(mid.ravel(), mid.size // 2)[mid.size // 2])
+        fill = (med - inside) / contrast if abs(contrast) > 1e-6 else 1.0
+        conf = (float(support.min()) * math.exp(-((rect_err / tol) ** 2))
                 * math.exp(-((res / 1.5) ** 2)))
         return Candidate(corners=corners, support=support, residual_px=res, rect_error=rect_err,
                          contrast=contrast, confidence=conf, fill=fill)
