@@ -41,16 +41,28 @@ TELLO_RC_FULL_SCALE_M_S = 1.0
 TELLO_RC_FULL_SCALE_RAD_S = math.radians(100.0)
 
 
-def _require(cond: bool, message: str) -> None:
+# Validators shared by every config dataclass of the project (sitl.scenarios uses them too).
+def require(cond: bool, message: str) -> None:
+    """Raise :class:`ConfigError` with ``message`` unless ``cond``."""
     if not cond:
         raise ConfigError(message)
 
 
-def _finite_positive(name: str, value: float) -> None:
-    _require(
-        isinstance(value, (int, float)) and math.isfinite(value) and value > 0,
-        f"{name} must be a finite number > 0, got {value!r}",
-    )
+def check_finite(name: str, value: float) -> None:
+    require(isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value),
+            f"{name} must be a finite number, got {value!r}")
+
+
+def check_nonnegative(name: str, value: float) -> None:
+    check_finite(name, value)
+    require(value >= 0, f"{name} must be >= 0, got {value!r}")
+
+
+def check_positive(name: str, value: float) -> None:
+    check_finite(name, value)
+    require(value > 0, f"{name} must be > 0, got {value!r}")
+
+
 
 
 @dataclass(frozen=True)
@@ -70,20 +82,20 @@ class CameraModel:
 
     def __post_init__(self) -> None:
         for name in ("fx", "fy"):
-            _finite_positive(f"camera.{name}", getattr(self, name))
+            check_positive(f"camera.{name}", getattr(self, name))
         for name in ("width", "height"):
             value = getattr(self, name)
-            _require(
+            require(
                 isinstance(value, int) and not isinstance(value, bool) and 8 <= value <= 10000,
                 f"camera.{name} must be a whole number of pixels in 8..10000, got {value!r}",
             )
-        _require(
+        require(
             0 <= self.cx <= self.width and 0 <= self.cy <= self.height,
             f"camera principal point ({self.cx}, {self.cy}) must lie inside the "
             f"{self.width} x {self.height} image",
         )
         dist = tuple(float(d) for d in self.dist)
-        _require(
+        require(
             len(dist) in (0, 4, 5, 8, 12, 14) and all(math.isfinite(d) for d in dist),
             f"camera.dist must hold 0, 4, 5, 8, 12 or 14 finite OpenCV coefficients, got {self.dist!r}",
         )
@@ -139,9 +151,9 @@ class Window:
     height_m: float = 0.28
 
     def __post_init__(self) -> None:
-        _finite_positive("window.width_m", self.width_m)
-        _finite_positive("window.height_m", self.height_m)
-        _require(self.width_m <= 20 and self.height_m <= 20, "window sizes are metres: at most 20 m")
+        check_positive("window.width_m", self.width_m)
+        check_positive("window.height_m", self.height_m)
+        require(self.width_m <= 20 and self.height_m <= 20, "window sizes are metres: at most 20 m")
 
     @property
     def aspect(self) -> float:
@@ -169,8 +181,8 @@ class Box:
 
     def __post_init__(self) -> None:
         for name in ("width_m", "height_m", "depth_m", "wall_thickness_m"):
-            _finite_positive(f"box.{name}", getattr(self, name))
-        _require(self.wall_thickness_m < min(self.width_m, self.height_m, self.depth_m) / 4,
+            check_positive(f"box.{name}", getattr(self, name))
+        require(self.wall_thickness_m < min(self.width_m, self.height_m, self.depth_m) / 4,
                  "box.wall_thickness_m must be much smaller than the box")
 
 
@@ -182,8 +194,8 @@ class Airframe:
     height_m: float = 0.05
 
     def __post_init__(self) -> None:
-        _finite_positive("airframe.size_m", self.size_m)
-        _finite_positive("airframe.height_m", self.height_m)
+        check_positive("airframe.size_m", self.size_m)
+        check_positive("airframe.height_m", self.height_m)
 
     @property
     def radius_m(self) -> float:
@@ -205,9 +217,9 @@ class Thresholds:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            _finite_positive(f"thresholds.{f.name}", getattr(self, f.name))
-        _require(self.d_t1_m < self.d_t2_m, "thresholds: d_t1_m must be smaller than d_t2_m")
-        _require(self.d_t3_m < self.d_t4_m, "thresholds: d_t3_m must be smaller than d_t4_m")
+            check_positive(f"thresholds.{f.name}", getattr(self, f.name))
+        require(self.d_t1_m < self.d_t2_m, "thresholds: d_t1_m must be smaller than d_t2_m")
+        require(self.d_t3_m < self.d_t4_m, "thresholds: d_t3_m must be smaller than d_t4_m")
 
     @property
     def enter_depth_m(self) -> float:
@@ -231,7 +243,7 @@ class PidGains:
     def __post_init__(self) -> None:
         for name in ("kp", "ki", "kd"):
             value = getattr(self, name)
-            _require(isinstance(value, (int, float)) and math.isfinite(value) and value >= 0,
+            require(isinstance(value, (int, float)) and math.isfinite(value) and value >= 0,
                      f"PID gain {name} must be a finite number >= 0, got {value!r}")
 
 
@@ -277,8 +289,8 @@ class Limits:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            _finite_positive(f"limits.{f.name}", getattr(self, f.name))
-        _require(self.forward_speed_m_s <= 2.0 and self.move_speed_m_s <= 2.0,
+            check_positive(f"limits.{f.name}", getattr(self, f.name))
+        require(self.forward_speed_m_s <= 2.0 and self.move_speed_m_s <= 2.0,
                  "limits: forward and move speeds above 2 m/s are not safe inside a box")
 
 
@@ -299,8 +311,8 @@ class Timeouts:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            _finite_positive(f"timeouts.{f.name}", getattr(self, f.name))
-        _require(self.lost_hold_after_s < self.lost_abort_after_s,
+            check_positive(f"timeouts.{f.name}", getattr(self, f.name))
+        require(self.lost_hold_after_s < self.lost_abort_after_s,
                  "timeouts: lost_hold_after_s must be smaller than lost_abort_after_s")
 
 
@@ -319,13 +331,13 @@ class MissionConfig:
     end_action: str = "land"
 
     def __post_init__(self) -> None:
-        _require(self.end_action in ("land", "hold"),
+        require(self.end_action in ("land", "hold"),
                  f"end_action must be 'land' or 'hold', got {self.end_action!r}")
-        _require(self.window.width_m < self.box.width_m and self.window.height_m < self.box.height_m,
+        require(self.window.width_m < self.box.width_m and self.window.height_m < self.box.height_m,
                  "the window must be smaller than the box face it is cut into")
-        _require(self.airframe.size_m < self.window.width_m,
+        require(self.airframe.size_m < self.window.width_m,
                  "the airframe is wider than the entrance: it cannot pass")
-        _require(self.thresholds.d_t4_m + self.airframe.radius_m < self.box.depth_m,
+        require(self.thresholds.d_t4_m + self.airframe.radius_m < self.box.depth_m,
                  "thresholds.d_t4_m plus the airframe radius must fit inside box.depth_m "
                  "(the exit alignment happens inside the box)")
 

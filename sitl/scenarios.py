@@ -35,6 +35,10 @@ from typing import Any, Mapping
 import numpy as np
 
 from companion.config import (
+    check_finite,
+    check_nonnegative,
+    check_positive,
+    require,
     PAPER_CAMERA,
     Airframe,
     Box,
@@ -73,33 +77,13 @@ __all__ = [
 ]
 
 
-def _req(cond: bool, message: str) -> None:
-    if not cond:
-        raise ConfigError(message)
-
-
-def _finite(name: str, value: float) -> None:
-    _req(isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value),
-         f"{name} must be a finite number, got {value!r}")
-
-
-def _nonneg(name: str, value: float) -> None:
-    _finite(name, value)
-    _req(value >= 0, f"{name} must be >= 0, got {value!r}")
-
-
-def _pos(name: str, value: float) -> None:
-    _finite(name, value)
-    _req(value > 0, f"{name} must be > 0, got {value!r}")
-
-
 def _prob(name: str, value: float) -> None:
-    _finite(name, value)
-    _req(0.0 <= value <= 1.0, f"{name} must be in [0, 1], got {value!r}")
+    check_finite(name, value)
+    require(0.0 <= value <= 1.0, f"{name} must be in [0, 1], got {value!r}")
 
 
 def _seed(name: str, value: int) -> None:
-    _req(isinstance(value, int) and not isinstance(value, bool) and 0 <= value < 2**63,
+    require(isinstance(value, int) and not isinstance(value, bool) and 0 <= value < 2**63,
          f"{name} must be a whole number in 0 .. 2**63-1, got {value!r}")
 
 
@@ -121,12 +105,12 @@ class StartPose:
 
     def __post_init__(self) -> None:
         for i, v in enumerate(self.position_ned_m):
-            _finite(f"start.position_ned_m[{i}]", v)
-        _finite("start.yaw_rad", self.yaw_rad)
-        _req(self.position_ned_m[2] < 0, "start.position_ned_m[2] (down) must be < 0: the hover pose is "
+            check_finite(f"start.position_ned_m[{i}]", v)
+        check_finite("start.yaw_rad", self.yaw_rad)
+        require(self.position_ned_m[2] < 0, "start.position_ned_m[2] (down) must be < 0: the hover pose is "
              "above the floor (z = 0)")
         if self.takeoff_height_m is not None:
-            _pos("start.takeoff_height_m", self.takeoff_height_m)
+            check_positive("start.takeoff_height_m", self.takeoff_height_m)
 
     @property
     def height_m(self) -> float:
@@ -154,12 +138,12 @@ class BoxPlacement:
 
     def __post_init__(self) -> None:
         for n in ("front_x_m", "center_y_m", "yaw_rad"):
-            _finite(f"box.{n}", getattr(self, n))
-        _pos("box.entrance_height_m", self.entrance_height_m)
-        _req(self.window.width_m < self.box.width_m - 2 * self.box.wall_thickness_m
+            check_finite(f"box.{n}", getattr(self, n))
+        check_positive("box.entrance_height_m", self.entrance_height_m)
+        require(self.window.width_m < self.box.width_m - 2 * self.box.wall_thickness_m
              and self.window.height_m < self.box.height_m - 2 * self.box.wall_thickness_m,
              "box.window must be smaller than the box's front face")
-        _req(self.entrance_height_m >= self.box.height_m / 2,
+        require(self.entrance_height_m >= self.box.height_m / 2,
              f"box.entrance_height_m ({self.entrance_height_m}) must be >= half the box height "
              f"({self.box.height_m / 2}): the box cannot sink into the floor")
 
@@ -175,10 +159,10 @@ class RoomConfig:
 
     def __post_init__(self) -> None:
         for n in ("x_min_m", "x_max_m"):
-            _finite(f"room.{n}", getattr(self, n))
-        _pos("room.half_width_m", self.half_width_m)
-        _pos("room.height_m", self.height_m)
-        _req(self.x_max_m - self.x_min_m > 1.0, "room.x_max_m must be at least 1 m beyond room.x_min_m")
+            check_finite(f"room.{n}", getattr(self, n))
+        check_positive("room.half_width_m", self.half_width_m)
+        check_positive("room.height_m", self.height_m)
+        require(self.x_max_m - self.x_min_m > 1.0, "room.x_max_m must be at least 1 m beyond room.x_min_m")
 
 
 @dataclass(frozen=True)
@@ -218,14 +202,14 @@ class VehicleConfig:
             v = getattr(self, f.name)
             if f.name in ("drag_n_per_m_s", "vertical_drag_n_per_m_s", "velocity_integral_gain",
                           "vertical_integral_gain"):
-                _nonneg(f"vehicle.{f.name}", v)
+                check_nonnegative(f"vehicle.{f.name}", v)
             else:
-                _pos(f"vehicle.{f.name}", v)
+                check_positive(f"vehicle.{f.name}", v)
         for i, v in enumerate(self.inertia_kg_m2):
-            _pos(f"vehicle.inertia_kg_m2[{i}]", v)
-        _req(self.max_tilt_rad < math.radians(60), "vehicle.max_tilt_rad must be < 60 deg")
-        _req(self.max_thrust_to_weight > 1.2, "vehicle.max_thrust_to_weight must be > 1.2")
-        _req(self.rotor_offset_m + self.prop_radius_m <= self.airframe.size_m / 2 + 0.01,
+            check_positive(f"vehicle.inertia_kg_m2[{i}]", v)
+        require(self.max_tilt_rad < math.radians(60), "vehicle.max_tilt_rad must be < 60 deg")
+        require(self.max_thrust_to_weight > 1.2, "vehicle.max_thrust_to_weight must be > 1.2")
+        require(self.rotor_offset_m + self.prop_radius_m <= self.airframe.size_m / 2 + 0.01,
              "vehicle: rotor_offset_m + prop_radius_m must fit inside the airframe (guards)")
 
 
@@ -261,22 +245,22 @@ class CameraConfig:
     auto_exposure_time_constant_s: float = 0.6
 
     def __post_init__(self) -> None:
-        _finite("camera.tilt_rad", self.tilt_rad)
-        _req(abs(self.tilt_rad) < math.radians(60), "camera.tilt_rad must be within +-60 deg")
+        check_finite("camera.tilt_rad", self.tilt_rad)
+        require(abs(self.tilt_rad) < math.radians(60), "camera.tilt_rad must be within +-60 deg")
         for i, v in enumerate(self.offset_m):
-            _finite(f"camera.offset_m[{i}]", v)
-        _pos("camera.fps", self.fps)
-        _req(self.fps <= 240, "camera.fps must be <= 240")
-        _nonneg("camera.latency_s", self.latency_s)
-        _nonneg("camera.latency_jitter_s", self.latency_jitter_s)
+            check_finite(f"camera.offset_m[{i}]", v)
+        check_positive("camera.fps", self.fps)
+        require(self.fps <= 240, "camera.fps must be <= 240")
+        check_nonnegative("camera.latency_s", self.latency_s)
+        check_nonnegative("camera.latency_jitter_s", self.latency_jitter_s)
         _prob("camera.drop_prob", self.drop_prob)
-        _req(self.drop_prob < 1.0, "camera.drop_prob must be < 1 (no frame would ever arrive)")
-        _nonneg("camera.noise_std_dn", self.noise_std_dn)
-        _pos("camera.exposure_time_s", self.exposure_time_s)
-        _req(self.exposure_time_s <= 1.0 / self.fps, "camera.exposure_time_s must be <= 1 / camera.fps")
-        _nonneg("camera.gain_jitter_std", self.gain_jitter_std)
-        _pos("camera.auto_exposure_target_dn", self.auto_exposure_target_dn)
-        _pos("camera.auto_exposure_time_constant_s", self.auto_exposure_time_constant_s)
+        require(self.drop_prob < 1.0, "camera.drop_prob must be < 1 (no frame would ever arrive)")
+        check_nonnegative("camera.noise_std_dn", self.noise_std_dn)
+        check_positive("camera.exposure_time_s", self.exposure_time_s)
+        require(self.exposure_time_s <= 1.0 / self.fps, "camera.exposure_time_s must be <= 1 / camera.fps")
+        check_nonnegative("camera.gain_jitter_std", self.gain_jitter_std)
+        check_positive("camera.auto_exposure_target_dn", self.auto_exposure_target_dn)
+        check_positive("camera.auto_exposure_time_constant_s", self.auto_exposure_time_constant_s)
 
 
 @dataclass(frozen=True)
@@ -297,13 +281,13 @@ class LightingConfig:
 
     def __post_init__(self) -> None:
         _seed("lighting.seed", self.seed)
-        _pos("lighting.brightness", self.brightness)
-        _req(self.brightness <= 3.0, "lighting.brightness must be <= 3")
-        _nonneg("lighting.ambient", self.ambient)
-        _req(self.ambient <= 1.0, "lighting.ambient must be <= 1")
-        _pos("lighting.box_interior", self.box_interior)
-        _req(self.box_interior <= 1.0, "lighting.box_interior must be <= 1")
-        _req(isinstance(self.lights, int) and 1 <= self.lights <= 7, "lighting.lights must be 1..7")
+        check_positive("lighting.brightness", self.brightness)
+        require(self.brightness <= 3.0, "lighting.brightness must be <= 3")
+        check_nonnegative("lighting.ambient", self.ambient)
+        require(self.ambient <= 1.0, "lighting.ambient must be <= 1")
+        check_positive("lighting.box_interior", self.box_interior)
+        require(self.box_interior <= 1.0, "lighting.box_interior must be <= 1")
+        require(isinstance(self.lights, int) and 1 <= self.lights <= 7, "lighting.lights must be 1..7")
 
 
 @dataclass(frozen=True)
@@ -317,10 +301,10 @@ class TextureConfig:
 
     def __post_init__(self) -> None:
         _seed("textures.seed", self.seed)
-        _req(isinstance(self.distractors, int) and 0 <= self.distractors <= 16,
+        require(isinstance(self.distractors, int) and 0 <= self.distractors <= 16,
              "textures.distractors must be 0..16")
-        _nonneg("textures.print_density", self.print_density)
-        _req(self.print_density <= 3.0, "textures.print_density must be <= 3")
+        check_nonnegative("textures.print_density", self.print_density)
+        require(self.print_density <= 3.0, "textures.print_density must be <= 3")
 
 
 @dataclass(frozen=True)
@@ -333,9 +317,9 @@ class WindConfig:
 
     def __post_init__(self) -> None:
         for i, v in enumerate(self.mean_ned_m_s):
-            _finite(f"wind.mean_ned_m_s[{i}]", v)
-        _nonneg("wind.gust_std_m_s", self.gust_std_m_s)
-        _pos("wind.gust_time_constant_s", self.gust_time_constant_s)
+            check_finite(f"wind.mean_ned_m_s[{i}]", v)
+        check_nonnegative("wind.gust_std_m_s", self.gust_std_m_s)
+        check_positive("wind.gust_time_constant_s", self.gust_time_constant_s)
 
 
 @dataclass(frozen=True)
@@ -363,15 +347,15 @@ class AeroConfig:
     turbulence_time_constant_s: float = 0.3
 
     def __post_init__(self) -> None:
-        _nonneg("aero.wall_force_ratio", self.wall_force_ratio)
-        _req(self.wall_force_ratio <= 0.2, "aero.wall_force_ratio must be <= 0.2")
-        _pos("aero.wall_exponent", self.wall_exponent)
-        _finite("aero.wall_cutoff_radii", self.wall_cutoff_radii)
-        _req(self.wall_cutoff_radii > 1.5, "aero.wall_cutoff_radii must be > 1.5")
-        _pos("aero.vertex_thrust_ratio", self.vertex_thrust_ratio)
-        _req(0.5 <= self.vertex_thrust_ratio <= 1.0, "aero.vertex_thrust_ratio must be in [0.5, 1]")
-        _nonneg("aero.turbulence_force_ratio", self.turbulence_force_ratio)
-        _pos("aero.turbulence_time_constant_s", self.turbulence_time_constant_s)
+        check_nonnegative("aero.wall_force_ratio", self.wall_force_ratio)
+        require(self.wall_force_ratio <= 0.2, "aero.wall_force_ratio must be <= 0.2")
+        check_positive("aero.wall_exponent", self.wall_exponent)
+        check_finite("aero.wall_cutoff_radii", self.wall_cutoff_radii)
+        require(self.wall_cutoff_radii > 1.5, "aero.wall_cutoff_radii must be > 1.5")
+        check_positive("aero.vertex_thrust_ratio", self.vertex_thrust_ratio)
+        require(0.5 <= self.vertex_thrust_ratio <= 1.0, "aero.vertex_thrust_ratio must be in [0.5, 1]")
+        check_nonnegative("aero.turbulence_force_ratio", self.turbulence_force_ratio)
+        check_positive("aero.turbulence_time_constant_s", self.turbulence_time_constant_s)
 
 
 @dataclass(frozen=True)
@@ -398,8 +382,8 @@ class OdometryConfig:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             if f.name != "enabled":
-                _nonneg(f"odometry.{f.name}", getattr(self, f.name))
-        _req(self.scale_error_std <= 0.2, "odometry.scale_error_std must be <= 0.2")
+                check_nonnegative(f"odometry.{f.name}", getattr(self, f.name))
+        require(self.scale_error_std <= 0.2, "odometry.scale_error_std must be <= 0.2")
 
 
 @dataclass(frozen=True)
@@ -410,9 +394,9 @@ class PhysicsConfig:
     control_decimation: int = 2
 
     def __post_init__(self) -> None:
-        _pos("physics.timestep_s", self.timestep_s)
-        _req(self.timestep_s <= 1.0 / 200.0, "physics.timestep_s must be <= 0.005 (physics >= 200 Hz)")
-        _req(isinstance(self.control_decimation, int) and 1 <= self.control_decimation <= 10,
+        check_positive("physics.timestep_s", self.timestep_s)
+        require(self.timestep_s <= 1.0 / 200.0, "physics.timestep_s must be <= 0.005 (physics >= 200 Hz)")
+        require(isinstance(self.control_decimation, int) and 1 <= self.control_decimation <= 10,
              "physics.control_decimation must be 1..10")
 
     @property
@@ -444,29 +428,29 @@ class Scenario:
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
 
     def __post_init__(self) -> None:
-        _req(isinstance(self.name, str) and self.name != "", "name must be a non-empty string")
+        require(isinstance(self.name, str) and self.name != "", "name must be a non-empty string")
         _seed("seed", self.seed)
-        _pos("time_limit_s", self.time_limit_s)
+        check_positive("time_limit_s", self.time_limit_s)
         r, b = self.room, self.box
         x, y, z = self.start.position_ned_m
         margin = self.vehicle.airframe.radius_m
-        _req(r.x_min_m + margin < x < r.x_max_m - margin and abs(y) < r.half_width_m - margin,
+        require(r.x_min_m + margin < x < r.x_max_m - margin and abs(y) < r.half_width_m - margin,
              f"start.position_ned_m {self.start.position_ned_m} must lie inside the room")
-        _req(self.start.height_m < r.height_m - self.vehicle.airframe.height_m,
+        require(self.start.height_m < r.height_m - self.vehicle.airframe.height_m,
              f"the take-off height ({self.start.height_m} m) must be below the ceiling ({r.height_m} m)")
         # the box's footprint (rotated) must fit in the room
         c, s = math.cos(b.yaw_rad), math.sin(b.yaw_rad)
         for dx in (0.0, b.box.depth_m):
             for dy in (-b.box.width_m / 2, b.box.width_m / 2):
                 px, py = b.front_x_m + c * dx - s * dy, b.center_y_m + s * dx + c * dy
-                _req(r.x_min_m < px < r.x_max_m and abs(py) < r.half_width_m,
+                require(r.x_min_m < px < r.x_max_m and abs(py) < r.half_width_m,
                      "the box must stand inside the room (check box.front_x_m, box.center_y_m, room)")
-        _req(b.entrance_height_m + b.box.height_m / 2 < r.height_m,
+        require(b.entrance_height_m + b.box.height_m / 2 < r.height_m,
              "the box must fit under the ceiling (box.entrance_height_m, room.height_m)")
         # the start must not be inside the box or its stand
         bx = c * (x - b.front_x_m) + s * (y - b.center_y_m)
         by = -s * (x - b.front_x_m) + c * (y - b.center_y_m)
-        _req(not (-margin < bx < b.box.depth_m + margin and abs(by) < b.box.width_m / 2 + margin),
+        require(not (-margin < bx < b.box.depth_m + margin and abs(by) < b.box.width_m / 2 + margin),
              f"start.position_ned_m {self.start.position_ned_m} is on or in the box's footprint")
 
     # -- conversions -----------------------------------------------------------------------------------

@@ -160,6 +160,8 @@ class WindowDetector:
         ``method="canny"``: the paper's Canny + border following.  ``method="threshold"``: the fallback
         segmentation, contours of the regions darker (or brighter, by polarity) than their
         neighbourhood (adaptive mean threshold), which survives texture that breaks the edge loop.
+        ``method="global"``: the last fallback, one Otsu threshold over the frame, for an opening whose
+        inside is split in two by a strong edge (the horizon seen through it).
         """
         s = self.scale
         small = gray if s == 1.0 else cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
@@ -168,6 +170,26 @@ class WindowDetector:
             edges = cv2.Canny(small, self.canny_low, self.canny_high, L2gradient=True)
             edges = cv2.dilate(edges, self._kernel)
             contours = list(cv2.findContours(edges, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)[0])
+        elif method == "global":
+            # One global (Otsu) threshold: an opening whose inside is two-toned (from inside the box, the
+            # room's wall above and its floor below the horizon) splits into two regions under edges and
+            # local thresholds, but is one region brighter (or darker) than the whole wall around it.
+            contours = []
+            modes = {"dark": (cv2.THRESH_BINARY_INV,), "bright": (cv2.THRESH_BINARY,),
+                     "either": (cv2.THRESH_BINARY_INV, cv2.THRESH_BINARY)}[self.polarity]
+            for mode in modes:
+                t1, _ = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+                # and the Otsu level of the wall's side of the histogram: the opening's two tones
+                # together against the wall (a three-level split of the frame)
+                side = small[small < t1] if mode == cv2.THRESH_BINARY else small[small > t1]
+                levels = [t1]
+                if side.size > 16:
+                    t2, _ = cv2.threshold(side.reshape(1, -1), 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+                    levels.append(t2)
+                for t in levels:
+                    _, mask = cv2.threshold(small, t, 255, mode)
+                    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
+                    contours += list(cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)[0])
         else:
             contours = []
             block = int(2 * (self._block // 2) + 1)
@@ -254,7 +276,7 @@ class WindowDetector:
         out = []
         grayf = gray.astype(np.float32) if grayf is None else grayf
         passes = self.refine_passes if passes is None else passes
-        for method in ("canny", "threshold"):
+        for method in ("canny", "threshold", "global"):
             for q in self.coarse_quads(gray, method):
                 cand = self._refine(grayf, q, radius=max(4, int(math.ceil(3.0 / self.scale))))
                 if cand is not None and (passes > 1 or not self._accept(cand) and self._worth_again(cand, q)):
