@@ -44,7 +44,7 @@ from companion.control.passage import (
     Turn,
     Velocity,
 )
-from companion.errors import PassageError
+from companion.errors import PassageError, VisionInputError
 from companion.flightlog import FlightRecorder
 from companion.vision.observation import WindowObservation
 from vehicles.base import Frame, Telemetry, Vehicle, VehicleError
@@ -188,6 +188,7 @@ class _Mission:
         self.ticks = 0
         self.stale = 0
         self.skipped = 0
+        self.bad_frames = 0
         self.latencies_ms: list[float] = []
         self.vision_ms: list[float] = []
         self._last_seq: int | None = None
@@ -247,8 +248,12 @@ class _Mission:
                 self._stale_since = None
                 mode = ctl.vision
                 t0 = time.perf_counter()
-                obs = await asyncio.get_running_loop().run_in_executor(
-                    self.executor, self.perception.observe, mode, frame.image, frame.time_s)
+                try:
+                    obs = await asyncio.get_running_loop().run_in_executor(
+                        self.executor, self.perception.observe, mode, frame.image, frame.time_s)
+                except VisionInputError as exc:  # a corrupt frame is a frame without an observation
+                    self.bad_frames += 1
+                    log.warning("frame %d unusable: %s", frame.seq, exc)
                 vision_ms = (time.perf_counter() - t0) * 1000.0
                 self.vision_ms.append(vision_ms)
         tel = self.vehicle.telemetry()
@@ -350,6 +355,7 @@ class _Mission:
             vision_ms_p50=pct(self.vision_ms, 50),
             reference_captured=self.perception.reference_captured_at is not None,
             out=str(self.recorder.out) if self.recorder is not None else None,
+            extra={"bad_frames": self.bad_frames},
         )
 
 

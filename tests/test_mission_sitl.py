@@ -108,3 +108,28 @@ def test_frames_too_old_count_as_lost_and_the_failsafe_lands():
     assert not result.success and result.stale_frames > 10
     assert "camera frames have arrived" in result.reason and result.phase == "SEARCH"
     assert not flying and not truth.collided
+
+
+class CorruptFrames(SimVehicle):
+    """The real SITL vehicle whose video link garbles every 10th frame (a wrong-size, grey image)."""
+
+    async def frames(self):
+        from vehicles.base import Frame
+
+        async for f in super().frames():
+            if f.seq % 10 == 5:
+                f = Frame(image=f.image[::2, ::2, 0].copy(), time_s=f.time_s, seq=f.seq)
+            yield f
+
+
+def test_corrupt_frames_are_counted_and_the_flight_goes_on():
+    scenario = resolve("paper-1")[0]
+
+    async def go():
+        async with CorruptFrames(scenario) as vehicle:
+            return await fly(vehicle, mission_config(scenario)), vehicle.truth
+
+    result, truth = asyncio.run(go())
+    assert result.success, result.reason
+    assert result.extra["bad_frames"] > 10
+    assert truth.passed_through and not truth.collided
