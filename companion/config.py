@@ -63,8 +63,6 @@ def check_positive(name: str, value: float) -> None:
     require(value > 0, f"{name} must be > 0, got {value!r}")
 
 
-
-
 @dataclass(frozen=True)
 class CameraModel:
     """Pinhole camera: focal lengths and principal point in pixels, image size, OpenCV distortion.
@@ -242,9 +240,7 @@ class PidGains:
 
     def __post_init__(self) -> None:
         for name in ("kp", "ki", "kd"):
-            value = getattr(self, name)
-            require(isinstance(value, (int, float)) and math.isfinite(value) and value >= 0,
-                     f"PID gain {name} must be a finite number >= 0, got {value!r}")
+            check_nonnegative(f"PID gain {name}", getattr(self, name))
 
 
 @dataclass(frozen=True)

@@ -372,13 +372,12 @@ async def fly(vehicle: Vehicle, config: MissionConfig | None = None, *, referenc
                        Path(out_dir) if out_dir is not None else None, video, max_frame_age_s, on_tick)
     try:
         result = await mission.run()
-    finally:
+    except BaseException:
         if mission.recorder is not None:
             mission.recorder.close()
+        raise
     if mission.recorder is not None:
-        import json
-
-        (mission.recorder.out / "summary.json").write_text(json.dumps(result.to_json(), indent=2) + "\n")
+        mission.recorder.close(result.to_json())
     return result
 
 
