@@ -17,6 +17,7 @@ from companion.errors import PassageError
 #: Sub-command name -> module under companion.commands (imported only when the command runs).
 COMMANDS = {
     "sim": "Fly the passage mission in the embedded SITL world (the main job).",
+    "fly": "Fly the passage mission on a real or emulated vehicle given by URL (sim, tello://...).",
     "detect": "Run Part 1 (the entrance detector) on still images; one JSON line per image.",
     "bench": "Measure per-frame latency of Part 1 and Part 2 at 480x360 on one core.",
 }

@@ -95,31 +95,51 @@ def run(args: argparse.Namespace) -> int:
 async def fly_scenario(scenario, out: Path, config, video: bool = True, realtime: bool = False,
                        on_tick=None) -> dict[str, Any]:
     """Fly one scenario on a fresh :class:`vehicles.sim.SimVehicle`; the flight's JSON summary."""
-    from companion.mission import fly
     from vehicles.sim import SimVehicle
 
-    # The mission flies with the scenario's own geometry: camera, entrance, box and airframe.
-    config = replace(config, camera=scenario.camera.model, window=scenario.box.window, box=scenario.box.box,
-                     airframe=scenario.vehicle.airframe)
     async with SimVehicle(scenario, realtime=realtime) as vehicle:
-        result = await fly(vehicle, config, out_dir=out, video=video, on_tick=on_tick)
-        truth = vehicle.truth
+        return await fly_vehicle(vehicle, config, out, video=video, on_tick=on_tick)
+
+
+def scenario_config(config, scenario):
+    """The mission config flown in ``scenario``: its own camera, entrance, box and airframe."""
+    return replace(config, camera=scenario.camera.model, window=scenario.box.window, box=scenario.box.box,
+                   airframe=scenario.vehicle.airframe)
+
+
+async def fly_vehicle(vehicle, config, out: Path, video: bool = True, on_tick=None) -> dict[str, Any]:
+    """Fly the mission on a connected ``vehicle``; the flight's JSON summary (also in ``out/summary.json``).
+
+    A simulated vehicle (one with a ``scenario`` and a ``truth``) flies with the scenario's geometry and
+    is scored on the ground truth: success needs the mission's word, a real pass through and no
+    contact.  Other vehicles report the mission's word and ``collisions: null`` (nothing here can see).
+    """
+    from companion.mission import fly
+
+    scenario = getattr(vehicle, "scenario", None)
+    if scenario is not None:
+        config = scenario_config(config, scenario)
+    result = await fly(vehicle, config, out_dir=out, video=video, on_tick=on_tick)
     summary = result.to_json()
-    success = result.success and truth.passed_through and not truth.collided
-    reason = result.reason
-    if result.success and truth.collided:
-        reason = f"collided with {truth.collisions[0].surface} at t={truth.collisions[0].time_s:.2f} s"
-    elif result.success and not truth.passed_through:
-        reason = "the mission believed it passed, but the vehicle did not go in and back out"
-    summary.update(
-        scenario=scenario.name,
-        success=success,
-        reason=reason,
-        collisions=len(truth.collisions),
-        collision_surfaces=sorted({c.surface for c in truth.collisions}),
-        min_clearance_m=round(float(truth.min_clearance_m), 4),
-        passed_through=truth.passed_through,
-    )
+    truth = getattr(vehicle, "truth", None)
+    summary.update(scenario=scenario.name if scenario is not None else None, vehicle=vehicle.name)
+    if truth is None:
+        summary.update(collisions=None, collision_surfaces=None, min_clearance_m=None, passed_through=None)
+    else:
+        success = result.success and truth.passed_through and not truth.collided
+        reason = result.reason
+        if result.success and truth.collided:
+            reason = f"collided with {truth.collisions[0].surface} at t={truth.collisions[0].time_s:.2f} s"
+        elif result.success and not truth.passed_through:
+            reason = "the mission believed it passed, but the vehicle did not go in and back out"
+        summary.update(
+            success=success,
+            reason=reason,
+            collisions=len(truth.collisions),
+            collision_surfaces=sorted({c.surface for c in truth.collisions}),
+            min_clearance_m=round(float(truth.min_clearance_m), 4),
+            passed_through=truth.passed_through,
+        )
     (Path(out) / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
@@ -153,9 +173,13 @@ def _print_flight_line(i: int, n: int, f: dict[str, Any]) -> None:
 def _print_summary(report: dict[str, Any], single: bool) -> None:
     if single:
         f = report
-        print(f"{'SUCCESS' if f['success'] else 'FAILED'}: {f['scenario']} in {f['duration_s']:.1f} s, "
-              f"last phase {f['phase']}, {f['collisions']} collisions, "
-              f"min clearance {f['min_clearance_m'] * 100:.1f} cm")
+        where = f.get("scenario") or f.get("vehicle")
+        if f.get("collisions") is None:
+            contact = "collisions unknown (no ground truth)"
+        else:
+            contact = f"{f['collisions']} collisions, min clearance {f['min_clearance_m'] * 100:.1f} cm"
+        print(f"{'SUCCESS' if f['success'] else 'FAILED'}: {where} in {f['duration_s']:.1f} s, "
+              f"last phase {f['phase']}, {contact}")
         if not f["success"]:
             print(f"  reason: {f['reason']}")
         times = ", ".join(f"{k} {v:.1f}s" for k, v in f["phase_durations_s"].items())

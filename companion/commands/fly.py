@@ -1,0 +1,54 @@
+"""``companion fly``: the passage mission on a real or emulated vehicle named by a URL.
+
+    companion fly --vehicle URL [--camera SOURCE] [--json] [--out DIR] [--config FILE.toml] [--no-video]
+
+URL: ``sim[:SCENARIO]``, ``tello[://HOST[:PORT]]`` or any scheme of :data:`vehicles.urls.SCHEMES`.
+The same mission, progress, outputs and JSON summary as ``companion sim`` (the code is shared with it);
+on a vehicle without ground truth ``collisions`` and ``min_clearance_m`` are null.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--vehicle", required=True,
+                   help="vehicle URL: sim[:SCENARIO], tello[://HOST[:PORT]] (a Tello on its Wi-Fi: 'tello'), ...")
+    p.add_argument("--camera", default=None,
+                   help="camera SOURCE for vehicles without a camera of their own (MAVLink)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    p.add_argument("--out", type=Path, default=None,
+                   help="folder for the flight log, plots and video (default: flights/<time>-<vehicle>)")
+    p.add_argument("--config", type=Path, default=None, help="mission config TOML (camera, window, gains ...)")
+    p.add_argument("--no-video", action="store_true", help="do not write the annotated video")
+
+
+def run(args: argparse.Namespace) -> int:
+    from companion.commands.sim import _print_summary, _progress_printer
+    from companion.config import MissionConfig, load_config
+    from vehicles.urls import open_vehicle, split_url
+
+    config = load_config(args.config) if args.config else MissionConfig()
+    vehicle = open_vehicle(args.vehicle, camera=args.camera, config=config)
+    scheme = split_url(args.vehicle)[0]
+    out = args.out or Path("flights") / f"{time.strftime('%Y%m%d-%H%M%S')}-{scheme}"
+    progress = None if args.json else _progress_printer()
+    report = asyncio.run(_fly(vehicle, config, out, not args.no_video, progress))
+    if args.json:
+        print(json.dumps(report))
+    else:
+        _print_summary(report, single=True)
+    return 0 if report["success"] else 1
+
+
+async def _fly(vehicle, config, out: Path, video: bool, progress) -> dict[str, Any]:
+    from companion.commands.sim import fly_vehicle
+
+    async with vehicle:
+        return await fly_vehicle(vehicle, config, out, video=video, on_tick=progress)
