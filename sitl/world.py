@@ -611,8 +611,8 @@ class World:
     """The simulated world for one scenario: MuJoCo model, the vehicle's flight software, camera, truth.
 
     Synchronous and lockstep: nothing moves unless :meth:`step` (one control period) or
-    :meth:`run_until` is called.  ``vehicles.sim.SimVehicle`` wraps it in the async vehicle interface;
-    other drivers (emulators, tests) can use it directly:
+    :meth:`run_until` is called.  Drivers (``vehicles.sim.SimVehicle``, the emulators) step it through
+    :class:`sitl.runner.WorldRunner` (lockstep or paced to the wall clock); tests may use it directly:
 
     >>> w = World(scenario)            # doctest: +SKIP
     >>> w.takeoff(); w.run_until(lambda: w.autopilot.done, timeout_s=10)
@@ -1197,6 +1197,13 @@ class World:
         return self._next_exposure + self.scenario.camera.latency_s
 
     # -- life cycle -------------------------------------------------------------------------------------
+    def release_renderer(self) -> None:
+        """Free the renderer's GL context (from the thread that rendered last); the next render makes a
+        new one in the thread that asks for it."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
     def close(self) -> None:
         """Free the renderer (GL context); the world cannot step afterwards.  Safe to call twice."""
         if self._renderer is not None:

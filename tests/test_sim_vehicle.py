@@ -275,3 +275,15 @@ async def test_long_latency_frames_still_arrive():
     for f, received in frames:
         assert received - f.time_s == pytest.approx(0.9, abs=0.003)
     assert [f.seq for f, _ in frames] == list(range(frames[0][0].seq, frames[0][0].seq + 5))
+
+
+async def test_a_newer_command_interrupts_a_running_move():
+    async with SimVehicle(CALM, render=False) as v:
+        await v.takeoff()
+        move = asyncio.create_task(v.move_relative(1.0, 0.0, 0.0, 0.3))
+        await asyncio.sleep(0)              # the move starts stepping
+        await asyncio.sleep(0)
+        await v.hold()
+        with pytest.raises(CommandRejected, match="interrupted"):
+            await move
+        assert v.clock() < 3.0 and v.telemetry().flying

@@ -8,7 +8,8 @@
             ...; await v.send_velocity(BodyVelocity(0.3, 0, 0, 0))
         v.truth.collisions, v.truth.min_clearance_m, v.truth.passed_through
 
-**Lockstep.**  Simulated time advances only inside the vehicle's calls; nothing runs in the background.
+**Lockstep.**  Simulated time advances only inside the vehicle's calls; nothing runs in the background
+(a lockstep :class:`sitl.runner.WorldRunner` steps the world).
 
 * :meth:`SimVehicle.frames` steps the world (with the current setpoint) until the next frame is *delivered*
   and yields it.  A frame exposed at ``t`` (``Frame.time_s = t``) is delivered at
@@ -35,8 +36,9 @@ Leaving an ``async for`` over ``frames()`` with ``break`` closes the iterator (a
 the event loop finalises it; wrap it in ``contextlib.aclosing(vehicle.frames())`` to close it at once.
 
 If several tasks use the vehicle at once, one steps and the others wait: a ``frames()`` consumer waiting
-while a move steps receives the frames the move produces.  A newer command interrupts a running
-``move_relative``/``turn``/``takeoff`` (which then raises :class:`CommandRejected`).
+while a move steps receives the frames the move produces.  A newer command (any, also ``send_velocity`` or
+``hold``) interrupts a running ``move_relative``/``turn``/``takeoff``/``land`` (which then raises
+:class:`CommandRejected`).
 
 **Errors** (``vehicles.base``): :class:`NotFlying` for flight commands on the ground;
 :class:`CommandRejected` for impossible arguments, take-off while flying and interrupted moves;
@@ -60,13 +62,12 @@ from __future__ import annotations
 import asyncio
 import collections
 import math
-import time
 from pathlib import Path
 from typing import AsyncIterator, Callable
 
 from companion.config import CameraModel
 from companion.errors import ConfigError
-from sitl.dynamics import Mode
+from sitl.runner import ActionStatus, RunResult, WorldRunner
 from sitl.scenarios import Scenario, resolve
 from sitl.world import EntranceView, RenderedFrame, TruePose, Truth, World
 from vehicles.base import (
@@ -84,8 +85,6 @@ __all__ = ["SimVehicle"]
 
 #: Sim seconds without a delivered frame after which ``frames()`` raises VehicleTimeout.
 FRAME_TIMEOUT_S = 3.0
-#: Tello-like battery: 100 % to 0 % in 13 minutes of flight.
-_BATTERY_S = 13 * 60.0
 
 
 class SimVehicle(Vehicle):
@@ -94,6 +93,7 @@ class SimVehicle(Vehicle):
     ``scenario``: a :class:`sitl.scenarios.Scenario`, a built-in or packaged name (``paper-1``) or a TOML
     path (it must resolve to exactly one scenario).  ``render=False`` gives a vehicle without a camera
     (``frames()`` raises).  ``frame_buffer`` bounds the frames in flight (exposed, not yet delivered).
+    The world is stepped by a lockstep :class:`sitl.runner.WorldRunner` (:attr:`runner`).
     """
 
     def __init__(self, scenario: Scenario | str | Path, *, realtime: bool = False, render: bool = True,
@@ -110,20 +110,24 @@ class SimVehicle(Vehicle):
         self.setpoint_timeout_s = float(setpoint_timeout_s)
         self.yield_every_s = float(yield_every_s)
         self._world = World(scenario, render=render, frame_buffer=frame_buffer, trace_every=trace_every)
+        self._runner = WorldRunner(self._world, realtime=self.realtime, yield_every_s=self.yield_every_s)
         self._delivered: collections.deque[RenderedFrame] = collections.deque(maxlen=max(1, frame_buffer))
+        self._runner.add_frame_listener(self._on_frame)
         self._lock = asyncio.Lock()
         self._event = asyncio.Event()
         self._connected = False
         self._closed = False
         self._streams = 0
         self._waiting = 0
-        self._generation = 0
-        self._rt_anchor: tuple[float, float] | None = None
 
     @classmethod
     def from_name(cls, name: str, **kwargs) -> "SimVehicle":
         """``SimVehicle(name, **kwargs)``: a vehicle for a built-in/packaged scenario name or a TOML path."""
         return cls(name, **kwargs)
+
+    def _on_frame(self, frame: RenderedFrame) -> None:
+        self._delivered.append(frame)
+        self._event.set()
 
     # -- identity and truth ----------------------------------------------------------------------------
     @property
@@ -139,6 +143,10 @@ class SimVehicle(Vehicle):
         return self._world
 
     @property
+    def runner(self) -> WorldRunner:
+        return self._runner
+
+    @property
     def truth(self) -> Truth:
         return self._world.truth
 
@@ -151,23 +159,22 @@ class SimVehicle(Vehicle):
 
     @property
     def flying(self) -> bool:
-        ap = self._world.autopilot
-        return ap.motors_on and ap.mode not in (Mode.OFF, Mode.ESTOP)
+        return self._runner.flying
 
     # -- life cycle -----------------------------------------------------------------------------------
     async def connect(self) -> None:
         if self._closed:
             raise VehicleConnectionError("this SimVehicle is closed; create a new one")
         self._connected = True
-        if self.realtime and self._rt_anchor is None:
-            self._rt_anchor = (time.monotonic(), self._world.time_s)
+        if self.realtime:
+            self._runner.anchor()
 
     async def close(self) -> None:
         if self._closed:
             return
         self._closed = True
         self._connected = False
-        self._world.close()
+        self._runner.close()
         self._event.set()
 
     def _check(self) -> None:
@@ -184,70 +191,46 @@ class SimVehicle(Vehicle):
 
     # -- stepping ---------------------------------------------------------------------------------------
     async def _run(self, done: Callable[[], bool], max_time_s: float, *, limit: bool = True,
-                   generation: int | None = None) -> bool:
+                   interrupted: Callable[[], bool] | None = None) -> bool:
         """Step the world until ``done()``; False if ``max_time_s`` of sim time passed first.  Caller holds
         the lock."""
-        w = self._world
-        t_end = w.time_s + max_time_s
-        t_limit = self.scenario.time_limit_s
-        chunk = self.yield_every_s
-        next_yield = w.time_s + chunk
-        if self._rt_anchor is None:
-            self._rt_anchor = (time.monotonic(), w.time_s)
-        wall0, sim0 = self._rt_anchor
         try:
-            while not done():
-                if generation is not None and generation != self._generation:
-                    raise CommandRejected("interrupted by a newer command")
-                if w.time_s >= t_end - 1e-9:
-                    return False
-                if limit and w.time_s >= t_limit:
-                    raise VehicleTimeout(f"scenario time limit ({t_limit} s of sim time) reached; land")
-                if self._closed:
-                    raise VehicleConnectionError("the SimVehicle was closed")
-                w.step()
-                if w.pending and w.pending[0].delivery_s <= w.time_s + 1e-9:
-                    self._delivered.extend(w.pop_delivered())
-                    self._event.set()
-                if w.time_s >= next_yield:
-                    next_yield += chunk
-                    if self.realtime:  # never ahead of the wall clock; catch up when behind
-                        ahead = (w.time_s - sim0) - (time.monotonic() - wall0)
-                        await asyncio.sleep(max(0.0, ahead))
-                    else:
-                        await asyncio.sleep(0)
-            return True
+            res = await self._runner.run_until(
+                done, max_time_s, time_limit_s=self.scenario.time_limit_s if limit else math.inf,
+                interrupted=interrupted)
         finally:
             self._event.set()
-
-    def _wall_target(self) -> float:
-        """Realtime mode: the sim time that corresponds to now on the wall clock."""
-        if self._rt_anchor is None:
-            self._rt_anchor = (time.monotonic(), self._world.time_s)
-        wall0, sim0 = self._rt_anchor
-        return sim0 + (time.monotonic() - wall0)
+        if res is RunResult.INTERRUPTED:
+            raise CommandRejected("interrupted by a newer command")
+        if res is RunResult.TIME_LIMIT:
+            raise VehicleTimeout(f"scenario time limit ({self.scenario.time_limit_s} s of sim time) reached; land")
+        if res is RunResult.CLOSED:
+            raise VehicleConnectionError("the SimVehicle was closed")
+        return res is RunResult.DONE
 
     async def _catch_up(self) -> None:
         """Realtime mode: step to the wall clock before acting (time spent by the caller passed)."""
         if not self.realtime or self._lock.locked() or self._waiting:
             return
-        target = self._wall_target()
+        target = self._runner.wall_target_s()
         if self._world.time_s < target - self._world.control_dt:
             async with self._lock:
                 await self._run(lambda: self._world.time_s >= target - 1e-9, target - self._world.time_s + 1.0)
 
-    async def _command(self, start: Callable[[], None], max_time_s: float, what: str, *,
+    async def _command(self, start: Callable[[], int], max_time_s: float, what: str, *,
                        limit: bool = True) -> None:
         self._waiting += 1
         try:
             await self._lock.acquire()
         finally:
             self._waiting -= 1
+        r = self._runner
         try:
-            self._generation += 1
-            gen = self._generation
-            start()
-            ok = await self._run(lambda: self._world.autopilot.done, max_time_s, limit=limit, generation=gen)
+            aid = start()
+            ok = await self._run(lambda: r.action_status(aid) is not ActionStatus.RUNNING, max_time_s,
+                                 limit=limit, interrupted=lambda: r.action_status(aid) is ActionStatus.INTERRUPTED)
+            if r.action_status(aid) is ActionStatus.INTERRUPTED:
+                raise CommandRejected(f"{what}: interrupted by a newer command")
         finally:
             self._lock.release()
             self._event.set()
@@ -263,29 +246,27 @@ class SimVehicle(Vehicle):
                                          < self.scenario.room.height_m - 0.1):
             raise CommandRejected(f"takeoff: height {height_m!r} m is outside 0.1 .. "
                                   f"{self.scenario.room.height_m - 0.1} m")
-        await self._command(lambda: self._world.takeoff(height_m), 15.0, "takeoff")
+        await self._command(lambda: self._runner.takeoff(height_m), 15.0, "takeoff")
 
     async def land(self) -> None:
         self._check()
         if not self.flying:
             return
-        await self._command(self._world.land, 60.0, "land", limit=False)
+        await self._command(self._runner.land, 60.0, "land", limit=False)
 
     async def hold(self) -> None:
         self._check()
         if not self.flying:
             return
         await self._catch_up()
-        self._generation += 1
-        self._world.hold()
+        self._runner.hold()
 
     async def send_velocity(self, command: BodyVelocity) -> None:
         self._check_flying("send_velocity")
         await self._catch_up()
         self._check_flying("send_velocity")
-        self._generation += 1
-        self._world.command_velocity(command.forward_m_s, command.right_m_s, command.down_m_s,
-                                     command.yaw_rate_rad_s, timeout_s=self.setpoint_timeout_s)
+        self._runner.velocity(command.forward_m_s, command.right_m_s, command.down_m_s,
+                              command.yaw_rate_rad_s, timeout_s=self.setpoint_timeout_s)
 
     async def move_relative(self, forward_m: float, right_m: float, down_m: float, speed_m_s: float) -> None:
         self._check_flying("move_relative")
@@ -296,7 +277,7 @@ class SimVehicle(Vehicle):
         if not (math.isfinite(speed_m_s) and 0.0 < speed_m_s <= vmax):
             raise CommandRejected(f"move_relative: speed {speed_m_s!r} m/s must be in (0, {vmax}]")
         dist = math.sqrt(forward_m ** 2 + right_m ** 2 + down_m ** 2)
-        await self._command(lambda: self._world.move(forward_m, right_m, down_m, speed_m_s),
+        await self._command(lambda: self._runner.move(forward_m, right_m, down_m, speed_m_s),
                             3.0 * dist / speed_m_s + 10.0, "move_relative")
 
     async def turn(self, yaw_rad: float, rate_rad_s: float) -> None:
@@ -307,30 +288,28 @@ class SimVehicle(Vehicle):
         if not (math.isfinite(rate_rad_s) and 0.0 < abs(rate_rad_s) <= rmax + 1e-9):
             raise CommandRejected(f"turn: rate {rate_rad_s!r} rad/s must be in (0, {rmax:.3f}]")
         # any angle: 2 pi is a full turn (the autopilot counts the turn down on its odometry yaw)
-        await self._command(lambda: self._world.turn(yaw_rad, abs(rate_rad_s)),
+        await self._command(lambda: self._runner.turn(yaw_rad, abs(rate_rad_s)),
                             3.0 * abs(yaw_rad) / abs(rate_rad_s) + 10.0, "turn")
 
     async def emergency_stop(self) -> None:
         self._check()
         await self._catch_up()
-        self._generation += 1
-        self._world.estop()
+        self._runner.estop()
 
     # -- sensing ----------------------------------------------------------------------------------------
     def telemetry(self) -> Telemetry:
-        w = self._world
-        p = w.pose()
-        odo = w.odometry
+        s = self._runner.state()
+        p = s.pose
         return Telemetry(
-            time_s=w.time_s,
+            time_s=s.time_s,
             roll_rad=p.roll_rad,
             pitch_rad=p.pitch_rad,
-            yaw_rad=odo.yaw,
-            position_ned_m=(odo.position[0], odo.position[1], odo.position[2]),
-            velocity_body_m_s=(odo.velocity_body[0], odo.velocity_body[1], odo.velocity_body[2]),
-            height_m=w.height_measured_m if math.isfinite(w.height_measured_m) else None,
-            battery_pct=max(0.0, 100.0 * (1.0 - w.flight_time_s / _BATTERY_S)),
-            flying=self.flying,
+            yaw_rad=s.odometry_yaw_rad,
+            position_ned_m=s.odometry_position_m,
+            velocity_body_m_s=s.odometry_velocity_m_s,
+            height_m=s.height_m,
+            battery_pct=s.battery_pct,
+            flying=s.flying,
         )
 
     def clock(self) -> float:
@@ -343,7 +322,7 @@ class SimVehicle(Vehicle):
         if not w.render_enabled:
             raise CommandRejected("this SimVehicle was created with render=False: it has no camera")
         self._streams += 1
-        w.streaming = True
+        self._runner.streaming = True
         cam = self.scenario.camera
         wait_max = max(FRAME_TIMEOUT_S, 3.0 / cam.fps + cam.latency_s + cam.latency_jitter_s)
         try:
@@ -369,4 +348,4 @@ class SimVehicle(Vehicle):
             self._streams -= 1
             if self._streams <= 0:
                 self._streams = 0
-                w.streaming = False
+                self._runner.streaming = False
