@@ -20,6 +20,8 @@ COMMANDS = {
     "fly": "Fly the passage mission on a real or emulated vehicle given by URL (sim, tello://...).",
     "detect": "Run Part 1 (the entrance detector) on still images; one JSON line per image.",
     "bench": "Measure per-frame latency of Part 1 and Part 2 at 480x360 on one core.",
+    "replay": "Run the vision and the controller (open loop) over a recorded flight, MCAP file or video.",
+    "plot": "Redraw a flight's plots (errors and depth against time) from its log.",
 }
 
 

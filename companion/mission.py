@@ -173,7 +173,8 @@ class _Mission:
 
     def __init__(self, vehicle: Vehicle, config: MissionConfig, reference: ExitReference | None,
                  out_dir: Path | None, video: bool, max_frame_age_s: float,
-                 on_tick: Callable[[dict[str, Any]], None] | None):
+                 on_tick: Callable[[dict[str, Any]], None] | None, mcap: bool | None = None,
+                 live_port: int | None = None, live_host: str = "127.0.0.1"):
         camera = vehicle.camera or config.camera
         if camera != config.camera:
             config = replace(config, camera=camera)
@@ -182,6 +183,7 @@ class _Mission:
         self.controller = PassageController(config)
         self.perception = Perception(camera, config.window, reference)
         self.recorder = FlightRecorder(out_dir, camera, video=video) if out_dir is not None else None
+        self.foxglove = _foxglove_sink(out_dir, camera, mcap, live_port, live_host)
         self.max_frame_age_s = max_frame_age_s
         self.on_tick = on_tick
         self.executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="vision")
@@ -194,6 +196,7 @@ class _Mission:
         self._last_seq: int | None = None
         self._stale_since: float | None = None
         self.started_s = 0.0
+        self._vision_mode = "none"
 
     async def run(self) -> FlightResult:
         frames = self.vehicle.frames().__aiter__()
@@ -229,6 +232,7 @@ class _Mission:
         obs: WindowObservation | None = None
         vision_ms = None
         t_frame_wall = time.perf_counter()
+        self._vision_mode = ctl.vision  # logged with the tick: replays run the same vision on the frame
         if ctl.vision != "none":
             frame = await frames.__anext__()
             t_frame_wall = time.perf_counter()
@@ -308,7 +312,7 @@ class _Mission:
             "aligned": info.aligned, "lost_s": round(info.lost_s, 3),
         }
         if frame is not None:
-            row.update(frame_seq=frame.seq, frame_age_s=round(now - frame.time_s, 4))
+            row.update(frame_seq=frame.seq, frame_age_s=round(now - frame.time_s, 4), vision=self._vision_mode)
         if obs is not None:
             row["obs"] = obs.to_json()
         if isinstance(decision, Velocity):
@@ -329,8 +333,24 @@ class _Mission:
                 if info.depth_m is not None:
                     text += f"\nD={info.depth_m:.2f}m Y={info.y_error_m * 100:+.1f}cm Z={info.z_error_m * 100:+.1f}cm"
                 self.recorder.frame(frame.image, obs, text)
+        if self.foxglove is not None:
+            try:
+                self.foxglove.record(row)
+                if frame is not None:
+                    self.foxglove.frame(frame.image, obs)
+            except Exception:  # a log must never end a flight: drop the MCAP/live output, keep flying
+                log.exception("the MCAP log / live view failed; the flight goes on without it")
+                with contextlib.suppress(Exception):
+                    self.foxglove.close()
+                self.foxglove = None
         if self.on_tick is not None:
             self.on_tick(row)
+
+    def close_logs(self, summary: dict[str, Any] | None = None) -> None:
+        if self.foxglove is not None:
+            self.foxglove.close()
+        if self.recorder is not None:
+            self.recorder.close(summary)
 
     def _result(self) -> FlightResult:
         ctl = self.controller
@@ -359,25 +379,38 @@ class _Mission:
         )
 
 
+def _foxglove_sink(out_dir: Path | None, camera: CameraModel, mcap: bool | None, live_port: int | None,
+                   live_host: str):
+    """The MCAP log (``mcap``: True, False, or None for "when foxglove-sdk is installed") and live view."""
+    from companion import foxglove_sink
+
+    want_mcap = out_dir is not None and (foxglove_sink.available() if mcap is None else mcap)
+    if not want_mcap and live_port is None:
+        return None
+    return foxglove_sink.FoxgloveSink(out_dir, camera, mcap=want_mcap, live_port=live_port, live_host=live_host)
+
+
 async def fly(vehicle: Vehicle, config: MissionConfig | None = None, *, reference: ExitReference | None = None,
               out_dir: str | Path | None = None, video: bool = True, max_frame_age_s: float = 0.5,
-              on_tick: Callable[[dict[str, Any]], None] | None = None) -> FlightResult:
+              on_tick: Callable[[dict[str, Any]], None] | None = None, mcap: bool | None = None,
+              live_port: int | None = None, live_host: str = "127.0.0.1") -> FlightResult:
     """Fly the passage mission on a connected ``vehicle`` and return how it ended.
 
     ``out_dir`` gets the flight log, plots and video (see :mod:`companion.flightlog`); ``on_tick`` is
-    called with each tick's log row (for progress display).  Vehicle errors and failsafes end the flight
+    called with each tick's log row (for progress display).  ``mcap`` writes ``out_dir/flight.mcap``
+    (default: when foxglove-sdk is installed); ``live_port`` serves the same channels over the Foxglove
+    WebSocket protocol on ``live_host`` (see :mod:`companion.foxglove_sink`).  Vehicle errors and failsafes end the flight
     in a landing and are reported in the result; cancellation lands and re-raises.
     """
     mission = _Mission(vehicle, config or MissionConfig(), reference,
-                       Path(out_dir) if out_dir is not None else None, video, max_frame_age_s, on_tick)
+                       Path(out_dir) if out_dir is not None else None, video, max_frame_age_s, on_tick,
+                       mcap, live_port, live_host)
     try:
         result = await mission.run()
     except BaseException:
-        if mission.recorder is not None:
-            mission.recorder.close()
+        mission.close_logs()
         raise
-    if mission.recorder is not None:
-        mission.recorder.close(result.to_json())
+    mission.close_logs(result.to_json())
     return result
 
 

@@ -61,3 +61,12 @@ def test_library_code_does_not_print():
             tree = ast.parse(path.read_text())
             calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", None) == "print"]
             assert not calls, f"{path.relative_to(ROOT)} prints; use logging"
+
+
+def test_flight_log_outputs_stay_out_of_sitl_and_vehicles():
+    """The MCAP/live sink and the replay are companion-side: vehicles and sitl never import them."""
+    for package in ("sitl", "vehicles"):
+        for path in modules(package):
+            for name in imports_of(path):
+                assert name not in ("companion.foxglove_sink", "companion.replay", "foxglove", "mcap"), \
+                    f"{path.relative_to(ROOT)} imports {name}"

@@ -1,6 +1,7 @@
 """``companion fly``: the passage mission on a real or emulated vehicle named by a URL.
 
     companion fly --vehicle URL [--camera SOURCE] [--json] [--out DIR] [--config FILE.toml] [--no-video]
+                  [--no-mcap] [--live [PORT]] [--live-host HOST]
 
 URL: ``sim[:SCENARIO]``, ``tello[://HOST[:PORT]]`` or any scheme of :data:`vehicles.urls.SCHEMES`.
 The same mission, progress, outputs and JSON summary as ``companion sim`` (the code is shared with it);
@@ -27,10 +28,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="folder for the flight log, plots and video (default: flights/<time>-<vehicle>)")
     p.add_argument("--config", type=Path, default=None, help="mission config TOML (camera, window, gains ...)")
     p.add_argument("--no-video", action="store_true", help="do not write the annotated video")
+    from companion.commands.sim import add_log_arguments
+
+    add_log_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.commands.sim import _print_summary, _progress_printer
+    import sys
+
+    from companion.commands.sim import _print_summary, _progress_printer, log_options
     from companion.config import MissionConfig, load_config
     from vehicles.urls import open_vehicle, split_url
 
@@ -39,7 +45,11 @@ def run(args: argparse.Namespace) -> int:
     scheme = split_url(args.vehicle)[0]
     out = args.out or Path("flights") / f"{time.strftime('%Y%m%d-%H%M%S')}-{scheme}"
     progress = None if args.json else _progress_printer()
-    report = asyncio.run(_fly(vehicle, config, out, not args.no_video, progress))
+    options = log_options(args)
+    if "live_port" in options and not args.json:
+        print(f"live view: ws://{args.live_host}:{args.live} (Foxglove: Open connection > Foxglove WebSocket)",
+              file=sys.stderr, flush=True)
+    report = asyncio.run(_fly(vehicle, config, out, not args.no_video, progress, options))
     if args.json:
         print(json.dumps(report))
     else:
@@ -47,8 +57,8 @@ def run(args: argparse.Namespace) -> int:
     return 0 if report["success"] else 1
 
 
-async def _fly(vehicle, config, out: Path, video: bool, progress) -> dict[str, Any]:
+async def _fly(vehicle, config, out: Path, video: bool, progress, options: dict[str, Any]) -> dict[str, Any]:
     from companion.commands.sim import fly_vehicle
 
     async with vehicle:
-        return await fly_vehicle(vehicle, config, out, video=video, on_tick=progress)
+        return await fly_vehicle(vehicle, config, out, video=video, on_tick=progress, **options)

@@ -2,12 +2,14 @@
 
     companion sim [--scenario NAME|FILE.toml] [--trials N] [--seed S] [--json] [--out DIR]
                   [--config FILE.toml] [--jobs J] [--no-video] [--realtime]
+                  [--no-mcap] [--live [PORT]] [--live-host HOST]
 
 One flight prints progress (phase changes) to stderr and a summary; ``--json`` prints one JSON object
 with ``success``, ``phase``, ``collisions``, ``min_clearance_m``, ``duration_s`` and ``out`` (and more).
 Several flights (``--scenario paper``, ``--trials``) print one object with ``trials``, ``success_rate``
 and ``flights``.  A flight succeeds when the mission says so, the vehicle truly went in and back out,
-and it touched nothing.
+and it touched nothing.  Each flight's folder also gets ``flight.mcap`` (open it in Foxglove) when
+foxglove-sdk is installed; ``--live`` serves the flight as it happens to Foxglove over WebSocket.
 """
 
 from __future__ import annotations
@@ -36,6 +38,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=1, help="flights flown in parallel processes (default 1)")
     p.add_argument("--no-video", action="store_true", help="do not write the annotated video")
     p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
+    add_log_arguments(p)
+
+
+def add_log_arguments(p: argparse.ArgumentParser) -> None:
+    """``--no-mcap``, ``--live [PORT]`` and ``--live-host`` (shared with ``companion fly``)."""
+    p.add_argument("--no-mcap", action="store_true",
+                   help="do not write flight.mcap (written by default when foxglove-sdk is installed)")
+    p.add_argument("--live", type=int, nargs="?", const=8765, default=None, metavar="PORT",
+                   help="serve a live view over the Foxglove WebSocket protocol (default port 8765)")
+    p.add_argument("--live-host", default="127.0.0.1",
+                   help="address the live view binds to (default 127.0.0.1: this machine only; 0.0.0.0: all)")
+
+
+def log_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The :func:`companion.mission.fly` keywords that ``add_log_arguments`` gave."""
+    from companion.errors import ConfigError
+
+    if args.live is not None and not 0 <= args.live <= 65535:
+        raise ConfigError(f"--live PORT must be 0..65535, got {args.live}")
+    opts: dict[str, Any] = {"mcap": False if args.no_mcap else None}
+    if args.live is not None:
+        opts.update(live_port=args.live, live_host=args.live_host)
+    return opts
 
 
 def run(args: argparse.Namespace) -> int:
@@ -53,11 +78,17 @@ def run(args: argparse.Namespace) -> int:
     outs = [base if single else base / f"{i:03d}-{s.name.replace('#', '-')}" for i, s in enumerate(scenarios)]
     video = not args.no_video
     progress = None if args.json or not single else _progress_printer()
-    jobs = [(s, o, config, video, args.realtime) for s, o in zip(scenarios, outs)]
+    options = log_options(args)
+    if "live_port" in options and not single:
+        raise ConfigError("--live serves one flight: fly a single scenario with it (no --trials, not 'paper')")
+    jobs = [(s, o, config, video, args.realtime, options) for s, o in zip(scenarios, outs)]
     flights: list[dict[str, Any]] = []
+    if "live_port" in options and not args.json:
+        print(f"live view: ws://{args.live_host}:{args.live} (Foxglove: Open connection > Foxglove WebSocket)",
+              file=sys.stderr, flush=True)
     if args.jobs == 1 or single:
         for i, job in enumerate(jobs):
-            flights.append(asyncio.run(fly_scenario(*job, on_tick=progress)))
+            flights.append(asyncio.run(fly_scenario(*job[:5], on_tick=progress, **job[5])))
             if not args.json and not single:
                 _print_flight_line(i, len(jobs), flights[-1])
     else:
@@ -93,12 +124,15 @@ def run(args: argparse.Namespace) -> int:
 
 
 async def fly_scenario(scenario, out: Path, config, video: bool = True, realtime: bool = False,
-                       on_tick=None) -> dict[str, Any]:
-    """Fly one scenario on a fresh :class:`vehicles.sim.SimVehicle`; the flight's JSON summary."""
+                       on_tick=None, **fly_options: Any) -> dict[str, Any]:
+    """Fly one scenario on a fresh :class:`vehicles.sim.SimVehicle`; the flight's JSON summary.
+
+    ``fly_options`` go to :func:`companion.mission.fly` (``reference``, ``mcap``, ``live_port`` ...).
+    """
     from vehicles.sim import SimVehicle
 
     async with SimVehicle(scenario, realtime=realtime) as vehicle:
-        return await fly_vehicle(vehicle, config, out, video=video, on_tick=on_tick)
+        return await fly_vehicle(vehicle, config, out, video=video, on_tick=on_tick, **fly_options)
 
 
 def scenario_config(config, scenario):
@@ -107,7 +141,8 @@ def scenario_config(config, scenario):
                    airframe=scenario.vehicle.airframe)
 
 
-async def fly_vehicle(vehicle, config, out: Path, video: bool = True, on_tick=None) -> dict[str, Any]:
+async def fly_vehicle(vehicle, config, out: Path, video: bool = True, on_tick=None,
+                     **fly_options: Any) -> dict[str, Any]:
     """Fly the mission on a connected ``vehicle``; the flight's JSON summary (also in ``out/summary.json``).
 
     A simulated vehicle (one with a ``scenario`` and a ``truth``) flies with the scenario's geometry and
@@ -119,7 +154,7 @@ async def fly_vehicle(vehicle, config, out: Path, video: bool = True, on_tick=No
     scenario = getattr(vehicle, "scenario", None)
     if scenario is not None:
         config = scenario_config(config, scenario)
-    result = await fly(vehicle, config, out_dir=out, video=video, on_tick=on_tick)
+    result = await fly(vehicle, config, out_dir=out, video=video, on_tick=on_tick, **fly_options)
     summary = result.to_json()
     truth = getattr(vehicle, "truth", None)
     summary.update(scenario=scenario.name if scenario is not None else None, vehicle=vehicle.name)
@@ -148,7 +183,7 @@ def _fly_in_process(job: tuple) -> dict[str, Any]:
     import cv2
 
     cv2.setNumThreads(1)
-    return asyncio.run(fly_scenario(*job))
+    return asyncio.run(fly_scenario(*job[:5], **job[5]))
 
 
 def _progress_printer():
