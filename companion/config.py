@@ -13,25 +13,34 @@ The defaults are the numbers of the paper (Kumar et al., section IV):
 The rc gains are converted to SI once, here, with :data:`TELLO_RC_FULL_SCALE_M_S` and
 :data:`TELLO_RC_FULL_SCALE_RAD_S` (see :meth:`Gains.from_tello_rc`).
 
-This module is a leaf (numpy and the standard library only), shared by ``companion``, ``vehicles``
-and ``sitl``.  :func:`load_config` reads a TOML file into a :class:`MissionConfig`, rejecting unknown
-keys, wrong types and impossible values with a :class:`~companion.errors.ConfigError` that names the key.
+:func:`load_config` reads a TOML file into a :class:`MissionConfig` (with ``companion.tomlio``), rejecting
+unknown keys, wrong types and impossible values with a :class:`~companion.errors.ConfigError` that names
+the key.  ``CameraModel`` and ``PAPER_CAMERA`` live in ``companion.geometry``, the validators in
+``companion.validators`` and the TOML engine in ``companion.tomlio``; all are importable from here too.
+A leaf (with those three), shared by ``companion``, ``vehicles`` and ``sitl``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
-import types
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, TypeVar
 
 import numpy as np
 
-from companion.errors import ConfigError
+from companion.geometry import PAPER_CAMERA, CameraModel
+from companion.tomlio import dumps_toml, from_dict, read_toml, to_dict
+from companion.tomlio import load as _load_toml
+from companion.validators import check_finite, check_nonnegative, check_positive, require
+
+__all__ = [
+    "PAPER_CAMERA", "TELLO_RC_FULL_SCALE_M_S", "TELLO_RC_FULL_SCALE_RAD_S",
+    "Airframe", "Box", "CameraModel", "Gains", "Limits", "MissionConfig", "PidGains", "Thresholds",
+    "Timeouts", "Window",
+    "check_finite", "check_nonnegative", "check_positive", "dumps_toml", "from_dict", "load_config",
+    "read_toml", "require", "to_dict",
+]
 
 #: Forward/lateral/vertical speed, in m/s, that a Tello reaches at rc stick value 100.  The SDK gives no
 #: unit for rc values (they are stick percentages); 1.0 m/s at full stick is the Tello's "slow" SDK mode
@@ -39,106 +48,6 @@ from companion.errors import ConfigError
 TELLO_RC_FULL_SCALE_M_S = 1.0
 #: Yaw rate, in rad/s, at rc stick value 100 (about 100 deg/s; same caveat as above).
 TELLO_RC_FULL_SCALE_RAD_S = math.radians(100.0)
-
-
-# Validators shared by every config dataclass of the project (sitl.scenarios uses them too).
-def require(cond: bool, message: str) -> None:
-    """Raise :class:`ConfigError` with ``message`` unless ``cond``."""
-    if not cond:
-        raise ConfigError(message)
-
-
-def check_finite(name: str, value: float) -> None:
-    require(isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value),
-            f"{name} must be a finite number, got {value!r}")
-
-
-def check_nonnegative(name: str, value: float) -> None:
-    check_finite(name, value)
-    require(value >= 0, f"{name} must be >= 0, got {value!r}")
-
-
-def check_positive(name: str, value: float) -> None:
-    check_finite(name, value)
-    require(value > 0, f"{name} must be > 0, got {value!r}")
-
-
-@dataclass(frozen=True)
-class CameraModel:
-    """Pinhole camera: focal lengths and principal point in pixels, image size, OpenCV distortion.
-
-    Camera frame (OpenCV): x right, y down, z forward along the optical axis.
-    """
-
-    fx: float = 466.0
-    fy: float = 467.0
-    cx: float = 247.0
-    cy: float = 174.0
-    width: int = 480
-    height: int = 360
-    dist: tuple[float, ...] = ()
-
-    def __post_init__(self) -> None:
-        for name in ("fx", "fy"):
-            check_positive(f"camera.{name}", getattr(self, name))
-        for name in ("width", "height"):
-            value = getattr(self, name)
-            require(
-                isinstance(value, int) and not isinstance(value, bool) and 8 <= value <= 10000,
-                f"camera.{name} must be a whole number of pixels in 8..10000, got {value!r}",
-            )
-        require(
-            0 <= self.cx <= self.width and 0 <= self.cy <= self.height,
-            f"camera principal point ({self.cx}, {self.cy}) must lie inside the "
-            f"{self.width} x {self.height} image",
-        )
-        dist = tuple(float(d) for d in self.dist)
-        require(
-            len(dist) in (0, 4, 5, 8, 12, 14) and all(math.isfinite(d) for d in dist),
-            f"camera.dist must hold 0, 4, 5, 8, 12 or 14 finite OpenCV coefficients, got {self.dist!r}",
-        )
-        object.__setattr__(self, "dist", dist)
-
-    @property
-    def K(self) -> np.ndarray:
-        """The 3 x 3 intrinsic matrix."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-    @property
-    def dist_coeffs(self) -> np.ndarray:
-        """Distortion coefficients as OpenCV wants them (zeros when there are none)."""
-        return np.array(self.dist if self.dist else (0.0, 0.0, 0.0, 0.0), dtype=np.float64)
-
-    @property
-    def size(self) -> tuple[int, int]:
-        """(width, height) in pixels."""
-        return (self.width, self.height)
-
-    @property
-    def hfov_rad(self) -> float:
-        return 2.0 * math.atan2(self.width / 2.0, self.fx)
-
-    @property
-    def vfov_rad(self) -> float:
-        return 2.0 * math.atan2(self.height / 2.0, self.fy)
-
-    def project(self, points_cam: np.ndarray) -> np.ndarray:
-        """Project N x 3 camera-frame points (metres, z > 0) to N x 2 pixels (no distortion)."""
-        p = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
-        if np.any(p[:, 2] <= 0):
-            raise ValueError("points behind the camera (z <= 0) cannot be projected")
-        u = self.fx * p[:, 0] / p[:, 2] + self.cx
-        v = self.fy * p[:, 1] / p[:, 2] + self.cy
-        return np.stack([u, v], axis=1)
-
-    def scaled(self, width: int, height: int) -> "CameraModel":
-        """The same camera at another resolution (intrinsics scaled with the image)."""
-        sx, sy = width / self.width, height / self.height
-        return CameraModel(self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy, width, height, self.dist)
-
-
-#: The paper's calibrated Tello camera (Eq. 9) at 480 x 360.
-PAPER_CAMERA = CameraModel()
 
 
 @dataclass(frozen=True)
@@ -338,137 +247,6 @@ class MissionConfig:
                  "(the exit alignment happens inside the box)")
 
 
-# --------------------------------------------------------------------------------------------------
-# Loading from plain data (TOML)
-
-T = TypeVar("T")
-
-
-def _convert(tp: Any, value: Any, key: str) -> Any:
-    """Convert a TOML value to the annotated type ``tp`` or raise a ConfigError naming ``key``."""
-    origin = typing.get_origin(tp)
-    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
-        if not isinstance(value, Mapping):
-            raise ConfigError(f"{key} must be a table, got {type(value).__name__}")
-        return from_dict(tp, value, prefix=key)
-    if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if value is None:
-            return None
-        return _convert(args[0], value, key)
-    if origin is tuple:
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{key} must be an array, got {type(value).__name__}")
-        args = typing.get_args(tp)
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(args[0], v, f"{key}[{i}]") for i, v in enumerate(value))
-        if len(args) != len(value):
-            raise ConfigError(f"{key} must have {len(args)} elements, got {len(value)}")
-        return tuple(_convert(a, v, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key} must be a number, got {value!r}")
-        return float(value)
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key} must be a whole number, got {value!r}")
-        return value
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{key} must be true or false, got {value!r}")
-        return value
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{key} must be a string, got {value!r}")
-        return value
-    raise ConfigError(f"{key}: unsupported config type {tp!r}")  # pragma: no cover - programming error
-
-
-def from_dict(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
-    """Build the frozen dataclass ``cls`` from plain data, with the dataclass's defaults for missing keys.
-
-    Unknown keys, wrong types and values the dataclass rejects raise :class:`ConfigError` naming the key.
-    """
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - set(fields))
-    where = f"[{prefix}]" if prefix else "the top level"
-    if unknown:
-        raise ConfigError(f"unknown key(s) {', '.join(unknown)} in {where}; "
-                          f"known keys: {', '.join(sorted(fields))}")
-    kwargs = {}
-    for name, value in data.items():
-        key = f"{prefix}.{name}" if prefix else name
-        kwargs[name] = _convert(hints[name], value, key)
-    try:
-        return cls(**kwargs)
-    except ConfigError as exc:
-        raise ConfigError(f"in {where}: {exc}") from None
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"in {where}: {exc}") from None
-
-
-def to_dict(obj: Any) -> dict[str, Any]:
-    """Plain data (TOML/JSON-ready) from a config dataclass; the inverse of :func:`from_dict`."""
-    out: dict[str, Any] = {}
-    for f in dataclasses.fields(obj):
-        value = getattr(obj, f.name)
-        if dataclasses.is_dataclass(value):
-            out[f.name] = to_dict(value)
-        elif isinstance(value, tuple):
-            out[f.name] = list(value)
-        else:
-            out[f.name] = value
-    return out
-
-
-def read_toml(path: str | Path) -> dict[str, Any]:
-    """Read a TOML file, turning a missing file or a syntax error into a ConfigError."""
-    p = Path(path)
-    try:
-        with p.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(f"config file {p} does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p} is not valid TOML: {exc}") from None
-
-
 def load_config(path: str | Path) -> MissionConfig:
     """Load a :class:`MissionConfig` from a TOML file; keys left out keep the paper's defaults."""
-    data = read_toml(path)
-    try:
-        return from_dict(MissionConfig, data)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
-
-
-def dumps_toml(data: Mapping[str, Any]) -> str:
-    """Write plain data (nested dicts of numbers, strings, bools and arrays) as TOML text."""
-    lines: list[str] = []
-
-    def scalar(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, (int, float)):
-            return repr(v)
-        if isinstance(v, str):
-            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-        if isinstance(v, (list, tuple)):
-            return "[" + ", ".join(scalar(x) for x in v) + "]"
-        raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-    def table(prefix: str, d: Mapping[str, Any]) -> None:
-        plain = {k: v for k, v in d.items() if not isinstance(v, Mapping) and v is not None}
-        nested = {k: v for k, v in d.items() if isinstance(v, Mapping)}
-        if prefix and (plain or not nested):
-            lines.append(f"[{prefix}]")
-        for k, v in plain.items():
-            lines.append(f"{k} = {scalar(v)}")
-        if plain:
-            lines.append("")
-        for k, v in nested.items():
-            table(f"{prefix}.{k}" if prefix else k, v)
-
-    table("", data)
-    return "\n".join(lines).rstrip() + "\n"
+    return _load_toml(MissionConfig, path)

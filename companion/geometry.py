@@ -13,7 +13,9 @@ Equations of the paper implemented here: Eq. 1 and 5 (:func:`pixel_to_camera`), 
 R_C^U by (X_ec, Y_ec, 1); we rotate the full camera-frame point (X_ec, Y_ec, D), which is what the
 rotation means geometrically and gives the same result when roll and pitch are zero.
 
-Angles are radians.  This module is a leaf (numpy only): ``sitl`` uses it too.
+:class:`CameraModel` (intrinsics, image size, distortion; :data:`PAPER_CAMERA` is the paper's K) lives here
+with the geometry it serves; ``companion.config`` re-exports it.  Angles are radians.  This module is a
+leaf (numpy and ``companion.validators``): ``vehicles`` and ``sitl`` use it too.
 """
 
 from __future__ import annotations
@@ -23,7 +25,85 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.config import CameraModel
+from companion.validators import check_positive, require
+
+@dataclass(frozen=True)
+class CameraModel:
+    """Pinhole camera: focal lengths and principal point in pixels, image size, OpenCV distortion.
+
+    Camera frame (OpenCV): x right, y down, z forward along the optical axis.
+    """
+
+    fx: float = 466.0
+    fy: float = 467.0
+    cx: float = 247.0
+    cy: float = 174.0
+    width: int = 480
+    height: int = 360
+    dist: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("fx", "fy"):
+            check_positive(f"camera.{name}", getattr(self, name))
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            require(
+                isinstance(value, int) and not isinstance(value, bool) and 8 <= value <= 10000,
+                f"camera.{name} must be a whole number of pixels in 8..10000, got {value!r}",
+            )
+        require(
+            0 <= self.cx <= self.width and 0 <= self.cy <= self.height,
+            f"camera principal point ({self.cx}, {self.cy}) must lie inside the "
+            f"{self.width} x {self.height} image",
+        )
+        dist = tuple(float(d) for d in self.dist)
+        require(
+            len(dist) in (0, 4, 5, 8, 12, 14) and all(math.isfinite(d) for d in dist),
+            f"camera.dist must hold 0, 4, 5, 8, 12 or 14 finite OpenCV coefficients, got {self.dist!r}",
+        )
+        object.__setattr__(self, "dist", dist)
+
+    @property
+    def K(self) -> np.ndarray:
+        """The 3 x 3 intrinsic matrix."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @property
+    def dist_coeffs(self) -> np.ndarray:
+        """Distortion coefficients as OpenCV wants them (zeros when there are none)."""
+        return np.array(self.dist if self.dist else (0.0, 0.0, 0.0, 0.0), dtype=np.float64)
+
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height) in pixels."""
+        return (self.width, self.height)
+
+    @property
+    def hfov_rad(self) -> float:
+        return 2.0 * math.atan2(self.width / 2.0, self.fx)
+
+    @property
+    def vfov_rad(self) -> float:
+        return 2.0 * math.atan2(self.height / 2.0, self.fy)
+
+    def project(self, points_cam: np.ndarray) -> np.ndarray:
+        """Project N x 3 camera-frame points (metres, z > 0) to N x 2 pixels (no distortion)."""
+        p = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
+        if np.any(p[:, 2] <= 0):
+            raise ValueError("points behind the camera (z <= 0) cannot be projected")
+        u = self.fx * p[:, 0] / p[:, 2] + self.cx
+        v = self.fy * p[:, 1] / p[:, 2] + self.cy
+        return np.stack([u, v], axis=1)
+
+    def scaled(self, width: int, height: int) -> "CameraModel":
+        """The same camera at another resolution (intrinsics scaled with the image)."""
+        sx, sy = width / self.width, height / self.height
+        return CameraModel(self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy, width, height, self.dist)
+
+
+#: The paper's calibrated Tello camera (Eq. 9) at 480 x 360.
+PAPER_CAMERA = CameraModel()
+
 
 #: Rotation taking camera-frame vectors to body-frame vectors for a camera looking straight ahead.
 R_BODY_FROM_CAMERA = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])

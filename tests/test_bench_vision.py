@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from companion.vision import synthetic as S
+from sitl import synthetic as S
 from companion.vision.detector import WindowDetector
 from companion.vision.homography import HomographyLocator, plain_locate
 

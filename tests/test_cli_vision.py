@@ -12,7 +12,7 @@ import cv2
 import pytest
 
 from companion.config import PAPER_CAMERA
-from companion.vision import synthetic as S
+from sitl import synthetic as S
 
 
 def _all_commands_importable() -> bool:

@@ -1,7 +1,8 @@
 """The import rules of DESIGN.md: companion uses vehicles; sitl never imports the controller or mission.
 
-Only the leaf modules companion.config, companion.errors and companion.geometry are shared vocabulary
-that vehicles and sitl may import.  Checked on the source (ast), so it holds for every module, imported
+Only the leaf modules companion.config, companion.errors, companion.geometry, companion.tomlio and
+companion.validators are shared vocabulary that vehicles and sitl may import; of companion, only the
+command line (companion/commands) reaches into sitl (scenario names, test scenes for the benchmark).  Checked on the source (ast), so it holds for every module, imported
 or not.
 """
 
@@ -9,7 +10,8 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED_LEAVES = {"companion.config", "companion.errors", "companion.geometry"}
+SHARED_LEAVES = {"companion.config", "companion.errors", "companion.geometry", "companion.tomlio",
+                 "companion.validators"}
 
 
 def imports_of(path: Path) -> set[str]:
@@ -42,6 +44,14 @@ def test_vehicles_use_only_the_shared_leaves_and_only_sim_uses_sitl():
                 assert name in SHARED_LEAVES, f"{path.relative_to(ROOT)} imports {name}"
             if name.startswith("sitl"):
                 assert path.name == "sim.py" or "sim" in path.parts, f"{path.relative_to(ROOT)} imports {name}"
+
+
+def test_companion_library_never_imports_sitl():
+    for path in modules("companion"):
+        if "commands" in path.parts:
+            continue
+        for name in imports_of(path):
+            assert not name.startswith("sitl"), f"{path.relative_to(ROOT)} imports {name}"
 
 
 def test_shared_leaves_import_nothing_else_from_the_project():

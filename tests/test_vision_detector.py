@@ -1,4 +1,4 @@
-"""Part 1 detector on seeded synthetic scenes with known ground truth (companion.vision.synthetic)."""
+"""Part 1 detector on seeded synthetic scenes with known ground truth (sitl.synthetic)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 
 from companion.config import PAPER_CAMERA, Window
 from companion.vision import quad as Q
-from companion.vision import synthetic as S
+from sitl import synthetic as S
 from companion.vision.detector import WindowDetector
 from companion.vision.observation import WindowObservation
 

@@ -8,7 +8,7 @@ import pytest
 
 from companion.config import PAPER_CAMERA, Window
 from companion.errors import VisionInputError
-from companion.vision import synthetic as S
+from sitl import synthetic as S
 from companion.vision.detector import WindowDetector
 from companion.vision.homography import HomographyLocator, check_homography, plain_locate, projected_quad_ok
 

@@ -7,7 +7,7 @@ import pytest
 
 from companion.config import PAPER_CAMERA, Window
 from companion.errors import PassageError, VisionInputError
-from companion.vision import synthetic as S
+from sitl import synthetic as S
 from companion.vision.checks import check_bgr, check_corners
 from companion.vision.detector import WindowDetector
 from companion.vision.homography import HomographyLocator

@@ -1,6 +1,6 @@
 """``companion bench [--json]``: per-frame latency of Part 1 and Part 2 at 480 x 360 on one core.
 
-The frames come from :mod:`companion.vision.synthetic` (test scenes with known ground truth), so the same
+The frames come from :mod:`sitl.synthetic` (test scenes with known ground truth), so the same
 run also reports accuracy.  OpenCV runs single-threaded (``cv2.setNumThreads(1)``) as it would beside the
 control loop on a small companion computer.  Reported for each method: median, mean and p90 ms per
 frame, and the centre error in pixels against the ground truth.
@@ -61,7 +61,7 @@ def measure(frames: int = 40, repeats: int = 3, seed: int = 0) -> dict:
 
     from companion.config import PAPER_CAMERA, Window
     from companion.vision import quad as Q
-    from companion.vision import synthetic as S
+    from sitl import synthetic as S
     from companion.vision.detector import WindowDetector
     from companion.vision.homography import HomographyLocator, plain_locate
 

@@ -1,4 +1,4 @@
-"""Test-scene generator for the vision code: a textured wall with the entrance cut into it.
+"""Synthetic test scenes for the vision code: a textured wall with the entrance cut into it.
 
 This is not a simulator (the SITL renders the paper's box with MuJoCo); it makes single frames with an
 exactly known ground truth, fast, for the tests and for ``companion bench``:
