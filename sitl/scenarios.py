@@ -34,22 +34,20 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from companion.config import (
+from companion.config import Airframe, Box, Window
+from companion.errors import ConfigError
+from companion.geometry import PAPER_CAMERA, CameraModel
+from companion.tomlio import dumps_toml, from_dict, to_dict
+from companion.tomlio import load as _load_toml
+from companion.tomlio import loads as _loads_toml
+from companion.validators import (
     check_finite,
     check_nonnegative,
     check_positive,
+    check_probability,
+    check_seed,
     require,
-    PAPER_CAMERA,
-    Airframe,
-    Box,
-    CameraModel,
-    Window,
-    dumps_toml,
-    from_dict,
-    read_toml,
-    to_dict,
 )
-from companion.errors import ConfigError
 
 __all__ = [
     "AeroConfig",
@@ -75,16 +73,6 @@ __all__ = [
     "resolve",
     "save",
 ]
-
-
-def _prob(name: str, value: float) -> None:
-    check_finite(name, value)
-    require(0.0 <= value <= 1.0, f"{name} must be in [0, 1], got {value!r}")
-
-
-def _seed(name: str, value: int) -> None:
-    require(isinstance(value, int) and not isinstance(value, bool) and 0 <= value < 2**63,
-         f"{name} must be a whole number in 0 .. 2**63-1, got {value!r}")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -253,7 +241,7 @@ class CameraConfig:
         require(self.fps <= 240, "camera.fps must be <= 240")
         check_nonnegative("camera.latency_s", self.latency_s)
         check_nonnegative("camera.latency_jitter_s", self.latency_jitter_s)
-        _prob("camera.drop_prob", self.drop_prob)
+        check_probability("camera.drop_prob", self.drop_prob)
         require(self.drop_prob < 1.0, "camera.drop_prob must be < 1 (no frame would ever arrive)")
         check_nonnegative("camera.noise_std_dn", self.noise_std_dn)
         check_positive("camera.exposure_time_s", self.exposure_time_s)
@@ -280,7 +268,7 @@ class LightingConfig:
     lights: int = 4
 
     def __post_init__(self) -> None:
-        _seed("lighting.seed", self.seed)
+        check_seed("lighting.seed", self.seed)
         check_positive("lighting.brightness", self.brightness)
         require(self.brightness <= 3.0, "lighting.brightness must be <= 3")
         check_nonnegative("lighting.ambient", self.ambient)
@@ -300,7 +288,7 @@ class TextureConfig:
     print_density: float = 1.0
 
     def __post_init__(self) -> None:
-        _seed("textures.seed", self.seed)
+        check_seed("textures.seed", self.seed)
         require(isinstance(self.distractors, int) and 0 <= self.distractors <= 16,
              "textures.distractors must be 0..16")
         check_nonnegative("textures.print_density", self.print_density)
@@ -429,7 +417,7 @@ class Scenario:
 
     def __post_init__(self) -> None:
         require(isinstance(self.name, str) and self.name != "", "name must be a non-empty string")
-        _seed("seed", self.seed)
+        check_seed("seed", self.seed)
         check_positive("time_limit_s", self.time_limit_s)
         r, b = self.room, self.box
         x, y, z = self.start.position_ned_m
@@ -477,16 +465,8 @@ def dumps(scenario: Scenario) -> str:
 
 
 def loads(text: str, *, source: str = "<string>") -> Scenario:
-    import tomllib
-
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{source} is not valid TOML: {exc}") from None
-    try:
-        return from_dict(Scenario, data)
-    except ConfigError as exc:
-        raise ConfigError(f"{source}: {exc}") from None
+    """A scenario from TOML text; keys left out keep their defaults, unknown keys raise ConfigError."""
+    return _loads_toml(Scenario, text, source=source)
 
 
 def save(scenario: Scenario, path: str | Path) -> Path:
@@ -497,11 +477,7 @@ def save(scenario: Scenario, path: str | Path) -> Path:
 
 def load(path: str | Path) -> Scenario:
     """Load a scenario file; keys left out keep their defaults, unknown keys raise ConfigError."""
-    data = read_toml(path)
-    try:
-        return from_dict(Scenario, data)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
+    return _load_toml(Scenario, path)
 
 
 # --------------------------------------------------------------------------------------------------
