@@ -12,7 +12,7 @@ import pytest
 
 from companion.errors import PassageError
 from companion.flightlog import read_log
-from companion.vision import synthetic as S
+from sitl import synthetic as S
 
 
 def _run(name: str, argv: list[str], capsys) -> tuple[int, str]:
