@@ -126,8 +126,8 @@ class WorldLayout:
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
         b = scenario.box
-        self.box = b.box
-        self.window = b.window
+        self.box = b.shape
+        self.window = scenario.window
         self.origin = np.array([b.front_x_m, b.center_y_m, -b.entrance_height_m], dtype=np.float64)
         self.yaw = float(b.yaw_rad)
         self.R = rot_z(self.yaw)  # box frame -> world
@@ -628,8 +628,8 @@ class World:
         self.layout = WorldLayout(scenario)
         sc = scenario
         self.textures = world_textures(sc.textures.seed, sc.textures.print_density, sc.textures.distractors,
-                                       (sc.box.box.width_m, sc.box.box.height_m),
-                                       (sc.box.window.width_m, sc.box.window.height_m))
+                                       (sc.box.width_m, sc.box.height_m),
+                                       (sc.window.width_m, sc.window.height_m))
         self.xml = build_mjcf(sc, self.layout, self.textures)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self._fill_textures()

@@ -23,8 +23,8 @@ pytestmark = pytest.mark.slow
 
 
 def mission_config(scenario) -> MissionConfig:
-    return dataclasses.replace(MissionConfig(), camera=scenario.camera.model, window=scenario.box.window,
-                               box=scenario.box.box, airframe=scenario.vehicle.airframe)
+    return dataclasses.replace(MissionConfig(), camera=scenario.camera.model, window=scenario.window,
+                               box=scenario.box.shape, airframe=scenario.vehicle.airframe)
 
 
 def test_paper_1_flies_in_and_out_without_touching(tmp_path):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from companion.config import Thresholds
+from companion.config import Box, Thresholds
 from companion.errors import ConfigError
 from sitl import scenarios as S
 
@@ -22,7 +22,7 @@ def test_paper_scenarios():
     for s in six:
         assert s.start.height_m == -s.start.position_ned_m[2]
         assert (s.box.front_x_m, s.box.center_y_m, s.box.entrance_height_m, s.box.yaw_rad) == (3.5, 0.0, 1.0, 0.0)
-        assert s.box.box.width_m == 0.75 and s.box.window.width_m == 0.48 and s.box.window.height_m == 0.28
+        assert s.box.width_m == 0.75 and s.window.width_m == 0.48 and s.window.height_m == 0.28
         # the entrance is in view from the hover pose and the Part 1 band is ahead of the start
         assert S.entrance_in_view(s)
         assert s.box.front_x_m - s.start.position_ned_m[0] > Thresholds().d_t2_m
@@ -54,6 +54,9 @@ def test_toml_round_trip(tmp_path: Path):
     ('[physics]\ntimestep_s = 0.01\n', "200 Hz"),
     ('[aero]\nground_effect = "yes"\n', "aero.ground_effect"),
     ('[box]\nentrance_height_m = 0.2\n', "entrance_height_m"),
+    ('[box]\nwidth_m = -0.75\n', r"in \[box\]: box.width_m must be > 0"),
+    ('[window]\nwidth_m = 0.9\n', "window .* must be smaller than the box"),
+    ('[box]\nwidth_m = 0.7\n[box.box]\nwidth_m = 0.75\n', r"width_m given in both \[box\] and \[box.box\]"),
     ('this is not toml', "not valid TOML"),
 ])
 def test_bad_scenarios_are_config_errors(text, match):
@@ -98,9 +101,48 @@ def test_resolve(tmp_path: Path):
 
 
 def test_packaged_scenario_files_load():
-    files = sorted((Path(S.__file__).parent / "scenarios").glob("*.toml"))
+    files = sorted(Path(S.__file__).parent.glob("*.toml"))
     assert files, "no packaged scenarios"
     for f in files:
         sc = S.load(f)
         assert S.builtin(f.stem) == [sc]
         assert S.entrance_in_view(sc)
+
+
+OLD_LAYOUT = """name = "old"
+[box]
+front_x_m = 3.2
+yaw_rad = 0.1
+[box.box]
+width_m = 0.8
+depth_m = 1.1
+[box.window]
+width_m = 0.5
+height_m = 0.3
+"""
+
+
+def test_the_old_box_box_layout_still_loads_with_a_note(tmp_path: Path, caplog):
+    with caplog.at_level("WARNING", logger="sitl.scenarios.schema"):
+        old = S.loads(OLD_LAYOUT, source="old.toml")
+    assert "old.toml has the old scenario layout" in caplog.text
+    flat = S.loads('name = "old"\n[box]\nfront_x_m = 3.2\nyaw_rad = 0.1\nwidth_m = 0.8\ndepth_m = 1.1\n'
+                   '[window]\nwidth_m = 0.5\nheight_m = 0.3\n')
+    assert old == flat
+    assert (old.box.width_m, old.box.depth_m, old.box.height_m, old.window.width_m) == (0.8, 1.1, 0.75, 0.5)
+    assert old.box.shape == Box(0.8, 0.75, 1.1, 0.01)
+    caplog.clear()
+    p = S.save(old, tmp_path / "new.toml")               # rewritten flat: no note any more
+    assert "[box.box]" not in p.read_text() and "[window]" in p.read_text()
+    assert S.load(p) == old and "old scenario layout" not in caplog.text
+
+
+def test_random_draws_are_those_of_before_the_split():
+    # Pinned values of random_scenarios(50, seed=1) (the baseline sweep): same seed, same flights.
+    r = S.random_scenarios(50, seed=1)
+    assert (r[0].seed, r[0].start.position_ned_m, r[0].start.yaw_rad) == (1438829741, (0.018, 0.649, -0.324),
+                                                                          -0.1799)
+    assert (r[0].camera.latency_s, r[0].lighting.seed, r[0].textures.seed, r[0].wind.gust_std_m_s) == \
+        (0.118, 604217387, 326292533, 0.018)
+    assert (r[49].seed, r[49].start.position_ned_m, r[49].lighting.seed, r[49].aero.wall_effect) == \
+        (738018724, (-0.184, 0.868, -0.552), 2040786065, False)

@@ -137,7 +137,7 @@ async def fly_scenario(scenario, out: Path, config, video: bool = True, realtime
 
 def scenario_config(config, scenario):
     """The mission config flown in ``scenario``: its own camera, entrance, box and airframe."""
-    return replace(config, camera=scenario.camera.model, window=scenario.box.window, box=scenario.box.box,
+    return replace(config, camera=scenario.camera.model, window=scenario.window, box=scenario.box.shape,
                    airframe=scenario.vehicle.airframe)
 
 

@@ -1,38 +1,26 @@
-"""SITL scenarios: everything that defines one simulated flight, as a frozen dataclass with TOML I/O.
+"""The scenario schema: everything that defines one simulated flight, as frozen dataclasses, and its TOML.
 
-A :class:`Scenario` holds the start pose, the box and room geometry and pose, the vehicle's dynamics,
-the camera (model, tilt, rate, latency, noise, blur, exposure), lighting and texture seeds, wind and gusts,
-the proximity-aerodynamics switches, the odometry drift, the physics rates, a time limit and the random
-seed.  A run is reproducible from its TOML file alone: every random draw in the world (textures, lights,
-gusts, noise, odometry drift, turbulence, frame drops) comes from a seed stored in the scenario.
+A :class:`Scenario` holds the start pose, the box (size and pose), its entrance (``window``), the room,
+the vehicle's dynamics, the camera (model, tilt, rate, latency, noise, blur, exposure), lighting and
+texture seeds, wind and gusts, the proximity-aerodynamics switches, the odometry drift, the physics
+rates, a time limit and the random seed.  A run is reproducible from its TOML file alone (:func:`dumps`
+writes every value; :func:`load` fills what a file leaves out with the defaults and rejects unknown keys
+with a ``ConfigError`` naming the key).  Tables are one level deep except where a part has a part
+(``[camera.model]``, ``[vehicle.airframe]``); the old ``[box.box]``/``[box.window]`` layout still loads
+(:func:`upgrade`, with a logged warning).
 
 Units: metres, seconds, radians (keys say ``_m``, ``_s``, ``_rad``; no degrees in files), pixel values in
 0..255 digital numbers (``_dn``).  Positions are world NED (see :mod:`sitl.world`).
-
-Named scenarios (:func:`builtin`):
-
-* ``paper-1`` ... ``paper-4``: the paper's four start positions (0, 0, -0.4), (0, 1.5, -0.4),
-  (0, -1.5, -0.4), (0, 1.5, -2) with yaw 0;
-* ``paper-5`` / ``paper-6``: (1.25, 0, -0.4) with yaw -20 deg / +20 deg (NED yaw, clockwise-positive);
-* ``paper``: all six;
-* ``default``: ``paper-1``.
-
-Random scenarios (:func:`random_scenarios`) draw the start from the region :data:`RANDOM_START_REGION`
-(rejecting starts from which the entrance is not fully in view of the camera at the hover pose), plus yaw,
-lighting, textures, noise, latency, gusts and wall-effect switches.
-
-This module is a leaf (numpy, the standard library and ``companion.config``/``companion.errors``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
-
-import numpy as np
 
 from companion.config import Airframe, Box, Window
 from companion.errors import ConfigError
@@ -56,27 +44,20 @@ __all__ = [
     "LightingConfig",
     "OdometryConfig",
     "PhysicsConfig",
-    "RANDOM_START_REGION",
     "RoomConfig",
     "Scenario",
     "StartPose",
     "TextureConfig",
     "VehicleConfig",
     "WindConfig",
-    "builtin",
-    "builtin_names",
     "dumps",
-    "entrance_in_view",
     "load",
     "loads",
-    "random_scenarios",
-    "resolve",
     "save",
+    "upgrade",
 ]
 
-
-# --------------------------------------------------------------------------------------------------
-# Parts of a scenario
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -108,16 +89,19 @@ class StartPose:
 
 @dataclass(frozen=True)
 class BoxPlacement:
-    """The box (``companion.config.Box``), its entrance (``Window``) and where the box stands.
+    """The box: its size (as ``companion.config.Box``: :attr:`shape`) and where it stands.
 
+    ``width_m`` across the entrance axis, ``height_m`` up, ``depth_m`` along it, walls ``wall_thickness_m``.
     ``front_x_m`` is the world x of the front (entrance) face's outer plane, ``center_y_m`` the world y of
     the entrance centre, ``entrance_height_m`` the entrance centre's height above the floor and
     ``yaw_rad`` the box's heading (the direction it is entered along, NED yaw about the entrance centre).
-    The box's bottom rests on a stand (a solid block) from the floor up.
+    The box's bottom rests on a stand (a solid block) from the floor up when ``stand``.
     """
 
-    box: Box = field(default_factory=Box)
-    window: Window = field(default_factory=Window)
+    width_m: float = 0.75
+    height_m: float = 0.75
+    depth_m: float = 1.20
+    wall_thickness_m: float = 0.01
     front_x_m: float = 3.5
     center_y_m: float = 0.0
     entrance_height_m: float = 1.0
@@ -125,15 +109,18 @@ class BoxPlacement:
     stand: bool = True
 
     def __post_init__(self) -> None:
+        self.shape  # noqa: B018 - companion.config.Box checks the sizes (errors name box.<key>)
         for n in ("front_x_m", "center_y_m", "yaw_rad"):
             check_finite(f"box.{n}", getattr(self, n))
         check_positive("box.entrance_height_m", self.entrance_height_m)
-        require(self.window.width_m < self.box.width_m - 2 * self.box.wall_thickness_m
-             and self.window.height_m < self.box.height_m - 2 * self.box.wall_thickness_m,
-             "box.window must be smaller than the box's front face")
-        require(self.entrance_height_m >= self.box.height_m / 2,
+        require(self.entrance_height_m >= self.height_m / 2,
              f"box.entrance_height_m ({self.entrance_height_m}) must be >= half the box height "
-             f"({self.box.height_m / 2}): the box cannot sink into the floor")
+             f"({self.height_m / 2}): the box cannot sink into the floor")
+
+    @property
+    def shape(self) -> Box:
+        """The box's size as the mission config has it (``MissionConfig.box``)."""
+        return Box(self.width_m, self.height_m, self.depth_m, self.wall_thickness_m)
 
 
 @dataclass(frozen=True)
@@ -405,6 +392,7 @@ class Scenario:
     time_limit_s: float = 180.0
     start: StartPose = field(default_factory=StartPose)
     box: BoxPlacement = field(default_factory=BoxPlacement)
+    window: Window = field(default_factory=Window)
     room: RoomConfig = field(default_factory=RoomConfig)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
@@ -419,7 +407,10 @@ class Scenario:
         require(isinstance(self.name, str) and self.name != "", "name must be a non-empty string")
         check_seed("seed", self.seed)
         check_positive("time_limit_s", self.time_limit_s)
-        r, b = self.room, self.box
+        r, b, w = self.room, self.box, self.window
+        require(w.width_m < b.width_m - 2 * b.wall_thickness_m and w.height_m < b.height_m - 2 * b.wall_thickness_m,
+                f"the window ({w.width_m} x {w.height_m} m) must be smaller than the box's front face "
+                f"({b.width_m} x {b.height_m} m, walls {b.wall_thickness_m} m)")
         x, y, z = self.start.position_ned_m
         margin = self.vehicle.airframe.radius_m
         require(r.x_min_m + margin < x < r.x_max_m - margin and abs(y) < r.half_width_m - margin,
@@ -428,17 +419,17 @@ class Scenario:
              f"the take-off height ({self.start.height_m} m) must be below the ceiling ({r.height_m} m)")
         # the box's footprint (rotated) must fit in the room
         c, s = math.cos(b.yaw_rad), math.sin(b.yaw_rad)
-        for dx in (0.0, b.box.depth_m):
-            for dy in (-b.box.width_m / 2, b.box.width_m / 2):
+        for dx in (0.0, b.depth_m):
+            for dy in (-b.width_m / 2, b.width_m / 2):
                 px, py = b.front_x_m + c * dx - s * dy, b.center_y_m + s * dx + c * dy
                 require(r.x_min_m < px < r.x_max_m and abs(py) < r.half_width_m,
                      "the box must stand inside the room (check box.front_x_m, box.center_y_m, room)")
-        require(b.entrance_height_m + b.box.height_m / 2 < r.height_m,
+        require(b.entrance_height_m + b.height_m / 2 < r.height_m,
              "the box must fit under the ceiling (box.entrance_height_m, room.height_m)")
         # the start must not be inside the box or its stand
         bx = c * (x - b.front_x_m) + s * (y - b.center_y_m)
         by = -s * (x - b.front_x_m) + c * (y - b.center_y_m)
-        require(not (-margin < bx < b.box.depth_m + margin and abs(by) < b.box.width_m / 2 + margin),
+        require(not (-margin < bx < b.depth_m + margin and abs(by) < b.width_m / 2 + margin),
              f"start.position_ned_m {self.start.position_ned_m} is on or in the box's footprint")
 
     # -- conversions -----------------------------------------------------------------------------------
@@ -447,15 +438,11 @@ class Scenario:
 
     @staticmethod
     def from_dict(data: Mapping[str, Any]) -> "Scenario":
-        return from_dict(Scenario, data)
+        return from_dict(Scenario, upgrade(dict(data), "<dict>"))
 
     def replace(self, **changes: Any) -> "Scenario":
         """A copy with top-level fields replaced (``dataclasses.replace``)."""
         return dataclasses.replace(self, **changes)
-
-
-# --------------------------------------------------------------------------------------------------
-# TOML
 
 
 def dumps(scenario: Scenario) -> str:
@@ -466,7 +453,7 @@ def dumps(scenario: Scenario) -> str:
 
 def loads(text: str, *, source: str = "<string>") -> Scenario:
     """A scenario from TOML text; keys left out keep their defaults, unknown keys raise ConfigError."""
-    return _loads_toml(Scenario, text, source=source)
+    return _loads_toml(Scenario, text, source=source, upgrade=upgrade)
 
 
 def save(scenario: Scenario, path: str | Path) -> Path:
@@ -477,168 +464,32 @@ def save(scenario: Scenario, path: str | Path) -> Path:
 
 def load(path: str | Path) -> Scenario:
     """Load a scenario file; keys left out keep their defaults, unknown keys raise ConfigError."""
-    return _load_toml(Scenario, path)
+    return _load_toml(Scenario, path, upgrade=upgrade)
 
 
-# --------------------------------------------------------------------------------------------------
-# Named scenarios
 
-#: The paper's six initial conditions: name -> (position NED, yaw).
-PAPER_STARTS: dict[str, tuple[tuple[float, float, float], float]] = {
-    "paper-1": ((0.0, 0.0, -0.4), 0.0),
-    "paper-2": ((0.0, 1.5, -0.4), 0.0),
-    "paper-3": ((0.0, -1.5, -0.4), 0.0),
-    "paper-4": ((0.0, 1.5, -2.0), 0.0),
-    "paper-5": ((1.25, 0.0, -0.4), math.radians(-20.0)),
-    "paper-6": ((1.25, 0.0, -0.4), math.radians(20.0)),
-}
+def upgrade(data: dict[str, Any], source: str) -> dict[str, Any]:
+    """Read the old layout (``[box.box]`` and ``[box.window]``) as the flat one (``[box]``, ``[window]``).
 
-_PACKAGED = Path(__file__).resolve().parent / "scenarios"
-
-
-def builtin_names() -> list[str]:
-    """Every name :func:`builtin` accepts (plus packaged ``sitl/scenarios/*.toml`` stems)."""
-    names = ["default", "paper", *PAPER_STARTS]
-    if _PACKAGED.is_dir():
-        names += sorted(p.stem for p in _PACKAGED.glob("*.toml") if p.stem not in names)
-    return names
-
-
-def _paper(name: str) -> Scenario:
-    pos, yaw = PAPER_STARTS[name]
-    index = int(name.split("-")[1])
-    return Scenario(name=name, seed=index, start=StartPose(position_ned_m=pos, yaw_rad=yaw),
-                    lighting=LightingConfig(seed=index), textures=TextureConfig(seed=index))
-
-
-def builtin(name: str) -> list[Scenario]:
-    """The named scenario(s): ``paper-1`` .. ``paper-6``, ``paper`` (all six), ``default`` (= paper-1), or a
-    packaged ``sitl/scenarios/NAME.toml``."""
-    if name == "paper":
-        return [_paper(n) for n in PAPER_STARTS]
-    if name in PAPER_STARTS:
-        return [_paper(name)]
-    if name == "default":
-        return [dataclasses.replace(_paper("paper-1"), name="default")]
-    packaged = _PACKAGED / f"{name}.toml"
-    if packaged.is_file():
-        return [load(packaged)]
-    raise ConfigError(f"unknown scenario {name!r}; known: {', '.join(builtin_names())}, 'random', "
-                      f"or a path to a .toml file")
-
-
-# --------------------------------------------------------------------------------------------------
-# Random scenarios
-
-#: Region random starts are drawn from (world NED, the default box pose): x, y, hover height (m), |yaw|.
-#: Starts from which any entrance corner would project closer than ``margin_px`` to the image border (or
-#: behind the camera) at the hover pose are rejected and drawn again.
-RANDOM_START_REGION = {
-    "x_m": (-0.5, 1.5),
-    "y_m": (-1.5, 1.5),
-    "height_m": (0.3, 2.0),
-    "abs_yaw_rad": math.radians(20.0),
-    "margin_px": 8.0,
-}
-
-
-def entrance_in_view(scenario: Scenario, margin_px: float = 0.0) -> bool:
-    """Whether all four entrance corners project inside the image (by ``margin_px``) from the hover pose.
-
-    Uses the camera mount (offset, tilt) with the vehicle level at the start position and yaw.
+    Logs a warning naming ``source``: rewrite the file with ``save(load(path), path)``.
     """
-    from companion.geometry import body_from_camera, rot_z
-
-    b = scenario.box
-    cy, sy = math.cos(b.yaw_rad), math.sin(b.yaw_rad)
-    p0 = np.array([b.front_x_m, b.center_y_m, -b.entrance_height_m])
-    corners = []
-    for u, v in b.window.corners_m():
-        corners.append(p0 + np.array([-sy * u, cy * u, v]))
-    x, y, z = scenario.start.position_ned_m
-    z = -scenario.start.height_m
-    r_wb = rot_z(scenario.start.yaw_rad)
-    r_wc = r_wb @ body_from_camera(scenario.camera.tilt_rad)
-    cam_pos = np.array([x, y, z]) + r_wb @ np.asarray(scenario.camera.offset_m)
-    pc = (np.asarray(corners) - cam_pos) @ r_wc  # rows: R_wc^T (p - c)
-    if np.any(pc[:, 2] <= 0.05):
-        return False
-    uv = scenario.camera.model.project(pc)
-    m = scenario.camera.model
-    return bool(np.all((uv[:, 0] >= margin_px) & (uv[:, 0] <= m.width - 1 - margin_px)
-                       & (uv[:, 1] >= margin_px) & (uv[:, 1] <= m.height - 1 - margin_px)))
-
-
-def random_scenarios(n: int, seed: int = 0) -> list[Scenario]:
-    """``n`` randomized scenarios, reproducible from ``seed``.
-
-    Varied: start position (within :data:`RANDOM_START_REGION`, entrance in view), yaw, lighting (seed,
-    brightness, ambient, interior dimness), textures (seed, distractors, print density), sensor noise,
-    latency (60-200 ms), exposure jitter and auto-exposure, gusts (0-0.15 m/s) and the wall-effect
-    switches (each on with probability 0.8).  The paper's box and camera are kept.
-    """
-    if not isinstance(n, int) or n < 0:
-        raise ConfigError(f"the number of random scenarios must be a whole number >= 0, got {n!r}")
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5C3A]))
-    reg = RANDOM_START_REGION
-    out: list[Scenario] = []
-    for i in range(n):
-        sub = int(rng.integers(0, 2**62))
-        for _attempt in range(200):
-            x = float(rng.uniform(*reg["x_m"]))
-            y = float(rng.uniform(*reg["y_m"]))
-            h = float(rng.uniform(*reg["height_m"]))
-            yaw = float(rng.uniform(-reg["abs_yaw_rad"], reg["abs_yaw_rad"]))
-            cand = Scenario(name=f"random-{seed}-{i}", seed=sub % 2**31,
-                            start=StartPose(position_ned_m=(round(x, 3), round(y, 3), -round(h, 3)),
-                                            yaw_rad=round(yaw, 4)))
-            if entrance_in_view(cand, reg["margin_px"]):
-                break
-        else:  # pragma: no cover - the region is chosen so that this does not happen
-            raise ConfigError("could not draw a random start with the entrance in view")
-        camera = CameraConfig(
-            latency_s=round(float(rng.uniform(0.06, 0.2)), 3),
-            noise_std_dn=round(float(rng.uniform(0.5, 5.0)), 2),
-            gain_jitter_std=round(float(rng.uniform(0.0, 0.03)), 3),
-            auto_exposure=bool(rng.random() < 0.8),
-            motion_blur=bool(rng.random() < 0.3),
-        )
-        lighting = LightingConfig(
-            seed=int(rng.integers(0, 2**31)),
-            brightness=round(float(rng.uniform(0.7, 1.3)), 3),
-            ambient=round(float(rng.uniform(0.2, 0.4)), 3),
-            box_interior=round(float(rng.uniform(0.4, 0.65)), 3),
-            lights=int(rng.integers(2, 6)),
-        )
-        textures = TextureConfig(seed=int(rng.integers(0, 2**31)), distractors=int(rng.integers(0, 8)),
-                                 print_density=round(float(rng.uniform(0.6, 1.5)), 3))
-        wind = WindConfig(gust_std_m_s=round(float(rng.uniform(0.0, 0.15)), 3))
-        aero = AeroConfig(ground_effect=bool(rng.random() < 0.8), ceiling_effect=bool(rng.random() < 0.8),
-                          wall_effect=bool(rng.random() < 0.8), box_turbulence=bool(rng.random() < 0.8))
-        out.append(dataclasses.replace(cand, camera=camera, lighting=lighting, textures=textures,
-                                       wind=wind, aero=aero))
-    return out
-
-
-def resolve(name_or_path: str | Path, trials: int = 1, seed: int = 0) -> list[Scenario]:
-    """Scenarios for the CLI: ``random`` (``trials`` random ones from ``seed``), a built-in name, a packaged
-    name or a TOML path.  For a fixed scenario with ``trials > 1`` the copies differ only in ``seed`` (gusts,
-    noise, odometry drift, turbulence, frame drops), set to ``seed + k`` ... and named ``NAME#k``.
-    """
-    if not isinstance(trials, int) or trials < 1:
-        raise ConfigError(f"trials must be a whole number >= 1, got {trials!r}")
-    text = str(name_or_path)
-    if text == "random":
-        return random_scenarios(trials, seed)
-    path = Path(text)
-    if text.endswith(".toml") or path.is_file():
-        base = [load(path)]
-    else:
-        base = builtin(text)
-    if trials == 1:
-        return base
-    out = []
-    for sc in base:
-        for k in range(trials):
-            out.append(dataclasses.replace(sc, name=f"{sc.name}#{k}", seed=(sc.seed + seed + k) % 2**63))
-    return out
+    box = data.get("box")
+    if not isinstance(box, Mapping) or not any(isinstance(box.get(k), Mapping) for k in ("box", "window")):
+        return data
+    box = dict(box)
+    inner = box.pop("box", {})
+    window = box.pop("window", None)
+    if not isinstance(inner, Mapping):
+        raise ConfigError(f"{source}: box.box must be a table (old layout) or left out")
+    clash = sorted(set(inner) & set(box))
+    if clash:
+        raise ConfigError(f"{source}: {', '.join(clash)} given in both [box] and [box.box]; keep them in [box]")
+    box.update(inner)
+    data = dict(data, box=box)
+    if window is not None:
+        if "window" in data:
+            raise ConfigError(f"{source}: both [box.window] (old layout) and [window]; keep [window]")
+        data["window"] = window
+    log.warning("%s has the old scenario layout ([box.box], [box.window]); read as [box] and [window]. "
+                "Rewrite it with sitl.scenarios.save(sitl.scenarios.load(path), path).", source)
+    return data
