@@ -21,6 +21,7 @@ COMMANDS = {
     "detect": "Run Part 1 (the entrance detector) on still images; one JSON line per image.",
     "bench": "Measure per-frame latency of Part 1 and Part 2 at 480x360 on one core.",
     "replay": "Run the vision and the controller (open loop) over a recorded flight, MCAP file or video.",
+    "calibrate": "Calibrate the camera (K, distortion) from pictures of a checkerboard or ChArUco board.",
     "plot": "Redraw a flight's plots (errors and depth against time) from its log.",
 }
 
