@@ -262,7 +262,7 @@ class _Mission:
                 self.vision_ms.append(vision_ms)
         tel = self.vehicle.telemetry()
         now = self.vehicle.clock()
-        decision = ctl.step(obs, tel, now)
+        decision = ctl.step(obs, tel, now, frame_time_s=frame.time_s if vision_ms is not None else None)
         info = ctl.info  # what the decision was made on, before an action moves the phase on
         latency_ms = await self._execute(decision, t_frame_wall if frame is not None else None)
         self._record(frame, obs, tel, now, info, decision, vision_ms, latency_ms)
@@ -375,7 +375,9 @@ class _Mission:
             vision_ms_p50=pct(self.vision_ms, 50),
             reference_captured=self.perception.reference_captured_at is not None,
             out=str(self.recorder.out) if self.recorder is not None else None,
-            extra={"bad_frames": self.bad_frames},
+            extra={"bad_frames": self.bad_frames, "exit_by": outcome.exit_by,
+                   "frame_rate_hz": round(1.0 / ctl.rates.period_s, 2),
+                   "frame_latency_ms": round(1000.0 * ctl.rates.latency_s, 1)},
         )
 
 

@@ -28,25 +28,15 @@ def started(phase: Phase = Phase.SEARCH, t: float = 0.0) -> PassageController:
     raise AssertionError(phase)
 
 
-def walk_to_align_exit() -> PassageController:
-    c = started(Phase.ALIGN, 0.0)
-    c.step(observation(1.6), TEL, 3.0)
-    move = c.step(observation(1.6), TEL, 3.1)
-    assert isinstance(move, Move)
-    c.action_done(10.0)
-    assert isinstance(c.step(None, TEL, 10.0), Turn)
-    c.action_done(14.0)
-    assert c.phase is Phase.ALIGN_EXIT
-    return c
-
-
-def test_takeoff_then_search_holds_then_yaws():
+def test_takeoff_then_search_holds_then_looks_ahead_then_sweeps():
     c = started()
     assert c.vision == "entrance"
-    assert c.step(None, TEL, 2.5).command == HOVER
+    assert c.step(None, TEL, 2.2).command == HOVER  # hold first
+    # Facing the start's prior (bearing 0) already: dwell there, then swing to the first side at 30 deg/s.
+    assert c.step(None, TEL, 2.6).command.yaw_rate_rad_s == 0.0
     d = c.step(None, TEL, 3.5)
     assert isinstance(d, Velocity)
-    assert d.command.yaw_rate_rad_s == pytest.approx(math.radians(20))
+    assert d.command.yaw_rate_rad_s == pytest.approx(math.radians(30))
     assert d.command.forward_m_s == 0.0
 
 
@@ -67,42 +57,90 @@ def test_align_far_away_flies_at_c_and_corrects_towards_the_target():
     cmd = d.command
     # 1.4 m from the band middle: the constant speed C, slowed a little for the 10 cm offset.
     assert cmd.forward_m_s == pytest.approx(0.4 * (1 - 0.1 / 0.5), rel=0.02)
-    # Eq. 12, P term, plus the orbit feed-forward that keeps the entrance in place while yawing.
-    assert cmd.right_m_s == pytest.approx(0.68 * 0.1 - cmd.yaw_rate_rad_s * c.info.depth_m, rel=0.05)
-    assert cmd.down_m_s == pytest.approx(1.06 * -0.05, rel=0.05)   # target above: climb
+    # Eq. 12, P term with the scheduled gain (2 x the paper's at 30 fps, 120 ms), plus the orbit
+    # feed-forward that keeps the entrance in place while yawing.
+    k_y = 0.68 * c.schedule.gain_scale_y
+    assert c.schedule.gain_scale_y == pytest.approx(2.0)
+    assert cmd.right_m_s == pytest.approx(k_y * 0.1 - cmd.yaw_rate_rad_s * c.info.depth_m, rel=0.05)
+    assert cmd.down_m_s == pytest.approx(1.06 * c.schedule.gain_scale_z * -0.05, rel=0.05)  # target above: climb
     assert cmd.yaw_rate_rad_s > 0                                 # trapezoid says: yaw right
     assert c.info.depth_m == pytest.approx(3.0, rel=0.02)  # Eq. 7 reads ~1 % long at 10 deg of yaw
 
 
-def test_align_closer_than_the_band_backs_off_and_inside_band_stops():
-    c = started(Phase.ALIGN)
+def test_align_closer_than_the_band_backs_off_in_proportion():
+    c = started(Phase.SEARCH)
     assert c.step(observation(1.2), TEL, 2.2).command.forward_m_s == pytest.approx(-0.4)
-    assert c.step(observation(1.52), TEL, 2.3).command.forward_m_s == pytest.approx(-0.08)
-    assert c.step(observation(1.60, right_m=0.05), TEL, 2.4).command.forward_m_s == 0.0
-    assert c.phase is Phase.ALIGN  # 5 cm off: not aligned
+    c2 = started(Phase.SEARCH)
+    c2.step(observation(1.52, right_m=0.05), TEL, 2.2)
+    assert c2.step(observation(1.52, right_m=0.05), TEL, 2.23).command.forward_m_s == pytest.approx(-0.08, abs=0.01)
+    assert c2.phase is Phase.ALIGN  # 5 cm off: not aligned
 
 
-def test_aligned_needs_consecutive_frames_then_enters_through_the_centre():
+def feed(c, obs, t0, t1, dt=1 / 30, tel=TEL):
+    """Frames of ``obs`` every ``dt`` from t0 to t1 (exposed 120 ms before); the last decision."""
+    t, d, phase = t0, None, c.phase
+    while t < t1 - 1e-9 and c.phase is phase and c.pending is None:
+        d = c.step(obs(t) if callable(obs) else obs, tel, t, frame_time_s=t - 0.12)
+        t += dt
+    return d, t
+
+
+def test_aligned_is_decided_on_the_filtered_errors_over_the_settling_time():
     c = started(Phase.ALIGN)
-    c.step(observation(1.6, right_m=0.01), TEL, 3.0)
-    c.step(observation(1.6, right_m=0.03), TEL, 3.1)  # breaks the run
-    c.step(observation(1.6, right_m=0.01, down_m=-0.01), TEL, 3.2)
-    assert c.phase is Phase.ALIGN
-    move = c.step(observation(1.6, right_m=0.01, down_m=-0.01), TEL, 3.3)
-    assert c.phase is Phase.ENTER and c.vision == "none"
-    assert isinstance(move, Move)
-    assert move.forward_m == pytest.approx(1.6 + 0.825, abs=1e-3)  # to exit_depth_m inside the box
-    assert (move.right_m, move.down_m) == pytest.approx((0.01, -0.01), abs=1e-4)
+    # One frame inside the thresholds among frames 3 cm off does not count.
+    feed(c, lambda t: observation(1.6, right_m=0.03 if int(t * 30) % 3 else 0.005), 2.2, 3.2)
+    assert c.phase is Phase.ALIGN and not c.info.aligned
+    # Noisy frames around the centre (+-1.2 cm) are inside on the filtered estimate: enter, within 0.5 s.
+    noisy = lambda t: observation(1.6, right_m=0.012 * math.sin(t * 47.0))  # noqa: E731
+    d, t = feed(c, noisy, 3.2, 5.0)
+    assert c.phase is Phase.ENTER and t < 3.7
+    assert c.vision == "entrance"  # visual servo into the box while the entrance is in view
+    assert d.command.forward_m_s > 0.2
+
+
+def test_enter_servo_then_blind_move_to_the_middle_of_the_box():
+    c = started(Phase.ALIGN)
+    feed(c, observation(1.6, right_m=0.01, down_m=-0.01), 2.2, 3.5)
+    assert c.phase is Phase.ENTER
+    # Pushed 6 cm off the line while closing in: stop going forward, correct sideways.
+    d = None
+    for k in range(10):
+        d = c.step(observation(1.3, right_m=0.06), TEL, 3.5 + k / 30, frame_time_s=3.38 + k / 30)
+    assert d.command.forward_m_s == 0.0 and d.command.right_m_s > 0.03
+    # Close: the rest is an odometry move through the entrance centre to the middle of the box's depth.
+    for k in range(5):
+        d = c.step(observation(0.9, right_m=0.0), TEL, 4.0 + k / 30, frame_time_s=3.88 + k / 30)
+    move = c.step(observation(0.75), TEL, 4.3, frame_time_s=4.18)
+    assert isinstance(move, Move) and c.vision == "none"
+    turn_at = c._turn_point_m()
+    assert turn_at == pytest.approx(0.5 * (0.01 + 1.19), abs=1e-6)  # walls 1 cm, radius 12 cm: 0.60 m
+    # From the origin (scripted odometry does not move) to centre + 0.6 m along the line of entry.
+    centre = c.entry.centre
+    assert move.forward_m == pytest.approx(centre[0] + turn_at * math.cos(c.entry.axis_rad), abs=1e-6)
+    assert abs(move.right_m) < 0.05
     with pytest.raises(RuntimeError):
-        c.step(None, TEL, 3.4)  # the move is pending
+        c.step(None, TEL, 4.4)  # the move is pending
 
 
 def test_yaw_threshold_blocks_entering():
     c = started(Phase.ALIGN)
-    for k in range(5):
-        c.step(observation(1.6, yaw_rad=math.radians(25)), TEL, 3.0 + 0.1 * k)
+    feed(c, observation(1.6, yaw_rad=math.radians(25)), 3.0, 4.0)
     assert c.phase is Phase.ALIGN
     assert abs(c.info.yaw_error_px) > CFG.thresholds.psi_t_px
+
+
+def walk_to_align_exit() -> PassageController:
+    c = started(Phase.ALIGN, 0.0)
+    feed(c, observation(1.6), 3.0, 4.0)
+    assert c.phase is Phase.ENTER
+    move = c.step(None, TEL, 4.0)  # the entrance out of view at once: blind from here
+    move = move if isinstance(move, Move) else c.step(None, TEL, 4.5)
+    assert isinstance(move, Move)
+    c.action_done(10.0)
+    assert isinstance(c.step(None, TEL, 10.0), Turn)
+    c.action_done(14.0)
+    assert c.phase is Phase.ALIGN_EXIT
+    return c
 
 
 def test_full_mission_sequence_succeeds():
@@ -110,12 +148,11 @@ def test_full_mission_sequence_succeeds():
     assert c.vision == "exit"
     d = c.step(observation(1.2, source="homography"), TEL, 14.1)
     assert d.command.forward_m_s > 0 and d.command.yaw_rate_rad_s == 0.0  # no yaw control inside
-    c.step(observation(0.83, source="homography"), TEL, 14.2)
-    move = c.step(observation(0.83, source="homography"), TEL, 14.3)
-    assert c.phase is Phase.EXIT
+    move, _ = feed(c, observation(0.83, source="homography"), 14.2, 15.5)
+    assert c.phase is Phase.EXIT and isinstance(move, Move)
     assert move.forward_m == pytest.approx(0.83 + 0.5 + CFG.airframe.radius_m, abs=1e-3)
     c.action_done(20.0)
-    assert c.phase is Phase.LAND and c.outcome.success
+    assert c.phase is Phase.LAND and c.outcome.success and c.outcome.exit_by == "exit"
     assert isinstance(c.step(None, TEL, 20.0), Land)
     c.action_done(22.0)
     assert c.finished
@@ -145,8 +182,9 @@ def test_turn_is_half_a_turn_whatever_pnp_says():
     c = started(Phase.ALIGN)
     pose = WindowPose(center_cam_m=(0, 0, 1.6), normal_yaw_rad=math.radians(7), rvec=(0, 0, 0), reprojection_px=0.1)
     obs = replace(observation(1.6), pose=pose)  # IPPE's ambiguous yaw near square-on views is not trusted
-    c.step(obs, TEL, 3.0)
-    c.step(obs, TEL, 3.1)
+    feed(c, obs, 3.0, 4.0)
+    assert isinstance(c.step(None, TEL, 4.0), Velocity)  # one frame without the entrance: keep the line
+    assert isinstance(c.step(None, TEL, 4.5), Move)
     c.action_done(9.0)
     turn = c.step(None, TEL, 9.0)
     assert turn.yaw_rad == pytest.approx(math.pi)
@@ -159,34 +197,94 @@ def test_lost_entrance_grace_then_hover_then_back_off_and_search():
     d = c.step(None, TEL, 3.1)  # inside the grace period: keep the lateral command, no forward
     assert d.command.forward_m_s == 0.0 and d.command.right_m_s > 0.1
     assert c.step(None, TEL, 3.7).command == HOVER  # after lost_hold_after_s
-    back = c.step(None, TEL, 3.1 + CFG.timeouts.lost_abort_after_s + 0.01)
+    back = c.step(None, TEL, 3.1 + 1.51)  # ControllerSettings.lost_back_off_after_s
     assert isinstance(back, Move) and back.forward_m == pytest.approx(-0.4)
     c.action_done(10.0)
     assert c.phase is Phase.SEARCH
 
 
+def test_back_off_and_search_never_trade_height_for_the_entrance():
+    c = started(Phase.SEARCH)
+    low = telemetry(2.1, height_m=0.2)  # under the 0.3 m floor margin
+    c.heights = None
+    c.step(None, telemetry(2.05, height_m=1.0), 2.05)  # the start height is taken on the first search tick
+    assert c.heights.low_m == pytest.approx(0.7) and c.heights.floor_margin_m == pytest.approx(0.3)
+    c.step(observation(2.5, down_m=0.3), telemetry(2.2, height_m=1.0), 2.2)  # entrance seen low, then lost
+    assert c.phase is Phase.ALIGN
+    coast = c.step(None, low, 2.3)
+    assert coast.command.down_m_s < 0  # climbing back over the floor margin, whatever the last command was
+    back = c.step(None, low, 2.3 + 1.6)
+    assert isinstance(back, Move) and back.down_m == pytest.approx(-0.5)  # back to the window's low edge
+    c.action_done(5.0)
+    for k in range(40):  # the search itself never descends under the window
+        d = c.step(None, telemetry(5.0 + k * 0.1, height_m=0.69), 5.0 + k * 0.1)
+        assert d.command.down_m_s <= 0.0
+
+
 def test_lost_too_often_lands():
     c = started(Phase.ALIGN)
     t = 3.0
-    for _ in range(2):  # ControllerSettings.max_reacquire
+    for _ in range(4):  # ControllerSettings.max_reacquire
         c.step(None, TEL, t)
-        back = c.step(None, TEL, t + 5.1)
+        back = c.step(None, TEL, t + 1.6)
         assert isinstance(back, Move)
-        c.action_done(t + 6.0)
-        c.step(observation(2.0), TEL, t + 6.1)
+        c.action_done(t + 3.0)
+        c.step(observation(2.0), TEL, t + 3.1)
         assert c.phase is Phase.ALIGN
-        t += 7.0
+        t += 4.0
     c.step(None, TEL, t)
-    assert isinstance(c.step(None, TEL, t + 5.1), Land)
-    assert not c.outcome.success and "lost" in c.outcome.reason
+    assert isinstance(c.step(None, TEL, t + 1.6), Land)
+    assert not c.outcome.success and "lost during alignment 5 times" in c.outcome.reason
 
 
-def test_lost_inside_the_box_lands():
+def inside_telemetry(t: float, c: PassageController, along_m: float, off_m: float = 0.0, yaw: float = math.pi):
+    """Odometry as it reads inside the box: ``along_m`` past the entrance centre, ``off_m`` to the side."""
+    x, y, z = c.entry.point(along_m)
+    return telemetry(t, position_ned_m=(x, y + off_m, z), yaw_rad=yaw)
+
+
+def test_exit_not_seen_holds_searches_in_place_then_retraces_the_entry_path():
     c = walk_to_align_exit()
-    c.step(None, TEL, 14.1)
-    d = c.step(None, TEL, 14.1 + CFG.timeouts.lost_abort_after_s + 0.01)
-    assert isinstance(d, Land)
-    assert not c.outcome.success and "inside the box" in c.outcome.reason
+    tel = inside_telemetry(14.1, c, 0.6, off_m=0.05)
+    assert c.step(None, tel, 14.1).command == HOVER                      # hold position first
+    assert c.step(None, tel, 14.8).command == HOVER
+    swing = [c.step(None, tel, 14.1 + s).command.yaw_rate_rad_s for s in (1.7, 2.2, 2.7, 3.5, 4.0, 4.5)]
+    assert max(swing) > 0.05 and min(swing) < -0.05                      # search in place: a yaw swing
+    assert all(c.info.phase is Phase.ALIGN_EXIT for _ in [0])
+    leg1 = c.step(None, tel, 14.1 + CFG.timeouts.lost_abort_after_s + 0.01)
+    assert c.phase is Phase.RETRACE and isinstance(leg1, Move)
+    # First back onto the entry line (5 cm to the left while facing the exit: 5 cm right in the level frame).
+    assert (leg1.forward_m, leg1.right_m) == pytest.approx((0.0, 0.05), abs=1e-3)
+    c.action_done(21.0)
+    leg2 = c.step(None, inside_telemetry(21.0, c, 0.6), 21.0)
+    out = CFG.airframe.radius_m + 0.5
+    assert isinstance(leg2, Move)
+    assert (leg2.forward_m, leg2.right_m, leg2.down_m) == pytest.approx((0.6 + out, 0.0, 0.0), abs=1e-3)
+    c.action_done(26.0)
+    assert c.phase is Phase.LAND and c.outcome.success and c.outcome.exit_by == "retrace"
+    assert "exit not seen" in c.outcome.reason and "retracing" in c.outcome.reason
+
+
+def test_retrace_refused_when_the_odometry_may_have_drifted_more_than_the_clearance():
+    c = walk_to_align_exit()
+    c.step(None, inside_telemetry(14.1, c, 0.6), 14.1)
+    # 60 s inside without a sight of the entrance: 24 cm of possible drift against 15 cm of clearance.
+    late = 14.1 + 40.0
+    c.phase_started_s = late - 1.0  # (not timed out)
+    c._lost_since = late - 6.0
+    d = c.step(None, inside_telemetry(late, c, 0.6), late)
+    assert isinstance(d, Land) and not c.outcome.success
+    assert "unsafe" in c.outcome.reason and "landing inside" in c.outcome.reason
+
+
+def test_align_exit_timeout_inside_retraces_instead_of_landing():
+    c = walk_to_align_exit()
+    tel = inside_telemetry(14.1, c, 0.6)
+    # The exit in view all along but never aligned (5 cm off): the phase times out.
+    d, t = feed(c, observation(0.8, right_m=0.05, source="homography"), 14.1, 14.0 + CFG.timeouts.align_exit_s + 0.5,
+                dt=0.1, tel=tel)
+    assert c.phase is Phase.RETRACE and isinstance(d, Move)
+    assert t == pytest.approx(14.0 + CFG.timeouts.align_exit_s, abs=0.15)
 
 
 def test_align_timeout_and_mission_timeout():
@@ -201,11 +299,12 @@ def test_align_timeout_and_mission_timeout():
 
 def test_failed_action_lands():
     c = started(Phase.ALIGN)
-    c.step(observation(1.6), TEL, 3.0)
-    c.step(observation(1.6), TEL, 3.1)
-    c.action_failed(4.0, RuntimeError("odometry lost"))
+    feed(c, observation(1.6), 3.0, 4.0)
+    c.step(None, TEL, 4.0)
+    assert isinstance(c.step(None, TEL, 4.5), Move)
+    c.action_failed(5.0, RuntimeError("odometry lost"))
     assert c.phase is Phase.LAND and not c.outcome.success
     assert "Move failed: odometry lost" in c.outcome.reason
-    assert isinstance(c.step(None, TEL, 4.1), Land)
-    c.action_failed(5.0, RuntimeError("motor"))
+    assert isinstance(c.step(None, TEL, 5.1), Land)
+    c.action_failed(6.0, RuntimeError("motor"))
     assert c.finished and not c.outcome.success

@@ -1,34 +1,42 @@
 """The passage phase machine: the paper's two flow charts as one pure, time-stepped controller.
 
-TAKEOFF -> SEARCH -> ALIGN -> ENTER -> TURN -> ALIGN_EXIT -> EXIT -> LAND | HOLD
+TAKEOFF -> SEARCH -> ALIGN -> ENTER -> TURN -> ALIGN_EXIT -> EXIT -> LAND | HOLD  (RETRACE: the way out
+when the exit is not found from inside)
 
-* SEARCH: entrance not in view: hover for ``search_hold_s``, then yaw slowly.
+* SEARCH (:mod:`companion.control.search`): entrance not in view: hover for ``search_hold_s``, then look
+  where it most likely is (the bearing it was last estimated at, else the start heading; first toward the
+  side it was last seen leaving by), sweep in yaw with a growing amplitude, then at other heights, all
+  inside the height window (floor margin from ``Telemetry.height_m``, bounded around the start height).
 * ALIGN (Part 1, Eq. 10-14): PID on Y_e, Z_e and the yaw error while closing in on the band
   (D_t1, D_t2); the forward speed is the paper's constant C far from the band, slowing in proportion to
-  the depth error near it ("align while approaching"), and negative when closer than D_t1 (the entrance
-  closer than safe stops forward motion and backs off).  Aligned when D is inside the band and
-  |Y_e| < Y_t, |Z_e| < Z_t, |psi_e| < psi_t on ``aligned_frames`` frames in a row.
-* ENTER: an odometry move to the waypoint inside the box: through the entrance centre and on until the
-  vehicle is ``thresholds.exit_depth_m`` (the middle of (D_t3, D_t4)) past the entrance plane, so that
-  after the turn it starts Part 2 in its band.  All distances come from the measured depth and the box
-  geometry in the config.
+  the depth error near it ("align while approaching"), and negative when closer than D_t1.  Aligned is
+  decided on the filtered errors and their trend (:class:`companion.control.estimate.AlignmentFilter`):
+  inside the paper's thresholds, and still inside one dead time ahead, for a settling time.
+* ENTER: a visual servo while the entrance is in view (forward at ``enter_speed_m_s``, PID on Y_e and Z_e,
+  stopping forward motion when pushed off the line), then, once the entrance is closer than
+  ``enter_blind_depth_m`` or out of view, an odometry move to the turning point inside the box (the
+  middle of the box's free depth), computed from the entrance centre estimated in the odometry frame.
 * TURN: turn by pi on odometry to face the exit.  (The heading offset to the entrance normal from
-  solvePnP is not added: at 1.6 m, with the vehicle nearly square to the entrance, its two-fold IPPE
-  ambiguity makes it wrong by +-5..8 deg about as often as it helps; the trapezoid error is already
-  below psi_t when the vehicle enters.)
+  solvePnP is not added: at 1.6 m its two-fold IPPE ambiguity makes it wrong by +-5..8 deg about as often
+  as it helps.)
 * ALIGN_EXIT (Part 2, Eq. 15): PID on Y_e, Z_e from the homography estimate, depth into (D_t3, D_t4);
-  no yaw control inside the box (as the paper).
+  no yaw control inside the box (as the paper).  Exit not seen: hold position, then search in place
+  (a small yaw swing about the exit heading), then RETRACE.
 * EXIT: an odometry move out through the centre to ``exit_clearance_m`` beyond the entrance plane.
+* RETRACE (:mod:`companion.control.entry`): out along the entry line by odometry, unless the odometry
+  may have drifted more than the opening's clearance: then (only then) land inside.
 * LAND or HOLD (``config.end_action``).
 
-Failsafes: target lost (keep the last lateral command without forward motion for
-``timeouts.lost_hold_after_s``, then hover; after ``timeouts.lost_abort_after_s`` back off and search
-again outside, land inside), per-phase and whole-mission timeouts, and vehicle errors: every failure
-ends in LAND, never in a vehicle left moving.
+Gains, filter times, settling time and the approach gain are scheduled from the measured frame rate and
+latency (:func:`companion.control.estimate.schedule`).  Failsafes: target lost outside (keep the last
+lateral command without forward motion for a grace time, hover, then back off within the height window
+and search again), per-phase and whole-mission timeouts (inside the box: retrace), and vehicle errors:
+every failure ends in LAND, never in a vehicle left moving.
 
-The controller is pure: :meth:`PassageController.step` takes (observation, telemetry, time) and returns
-what to do; actions (take-off, moves, turns, landing) are executed by the caller, which reports back with
-:meth:`PassageController.action_done` or :meth:`PassageController.action_failed`.
+The controller is pure: :meth:`PassageController.step` takes (observation, telemetry, time, and the
+frame's exposure time) and returns what to do; actions (take-off, moves, turns, landing) are executed by
+the caller, which reports back with :meth:`PassageController.action_done` or
+:meth:`PassageController.action_failed`.
 """
 
 from __future__ import annotations
@@ -38,8 +46,11 @@ import logging
 import math
 from dataclasses import dataclass, field
 
-from companion.config import MissionConfig
+from companion.config import MissionConfig, PidGains
+from companion.control.entry import EntryPath, level_delta
+from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, Schedule, schedule
 from companion.control.pid import Pid
+from companion.control.search import HeightWindow, SearchPattern, search_plan
 from companion.geometry import target_errors
 from companion.vision.observation import WindowObservation
 from vehicles.base import HOVER, BodyVelocity, Telemetry
@@ -55,12 +66,13 @@ class Phase(str, enum.Enum):
     TURN = "TURN"
     ALIGN_EXIT = "ALIGN_EXIT"
     EXIT = "EXIT"
+    RETRACE = "RETRACE"
     LAND = "LAND"
     HOLD = "HOLD"
 
 
 #: Phases in which the vehicle is (or may be) inside the box: a failure there lands.
-INSIDE = frozenset({Phase.ENTER, Phase.TURN, Phase.ALIGN_EXIT, Phase.EXIT})
+INSIDE = frozenset({Phase.ENTER, Phase.TURN, Phase.ALIGN_EXIT, Phase.EXIT, Phase.RETRACE})
 
 
 # -- what the controller asks for ------------------------------------------------------------------
@@ -112,23 +124,39 @@ Decision = Velocity | Action
 class ControllerSettings:
     """Tuning of the phase machine beyond the paper's thresholds and gains (SI units)."""
 
-    aligned_frames: int = 2
     depth_gain_per_s: float = 1.0
     min_approach_m_s: float = 0.05
     slow_when_off_by_m: float = 0.5
-    search_hold_s: float = 1.0
-    search_yaw_rate_rad_s: float = math.radians(20.0)
+    search_hold_s: float = 0.5
+    search_yaw_rate_rad_s: float = math.radians(30.0)
+    search_vertical_m_s: float = 0.2
+    search_dwell_s: float = 0.3
+    floor_margin_m: float = 0.3
+    search_below_start_m: float = 0.3
+    search_above_start_m: float = 0.8
+    lost_back_off_after_s: float = 1.5
     back_off_m: float = 0.4
-    max_reacquire: int = 2
+    max_reacquire: int = 4
+    enter_speed_m_s: float = 0.4
+    through_band_m_s: float = 0.12
+    enter_blind_depth_m: float = 0.8
+    enter_stop_off_m: float = 0.04
     exit_clearance_m: float = 0.5
     turn_rate_rad_s: float = math.radians(90.0)
     orbit_feedforward: float = 1.0
+    gain_boost: float = 2.0
+    min_integral_ratio_per_s: float = 0.15
+    inside_search_after_s: float = 1.5
+    inside_search_yaw_rad: float = math.radians(12.0)
+    odometry_drift_m_s: float = 0.004
+    odometry_yaw_error: float = 0.02
 
 
 @dataclass(frozen=True)
 class Outcome:
     success: bool
     reason: str
+    exit_by: str | None = None
 
 
 @dataclass(frozen=True)
@@ -161,12 +189,24 @@ class PassageController:
         self.pending: Action | None = None
         self.phase_log: list[tuple[Phase, float]] = []
         self.info = TickInfo(Phase.TAKEOFF)
-        self._aligned_count = 0
+        self.rates = RateEstimator()
+        self.attitude = AttitudeHistory()
+        self._frame_time_s: float | None = None
+        self.filter = AlignmentFilter()
+        self.entry = EntryPath()
+        self.heights: HeightWindow | None = None
+        self.search: SearchPattern | None = None
+        self.reacquired = 0
+        self.outliers = 0
         self._lost_since: float | None = None
         self._last_command = HOVER
-        self._reacquired = 0
-        self._entry: tuple[float, float, float] | None = None
+        self._last_side = 0
+        self._blind = False
         self._exit: tuple[float, float, float] | None = None
+        self._exit_heading: float | None = None
+        self._inside_since: float | None = None
+        self._legs: list = []
+        self._why_retrace = ""
         self._final_action_sent = False
 
     # -- public --------------------------------------------------------------------------------------
@@ -177,24 +217,38 @@ class PassageController:
     @property
     def vision(self) -> str:
         """Which perception the current phase needs: ``entrance`` (Part 1), ``exit`` (Part 2) or ``none``."""
-        if self.phase in (Phase.SEARCH, Phase.ALIGN):
+        if self.phase in (Phase.SEARCH, Phase.ALIGN) or (self.phase is Phase.ENTER and not self._blind):
             return "entrance"
         if self.phase is Phase.ALIGN_EXIT:
             return "exit"
         return "none"
 
-    def step(self, obs: WindowObservation | None, telemetry: Telemetry, time_s: float) -> Decision:
-        """Decide what to do at ``time_s`` given the newest observation (None: entrance not seen)."""
+    @property
+    def schedule(self) -> Schedule:
+        """Gains and thresholds for the frame rate and latency measured so far."""
+        g, th, win = self.config.gains, self.config.thresholds, self.config.window
+        px_per_rad = self.config.camera.fy * win.height_m * win.width_m / th.enter_depth_m ** 2
+        return schedule(self.rates.period_s, self.rates.latency_s, g.y.kp, g.z.kp, g.yaw.kp * px_per_rad,
+                        self.settings.depth_gain_per_s, self.settings.gain_boost)
+
+    def step(self, obs: WindowObservation | None, telemetry: Telemetry, time_s: float,
+             frame_time_s: float | None = None) -> Decision:
+        """Decide what to do at ``time_s`` given the newest observation (None: entrance not seen) made on
+        a frame exposed at ``frame_time_s`` (for the rate and latency schedule)."""
         if self.pending is not None:
             raise RuntimeError(f"step() called while {self.pending} is pending: report it first")
         if self.mission_started_s is None:
             self.mission_started_s = time_s
             self._enter(Phase.TAKEOFF, time_s)
+        self.attitude.add(telemetry.time_s, telemetry.roll_rad, telemetry.pitch_rad)
+        self._frame_time_s = frame_time_s
+        if frame_time_s is not None:
+            self.rates.add(frame_time_s, time_s)
         if self.outcome is None and time_s - self.mission_started_s > self.config.timeouts.mission_s:
             self._fail(f"mission took longer than timeouts.mission_s = {self.config.timeouts.mission_s} s",
-                       time_s)
+                       time_s, telemetry)
         elif self.outcome is None and self._phase_timed_out(time_s):
-            self._fail(f"{self.phase.value} took longer than its timeout", time_s)
+            self._fail(f"{self.phase.value} took longer than its timeout", time_s, telemetry)
         handler = {
             Phase.TAKEOFF: self._takeoff,
             Phase.SEARCH: self._search,
@@ -203,6 +257,7 @@ class PassageController:
             Phase.TURN: self._turn,
             Phase.ALIGN_EXIT: self._align_exit,
             Phase.EXIT: self._exit_box,
+            Phase.RETRACE: self._retrace,
             Phase.LAND: self._land,
             Phase.HOLD: self._hold,
         }[self.phase]
@@ -211,6 +266,7 @@ class PassageController:
             self._last_command = decision.command
         else:
             self.pending = decision
+            self.rates.forget_gap()
         return decision
 
     def action_done(self, time_s: float) -> None:
@@ -220,12 +276,22 @@ class PassageController:
             raise RuntimeError("action_done() without a pending action")
         if isinstance(action, (Land, Hold)):
             return
-        nxt = {Phase.TAKEOFF: Phase.SEARCH, Phase.ENTER: Phase.TURN, Phase.TURN: Phase.ALIGN_EXIT,
-               Phase.EXIT: Phase.LAND if self.config.end_action == "land" else Phase.HOLD}
-        if self.phase in nxt:
-            if self.phase is Phase.EXIT:
-                self.outcome = Outcome(True, "passed through the entrance and back out")
-            self._enter(nxt[self.phase], time_s)
+        end = Phase.LAND if self.config.end_action == "land" else Phase.HOLD
+        if self.phase is Phase.TAKEOFF:
+            self._enter(Phase.SEARCH, time_s)
+        elif self.phase is Phase.ENTER:
+            self._enter(Phase.TURN, time_s)
+        elif self.phase is Phase.TURN:
+            self._inside_since = self._inside_since if self._inside_since is not None else time_s
+            self._enter(Phase.ALIGN_EXIT, time_s)
+        elif self.phase is Phase.EXIT:
+            self.outcome = Outcome(True, "passed through the entrance and back out", exit_by="exit")
+            self._enter(end, time_s)
+        elif self.phase is Phase.RETRACE:
+            if not self._legs:
+                self.outcome = Outcome(True, f"passed in and back out by retracing the entry path "
+                                             f"({self._why_retrace})", exit_by="retrace")
+                self._enter(end, time_s)
         elif self.phase is Phase.ALIGN:  # a back-off move finished: search again
             self._enter(Phase.SEARCH, time_s)
 
@@ -237,89 +303,167 @@ class PassageController:
                 False, f"landing failed: {error}")
             self._final_action_sent = True
             return
-        self._fail(f"{type(action).__name__} failed: {error}", time_s)
+        self._fail(f"{type(action).__name__} failed: {error}", time_s, None)
 
     def abort(self, reason: str, time_s: float) -> None:
         """End the mission now (operator, cancellation, vehicle error outside an action): land."""
         self.pending = None
-        self._fail(reason, time_s)
+        self._fail(reason, time_s, None)
 
     def stopped(self) -> None:
         """The caller has brought the vehicle to a stop on its own (hold and land after an abort)."""
         self.pending = None
         self._final_action_sent = True
 
-    # -- phases --------------------------------------------------------------------------------------
+    # -- outside ---------------------------------------------------------------------------------------
     def _takeoff(self, obs, tel, t) -> Decision:
         return Takeoff()
 
     def _search(self, obs, tel, t) -> Decision:
+        s = self.settings
+        if self.heights is None:  # the first tick after take-off: the start height bounds the search
+            start_h = tel.height_m if tel.height_m is not None else -tel.position_ned_m[2]
+            self.heights = HeightWindow.around(start_h, s.floor_margin_m, s.search_below_start_m,
+                                               s.search_above_start_m)
         if obs is not None:
             self._enter(Phase.ALIGN, t)
             return self._align(obs, tel, t)
         self.info = TickInfo(Phase.SEARCH)
-        if t - self.phase_started_s < self.settings.search_hold_s:
-            return Velocity(HOVER)
-        return Velocity(BodyVelocity(yaw_rate_rad_s=self.settings.search_yaw_rate_rad_s))
+        if t - self.phase_started_s < s.search_hold_s:
+            return Velocity(BodyVelocity(down_m_s=self.heights.guard(0.0, tel.height_m)))
+        if self.search is None:
+            bearing = 0.0  # the start's prior: the box is ahead of the start line
+            if self.entry.centre is not None:
+                c, p = self.entry.centre, tel.position_ned_m
+                bearing = math.atan2(c[1] - p[1], c[0] - p[0])
+            plan = search_plan(tel.yaw_rad, tel.height_m, self.heights, bearing, self._last_side)
+            dwell = max(s.search_dwell_s, 3.0 * self.rates.period_s + self.rates.latency_s)
+            self.search = SearchPattern(plan, self.heights, s.search_yaw_rate_rad_s, s.search_vertical_m_s, dwell)
+            log.info("searching: %d targets from bearing %.0f deg, last seen side %+d",
+                     len(plan), math.degrees(bearing), self._last_side)
+        if self.search.done:
+            self._fail("entrance not found: searched every bearing and height of the search pattern", t, tel)
+            return self._land(obs, tel, t)
+        return Velocity(self.search.command(tel, t))
+
+    def _observe(self, obs: WindowObservation, tel: Telemetry, t: float):
+        """Errors of one observation through the filter, the scheduled PIDs and the entrance estimate;
+        None when the observation disagrees with the track (a lone false detection: treated as unseen)."""
+        sched = self.schedule
+        now = (tel.roll_rad, tel.pitch_rad)
+        roll, pitch = now if self._frame_time_s is None else self.attitude.at(self._frame_time_s, now)
+        e = target_errors(obs.center_px, obs.depth_m, self.config.camera, roll, pitch)
+        if not self.filter.plausible(e.right_m, e.down_m, obs.depth_m, t):
+            self.outliers += 1
+            return None
+        f = self.filter.update(e.right_m, e.down_m, obs.yaw_error_px, obs.depth_m, t, sched.filter_tau_s)
+        g, ki_min = self.config.gains, self.settings.min_integral_ratio_per_s
+        for pid, base, k in ((self.pid_y, g.y, sched.gain_scale_y), (self.pid_z, g.z, sched.gain_scale_z)):
+            pid.gains = PidGains(base.kp * k, max(base.ki * k, ki_min * base.kp * k), base.kd * k)
+            pid.derivative_tau_s = sched.derivative_tau_s
+        k = sched.gain_scale_yaw
+        self.pid_yaw.gains = PidGains(g.yaw.kp * k, g.yaw.ki * k, g.yaw.kd * k)
+        self.pid_yaw.derivative_tau_s = sched.derivative_tau_s
+        u = obs.center_px[0] - self.config.camera.cx
+        self._last_side = 1 if u > 0 else -1
+        self._lost_since = None
+        return e, f, sched
 
     def _align(self, obs, tel, t) -> Decision:
-        th = self.config.thresholds
+        th, s = self.config.thresholds, self.settings
         if obs is None:
             lost = self._lost(t)
-            if lost >= self.config.timeouts.lost_abort_after_s:
-                if self._reacquired >= self.settings.max_reacquire:
-                    self._fail("entrance lost during alignment too often", t)
+            if lost >= max(s.lost_back_off_after_s, 2.0 * self.schedule.lost_grace_s):
+                if self.reacquired >= s.max_reacquire:
+                    self._fail(f"entrance lost during alignment {self.reacquired + 1} times", t, tel)
                     return self._land(obs, tel, t)
-                self._reacquired += 1
-                log.warning("entrance lost for %.1f s: backing off %.2f m and searching again",
-                            lost, self.settings.back_off_m)
-                return Move(-self.settings.back_off_m, 0.0, 0.0, self.config.limits.move_speed_m_s)
-            return Velocity(self._coast(lost))
-        self._lost_since = None
-        e = target_errors(obs.center_px, obs.depth_m, self.config.camera, tel.roll_rad, tel.pitch_rad)
+                self.reacquired += 1
+                down = self.heights.guard_move(0.0, tel.height_m) if self.heights else 0.0
+                log.warning("entrance lost for %.1f s: backing off %.2f m and searching again", lost, s.back_off_m)
+                return Move(-s.back_off_m, 0.0, down, self.config.limits.move_speed_m_s)
+            return Velocity(self._coast(lost, tel))
+        seen = self._observe(obs, tel, t)
+        if seen is None:
+            return Velocity(self._coast(0.0, tel))
+        e, f, sched = seen
+        self.entry.sight(tel.position_ned_m, tel.yaw_rad, (e.forward_m, e.right_m, e.down_m), t)
         y, z, psi, d = e.right_m, e.down_m, obs.yaw_error_px, obs.depth_m
-        vx = self._approach_speed(d, th.d_t1_m, th.d_t2_m, abs(y), abs(z))
+        vx = self._approach_speed(f.depth_m, th.d_t1_m, th.d_t2_m, abs(f.y_m), abs(f.z_m), sched)
+        if th.d_t1_m < f.depth_m and self.filter.lined_up((th.y_t_m, th.z_t_m, th.psi_t_px), sched, 1.5):
+            # lined up: keep coming at a walking pace and decide in the band without stopping
+            vx = max(vx, s.through_band_m_s)
         wz = self.pid_yaw.update(psi, t)
         # Yawing by w turns the line of sight by -w: sliding sideways by -w D keeps the entrance where it
         # is in the image, so the yaw and lateral loops stop fighting (the vehicle orbits the entrance
         # centre while it squares up to it).
-        vy = self.pid_y.update(y, t) - self.settings.orbit_feedforward * wz * d
+        vy = self.pid_y.update(y, t) - s.orbit_feedforward * wz * d
         cmd = BodyVelocity(vx, vy, self.pid_z.update(z, t), wz)
-        aligned = th.d_t1_m < d < th.d_t2_m and abs(y) < th.y_t_m and abs(z) < th.z_t_m and abs(psi) < th.psi_t_px
-        self._aligned_count = self._aligned_count + 1 if aligned else 0
+        aligned = self.filter.aligned(t, (th.y_t_m, th.z_t_m, th.psi_t_px), (th.d_t1_m, th.d_t2_m), sched)
         self.info = TickInfo(Phase.ALIGN, y, z, psi, d, aligned)
-        if self._aligned_count >= self.settings.aligned_frames:
-            self._entry = (e.forward_m, y, z)
+        if aligned:
+            self.entry.begin(tel.position_ned_m)
             self._enter(Phase.ENTER, t)
             return self._enter_box(obs, tel, t)
         return Velocity(self._limit(cmd))
 
+    # -- into the box ----------------------------------------------------------------------------------
+    def _turn_point_m(self) -> float:
+        """Distance past the entrance plane to turn at: the middle of the box's free depth."""
+        b, r = self.config.box, self.config.airframe.radius_m
+        lo, hi = b.wall_thickness_m + r, b.depth_m - b.wall_thickness_m - r
+        return min(self.config.thresholds.exit_depth_m, 0.5 * (lo + hi))
+
     def _enter_box(self, obs, tel, t) -> Decision:
-        assert self._entry is not None
-        fwd, right, down = self._entry
-        inside = self.config.thresholds.exit_depth_m
-        return Move(fwd + inside, right, down, self.config.limits.move_speed_m_s)
+        s = self.settings
+        if not self._blind and obs is not None and obs.depth_m > s.enter_blind_depth_m:
+            seen = self._observe(obs, tel, t)
+            if seen is None:
+                return Velocity(self._coast(0.0, tel))
+            e, f, _ = seen
+            self.entry.sight(tel.position_ned_m, tel.yaw_rad, (e.forward_m, e.right_m, e.down_m), t)
+            off = max(abs(f.y_m), abs(f.z_m))  # pushed off the line: slow down, stop, correct
+            vx = s.enter_speed_m_s * min(1.0, max(0.0, 2.0 - 2.0 * off / s.enter_stop_off_m))
+            self.info = TickInfo(Phase.ENTER, e.right_m, e.down_m, obs.yaw_error_px, obs.depth_m)
+            cmd = BodyVelocity(vx, self.pid_y.update(e.right_m, t), self.pid_z.update(e.down_m, t), 0.0)
+            return Velocity(self._limit(cmd))
+        if not self._blind and obs is None and self._lost(t) < self.schedule.lost_grace_s:
+            return Velocity(self._coast(0.0, tel))  # a frame or two without the entrance: keep the line
+        self._blind = True
+        target = self.entry.point(self._turn_point_m())
+        f, r, d = level_delta(target, tel.position_ned_m, tel.yaw_rad)
+        self.info = TickInfo(Phase.ENTER)
+        return Move(f, r, d, self.config.limits.move_speed_m_s)
 
     def _turn(self, obs, tel, t) -> Decision:
+        self._exit_heading = tel.yaw_rad + math.pi
         return Turn(math.pi, self.settings.turn_rate_rad_s)
 
     def _align_exit(self, obs, tel, t) -> Decision:
-        th = self.config.thresholds
+        th, s = self.config.thresholds, self.settings
         if obs is None:
             lost = self._lost(t)
             if lost >= self.config.timeouts.lost_abort_after_s:
-                self._fail(f"exit not seen for {lost:.1f} s inside the box", t)
-                return self._land(obs, tel, t)
-            return Velocity(self._coast(lost))
-        self._lost_since = None
-        e = target_errors(obs.center_px, obs.depth_m, self.config.camera, tel.roll_rad, tel.pitch_rad)
+                return self._start_retrace(f"exit not seen for {lost:.1f} s inside the box", t, tel)
+            if lost >= s.inside_search_after_s:  # search in place: a small yaw swing about the exit heading
+                phase = (lost - s.inside_search_after_s) * s.search_yaw_rate_rad_s / s.inside_search_yaw_rad
+                want = (self._exit_heading or tel.yaw_rad) + s.inside_search_yaw_rad * math.sin(phase)
+                err = math.remainder(want - tel.yaw_rad, 2.0 * math.pi)
+                return Velocity(BodyVelocity(yaw_rate_rad_s=max(-s.search_yaw_rate_rad_s,
+                                                                min(s.search_yaw_rate_rad_s, 2.0 * err))))
+            return Velocity(self._coast(lost, tel, inside=True))
+        seen = self._observe(obs, tel, t)
+        if seen is None:
+            return Velocity(self._coast(0.0, tel, inside=True))
+        e, f, sched = seen
+        # The exit is the same opening: each sighting from inside refreshes its place in the odometry frame
+        # (the retrace then starts from a fresh fix).
+        self.entry.sight(tel.position_ned_m, tel.yaw_rad, (e.forward_m, e.right_m, e.down_m), t)
         y, z, d = e.right_m, e.down_m, obs.depth_m
-        vx = self._approach_speed(d, th.d_t3_m, th.d_t4_m, abs(y), abs(z))
+        vx = self._approach_speed(f.depth_m, th.d_t3_m, th.d_t4_m, abs(f.y_m), abs(f.z_m), sched)
         cmd = BodyVelocity(vx, self.pid_y.update(y, t), self.pid_z.update(z, t), 0.0)
-        aligned = th.d_t3_m < d < th.d_t4_m and abs(y) < th.y_t_m and abs(z) < th.z_t_m
-        self._aligned_count = self._aligned_count + 1 if aligned else 0
+        aligned = self.filter.aligned(t, (th.y_t_m, th.z_t_m, None), (th.d_t3_m, th.d_t4_m), sched)
         self.info = TickInfo(Phase.ALIGN_EXIT, y, z, None, d, aligned)
-        if self._aligned_count >= self.settings.aligned_frames:
+        if aligned:
             self._exit = (e.forward_m, y, z)
             self._enter(Phase.EXIT, t)
             return self._exit_box(obs, tel, t)
@@ -331,6 +475,49 @@ class PassageController:
         out = self.settings.exit_clearance_m + self.config.airframe.radius_m
         return Move(fwd + out, right, down, self.config.limits.move_speed_m_s)
 
+    # -- the way out without the exit in view ------------------------------------------------------------
+    def odometry_drift_m(self, tel: Telemetry, t: float) -> tuple[float, float]:
+        """How far (lateral, vertical) the odometry may have drifted since the entrance was last seen: a
+        walk in time, and the turn's yaw-scale error over the distance to the entrance centre."""
+        s = self.settings
+        seen = self.entry.last_seen_s if self.entry.last_seen_s is not None else t
+        dist = self.entry.distance_to_centre(tel.position_ned_m) if self.entry.centre is not None else 0.0
+        walk = s.odometry_drift_m_s * max(0.0, t - seen)
+        return walk + s.odometry_yaw_error * math.pi * dist, walk
+
+    def _plan_retrace(self, why: str, t: float, tel: Telemetry) -> bool:
+        """Switch to RETRACE when the entry path can be flown back safely; False (nothing changed) if not."""
+        w, a = self.config.window, self.config.airframe
+        lateral = 0.5 * (w.width_m - a.size_m)
+        vertical = 0.5 * (w.height_m - a.height_m)
+        drift_lat, drift_vert = self.odometry_drift_m(tel, t)
+        legs = self.entry.retrace(tel.position_ned_m, self.settings.exit_clearance_m + a.radius_m,
+                                  lateral, vertical, drift_lat, drift_vert)
+        if legs is None:
+            self._why_retrace = (f"retracing the entry path is unsafe (odometry drift up to "
+                                 f"{drift_lat * 100:.0f} cm sideways, {drift_vert * 100:.0f} cm vertically; "
+                                 f"clearance {lateral * 100:.0f} / {vertical * 100:.0f} cm): landing inside")
+            return False
+        log.warning("%s: leaving by retracing the entry path (%d legs)", why, len(legs))
+        self._why_retrace = why
+        self._legs = list(legs)
+        self._enter(Phase.RETRACE, t)
+        return True
+
+    def _start_retrace(self, why: str, t: float, tel: Telemetry) -> Decision:
+        if self._plan_retrace(why, t, tel):
+            return self._retrace(None, tel, t)
+        self._fail(f"{why}; {self._why_retrace}", t, None)
+        return self._land(None, tel, t)
+
+    def _retrace(self, obs, tel, t) -> Decision:
+        if not self._legs:  # pragma: no cover - action_done ends the phase after the last leg
+            return Velocity(HOVER)
+        leg = self._legs.pop(0)
+        f, r, d = level_delta(leg.target, tel.position_ned_m, tel.yaw_rad)
+        return Move(f, r, d, self.config.limits.move_speed_m_s)
+
+    # -- the end ---------------------------------------------------------------------------------------
     def _land(self, obs, tel, t) -> Decision:
         if self._final_action_sent:
             return Velocity(HOVER)
@@ -351,12 +538,19 @@ class PassageController:
         self.phase_started_s = t
         self.phase_log.append((phase, t))
         self.info = TickInfo(phase)
-        self._aligned_count = 0
+        self.filter.reset()
+        self.search = None
         self._lost_since = None
         for pid in (self.pid_y, self.pid_z, self.pid_yaw):
             pid.reset()
 
-    def _fail(self, reason: str, t: float) -> None:
+    def _fail(self, reason: str, t: float, tel: Telemetry | None) -> None:
+        """A failure: inside the box, after the turn, retrace the entry path when it is safe; else land."""
+        if tel is not None and self.phase in (Phase.TURN, Phase.ALIGN_EXIT) and self.outcome is None \
+                and self._plan_retrace(reason, t, tel):
+            return
+        if self.phase in (Phase.TURN, Phase.ALIGN_EXIT) and tel is not None:
+            reason = f"{reason}; {self._why_retrace}"
         if self.outcome is None or self.outcome.success:
             self.outcome = Outcome(False, reason)
         log.error("mission failed in %s: %s -> landing", self.phase.value, reason)
@@ -373,27 +567,34 @@ class PassageController:
     def _lost(self, t: float) -> float:
         if self._lost_since is None:
             self._lost_since = t
-        self._aligned_count = 0
         lost = t - self._lost_since
         self.info = TickInfo(self.phase, lost_s=lost)
         return lost
 
-    def _coast(self, lost_s: float) -> BodyVelocity:
-        """During the grace period keep the last lateral/vertical command without going forward; then hover."""
+    def _coast(self, lost_s: float, tel: Telemetry, inside: bool = False) -> BodyVelocity:
+        """During the grace time keep the last lateral/vertical command without going forward; then hover.
+        Outside, the vertical command never takes the vehicle under the height window."""
         if lost_s < self.config.timeouts.lost_hold_after_s:
             c = self._last_command
-            return BodyVelocity(min(0.0, c.forward_m_s), c.right_m_s, c.down_m_s, 0.0)
-        return HOVER
+            cmd = BodyVelocity(min(0.0, c.forward_m_s), c.right_m_s, c.down_m_s, 0.0)
+        else:
+            cmd = HOVER
+        if not inside and self.heights is not None:
+            cmd = BodyVelocity(cmd.forward_m_s, cmd.right_m_s, self.heights.guard(cmd.down_m_s, tel.height_m), 0.0)
+        return cmd
 
-    def _approach_speed(self, d: float, lo: float, hi: float, y_abs: float, z_abs: float) -> float:
-        """Forward speed towards the band (lo, hi): C far away, proportional near it, backwards if too close."""
+    def _approach_speed(self, d: float, lo: float, hi: float, y_abs: float, z_abs: float,
+                        sched: Schedule) -> float:
+        """Forward speed towards the middle of the band (lo, hi): proportional to the depth error (the gain
+        scheduled on the dead time), at most C, at least ``min_approach_m_s`` while outside the band by
+        more than its width, backwards if too close."""
         s = self.settings
         c = self.config.limits.forward_speed_m_s
         mid = 0.5 * (lo + hi)
-        if lo < d < hi:
-            return 0.0
-        v = s.depth_gain_per_s * (d - mid)
-        v = math.copysign(min(c, max(s.min_approach_m_s, abs(v))), v)
+        v = sched.approach_gain_per_s * (d - mid)
+        if abs(d - mid) > 1.5 * (hi - lo):
+            v = math.copysign(max(s.min_approach_m_s, abs(v)), v)
+        v = max(-c, min(c, v))
         if v > 0:  # approach slowly while far off the centre line, so the entrance stays in view
             off = max(y_abs, z_abs) / s.slow_when_off_by_m
             v *= min(1.0, max(0.25, 1.0 - off))

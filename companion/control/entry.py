@@ -1,0 +1,103 @@
+"""The entry path in the vehicle's odometry frame: where the entrance is, the line flown in along, and
+the way back out along the same line (the fallback when the exit is not seen from inside).
+
+The entrance centre is estimated in the odometry frame (NED axes of the vehicle's own odometry) from
+each observation while the vehicle aligns and closes in: ``p_odo + R_z(yaw_odo) (forward, right, down)``
+of the level-frame errors, averaged.  The entry line runs from where the vehicle stood when it was
+aligned through that centre (horizontal direction ``axis``, at the entrance's height).
+
+:meth:`EntryPath.retrace` plans the way out: back onto the line at the present depth into the box
+(a small correction inside), then straight out along it to ``out_m`` beyond the entrance plane.  It is
+refused (None) when the odometry cannot be trusted to find the opening again: the vehicle's estimated
+distance from the line, plus the drift the odometry may have accumulated since the entrance was last
+seen, exceeds the clearance budget (the gap between the airframe and the opening's edges).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+Vec3 = tuple[float, float, float]
+
+
+def rot_z2(yaw: float, x: float, y: float) -> tuple[float, float]:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return c * x - s * y, s * x + c * y
+
+
+def level_delta(target: Vec3, position: Vec3, yaw_rad: float) -> Vec3:
+    """The odometry-frame displacement target - position as (forward, right, down) at heading yaw."""
+    dx, dy, dz = (target[0] - position[0], target[1] - position[1], target[2] - position[2])
+    f, r = rot_z2(-yaw_rad, dx, dy)
+    return (f, r, dz)
+
+
+@dataclass(frozen=True)
+class Leg:
+    """One straight odometry move of a retrace: displacement (forward, right, down) from where it starts."""
+
+    target: Vec3
+
+
+@dataclass
+class EntryPath:
+    """The entrance centre (odometry NED) estimated from sightings, and the line flown in along."""
+
+    centre: Vec3 | None = None
+    sightings: int = 0
+    start: Vec3 | None = None
+    axis_rad: float | None = None
+    last_seen_s: float | None = None
+
+    def sight(self, position: Vec3, yaw_rad: float, level_errors: Vec3, t: float, weight: float = 0.3) -> None:
+        """One observation: the entrance centre at ``level_errors`` (forward, right, down) from the camera."""
+        f, r, d = level_errors
+        dx, dy = rot_z2(yaw_rad, f, r)
+        p = (position[0] + dx, position[1] + dy, position[2] + d)
+        if self.centre is None:
+            self.centre = p
+        else:
+            a = max(weight, 1.0 / (self.sightings + 1))
+            self.centre = tuple(c + a * (q - c) for c, q in zip(self.centre, p))  # type: ignore[assignment]
+        self.sightings += 1
+        self.last_seen_s = t
+
+    def begin(self, position: Vec3) -> None:
+        """The vehicle sets off from ``position`` toward the entrance: fix the line."""
+        assert self.centre is not None
+        self.start = position
+        self.axis_rad = math.atan2(self.centre[1] - position[1], self.centre[0] - position[0])
+
+    def point(self, s_m: float) -> Vec3:
+        """The point ``s_m`` along the line past the entrance centre (negative: outside), at its height."""
+        assert self.centre is not None and self.axis_rad is not None
+        return (self.centre[0] + s_m * math.cos(self.axis_rad), self.centre[1] + s_m * math.sin(self.axis_rad),
+                self.centre[2])
+
+    def along_and_off(self, position: Vec3) -> tuple[float, float, float]:
+        """(distance past the entrance plane along the line, lateral offset, vertical offset) of ``position``."""
+        assert self.centre is not None and self.axis_rad is not None
+        dx, dy = position[0] - self.centre[0], position[1] - self.centre[1]
+        along, lateral = rot_z2(-self.axis_rad, dx, dy)
+        return along, lateral, position[2] - self.centre[2]
+
+    def retrace(self, position: Vec3, out_m: float, lateral_budget_m: float, vertical_budget_m: float,
+                lateral_drift_m: float, vertical_drift_m: float) -> list[Leg] | None:
+        """The legs out along the entry line, or None when the odometry is not good enough (see module)."""
+        if self.centre is None or self.axis_rad is None:
+            return None
+        if lateral_drift_m >= lateral_budget_m or vertical_drift_m >= vertical_budget_m:
+            return None
+        along, lat, vert = self.along_and_off(position)
+        legs = []
+        if along > 0.0 and max(abs(lat), abs(vert)) > 0.02:  # inside and off the line: back onto it first
+            legs.append(Leg(self.point(along)))
+        legs.append(Leg(self.point(-out_m)))
+        return legs
+
+    def distance_to_centre(self, position: Vec3) -> float:
+        assert self.centre is not None
+        return float(np.linalg.norm(np.subtract(position, self.centre)))

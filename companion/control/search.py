@@ -1,0 +1,143 @@
+"""Where to look for the entrance when it is not in view: likely places first, then a widening sweep.
+
+:func:`search_plan` orders the search: it starts on the bearing where the entrance most likely is (the
+bearing at which it was last estimated, else the start's prior: the box is ahead of the start line), swings
+first to the side of the image it was last seen leaving by, then sweeps in yaw with a growing amplitude,
+and only then widens in height, each new height level sweeping again.  Every height target lies inside
+the height window of :class:`HeightWindow`: never closer to the floor than the range sensor's margin
+and never far below the start height (re-acquiring an entrance never trades height for it).
+
+:class:`SearchPattern` flies a plan: yaw and height targets tracked on odometry yaw and the measured
+height, a short dwell at each so that a frame or two of the camera (at the measured rate) sees it.
+Pure, time passed in.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from companion.geometry import wrap_angle
+from vehicles.base import BodyVelocity, Telemetry
+
+
+@dataclass(frozen=True)
+class HeightWindow:
+    """Heights (m above the floor, from the range sensor) the vehicle may use outside the box."""
+
+    floor_margin_m: float
+    low_m: float
+    high_m: float
+
+    @staticmethod
+    def around(start_height_m: float, floor_margin_m: float, below_start_m: float,
+               above_start_m: float) -> "HeightWindow":
+        low = max(floor_margin_m, start_height_m - below_start_m)
+        return HeightWindow(floor_margin_m, low, max(low, start_height_m + above_start_m))
+
+    def clamp(self, h: float) -> float:
+        return min(self.high_m, max(self.low_m, h))
+
+    def guard(self, down_m_s: float, height_m: float | None, climb_m_s: float = 0.15) -> float:
+        """A vertical command that never takes the vehicle below the floor margin (height_m: measured)."""
+        if height_m is None:
+            return min(down_m_s, 0.0)  # no range: never descend blind outside
+        if height_m < self.floor_margin_m:
+            return min(down_m_s, -climb_m_s)
+        if height_m < self.low_m:
+            return min(down_m_s, 0.0)
+        return down_m_s
+
+    def guard_move(self, down_m: float, height_m: float | None) -> float:
+        """A move's down component limited so that it ends inside the window."""
+        if height_m is None:
+            return min(down_m, 0.0)
+        lowest_down = height_m - self.low_m  # may be negative: then the move must climb
+        return min(down_m, max(lowest_down, -(self.high_m - height_m)))
+
+
+@dataclass(frozen=True)
+class SearchTarget:
+    yaw_rad: float      # odometry yaw to point at
+    height_m: float | None  # height above the floor to hold (None: keep the present height)
+
+
+def search_plan(current_yaw_rad: float, current_height_m: float | None, heights: HeightWindow,
+                expected_bearing_rad: float | None, last_side: int = 0,
+                amplitudes_rad: tuple[float, ...] = (math.radians(25), math.radians(50), math.radians(90),
+                                                     math.radians(150)),
+                height_steps_m: tuple[float, ...] = (0.3, -0.3, 0.6, -0.6)) -> list[SearchTarget]:
+    """The ordered targets of a search (see the module docstring).
+
+    ``expected_bearing_rad``: odometry yaw toward where the entrance most likely is (None: the present
+    heading); ``last_side``: +1 if the entrance was last seen leaving the image on the right, -1 on the
+    left, 0 unknown.
+    """
+    centre = current_yaw_rad if expected_bearing_rad is None else expected_bearing_rad
+    first = 1 if last_side >= 0 else -1
+
+    def sweep(amps: tuple[float, ...]) -> list[float]:
+        out = [centre]
+        for a in amps:
+            out += [centre + first * a, centre - first * a]
+        return out + [centre]
+
+    plan = [SearchTarget(wrap_angle(y), None) for y in sweep(amplitudes_rad)]
+    if current_height_m is not None:
+        seen: set[float] = {round(heights.clamp(current_height_m), 2)}
+        for dh in height_steps_m:
+            h = heights.clamp(current_height_m + dh)
+            if round(h, 2) in seen:
+                continue
+            seen.add(round(h, 2))
+            plan += [SearchTarget(wrap_angle(y), h) for y in sweep(amplitudes_rad[:2])]
+    return plan
+
+
+class SearchPattern:
+    """Flies a :func:`search_plan`: P control of yaw and height toward each target, a dwell at each."""
+
+    yaw_tolerance_rad = math.radians(3.0)
+    height_tolerance_m = 0.05
+
+    def __init__(self, plan: list[SearchTarget], heights: HeightWindow, yaw_rate_rad_s: float,
+                 vertical_m_s: float, dwell_s: float) -> None:
+        self.plan = plan
+        self.heights = heights
+        self.yaw_rate_rad_s = yaw_rate_rad_s
+        self.vertical_m_s = vertical_m_s
+        self.dwell_s = dwell_s
+        self.index = 0
+        self._reached_at: float | None = None
+
+    @property
+    def done(self) -> bool:
+        return self.index >= len(self.plan)
+
+    @property
+    def target(self) -> SearchTarget | None:
+        return None if self.done else self.plan[self.index]
+
+    def command(self, tel: Telemetry, t: float) -> BodyVelocity:
+        """The velocity for this tick (hover once the plan is exhausted)."""
+        while not self.done:
+            tgt = self.plan[self.index]
+            dyaw = wrap_angle(tgt.yaw_rad - tel.yaw_rad)
+            dh = 0.0 if tgt.height_m is None or tel.height_m is None else tgt.height_m - tel.height_m
+            if abs(dyaw) <= self.yaw_tolerance_rad and abs(dh) <= self.height_tolerance_m:
+                if self._reached_at is None:
+                    self._reached_at = t
+                if t - self._reached_at >= self.dwell_s:
+                    self.index += 1
+                    self._reached_at = None
+                    continue
+                return BodyVelocity(down_m_s=self.heights.guard(0.0, tel.height_m))
+            self._reached_at = None
+            wz = max(-self.yaw_rate_rad_s, min(self.yaw_rate_rad_s, 2.0 * dyaw))
+            if abs(dyaw) > self.yaw_tolerance_rad:
+                wz = math.copysign(max(abs(wz), math.radians(5.0)), wz)
+            else:
+                wz = 0.0
+            vz = max(-self.vertical_m_s, min(self.vertical_m_s, -1.5 * dh))
+            return BodyVelocity(0.0, 0.0, self.heights.guard(vz, tel.height_m), wz)
+        return BodyVelocity(down_m_s=self.heights.guard(0.0, tel.height_m))

@@ -1,0 +1,100 @@
+"""Rate and latency scheduling, the alignment filter and the attitude history, on scripted numbers."""
+
+import math
+
+import pytest
+
+from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, schedule
+from companion.control.passage import PassageController
+from companion.config import MissionConfig
+from tests.scripted import observation, telemetry
+
+
+def test_rate_estimator_measures_period_and_latency_robustly():
+    r = RateEstimator()
+    assert r.period_s == pytest.approx(1 / 30) and r.latency_s == pytest.approx(0.12)  # before any frame
+    t = 0.0
+    for k in range(20):
+        t += 0.1 if k != 7 else 0.3  # 10 fps with one dropped pair of frames
+        r.add(t, t + 0.2 + (0.2 if k == 9 else 0.0))  # 200 ms latency, one late delivery
+    assert r.period_s == pytest.approx(0.1) and r.latency_s == pytest.approx(0.2)
+    r.forget_gap()
+    r.add(t + 5.0, t + 5.2)  # after a 5 s move: the gap is not a frame period
+    assert r.period_s == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("fps, latency_s", [(30, 0.05), (30, 0.25), (10, 0.1), (5, 0.25)])
+def test_gains_keep_the_dead_time_phase_budget_and_slow_down_with_the_rate(fps, latency_s):
+    s = schedule(1 / fps, latency_s, kp_y=0.68, kp_z=1.06, kp_yaw_per_rad=0.34, boost=2.0)
+    dead = latency_s + 0.5 / fps
+    assert s.dead_time_s == pytest.approx(dead)
+    for kp, scale in ((0.68, s.gain_scale_y), (1.06, s.gain_scale_z)):
+        assert 0 < scale <= 2.0
+        assert kp * scale * dead <= 0.35 + 1e-9   # the phase budget of the dead time
+    assert s.settle_s >= 3 / fps - 1e-9          # "aligned" always spans several frames
+    assert s.filter_tau_s >= 2 / fps - 1e-9
+    assert s.approach_gain_per_s * dead <= 0.35 + 1e-9
+
+
+def test_schedule_numbers_at_the_ends_of_the_range():
+    fast = schedule(1 / 30, 0.05, 0.68, 1.06, 0.34, boost=2.0)
+    slow = schedule(1 / 5, 0.25, 0.68, 1.06, 0.34, boost=2.0)
+    assert fast.gain_scale_y == 2.0 and fast.gain_scale_z == 2.0  # room for twice the paper's gains
+    assert slow.gain_scale_y == pytest.approx(0.35 / (0.68 * 0.35))   # 1.47: k_y = 1.0 (m/s)/m
+    assert slow.gain_scale_z == pytest.approx(0.35 / (1.06 * 0.35))   # 0.94: below the paper's k_z
+    assert slow.settle_s == pytest.approx(0.6) and fast.settle_s == pytest.approx(0.15)
+    assert slow.approach_gain_per_s == pytest.approx(1.0) and fast.approach_gain_per_s == pytest.approx(1.0)
+    with pytest.raises(ValueError):
+        schedule(0.0, 0.1, 0.68, 1.06, 0.34)
+
+
+def test_controller_schedules_from_the_frames_it_is_given():
+    c = PassageController(MissionConfig())
+    c.step(None, telemetry(0.0), 0.0)
+    c.action_done(2.0)
+    t = 2.0
+    for _ in range(12):  # 5 fps, 250 ms old
+        c.step(observation(3.0), telemetry(t), t, frame_time_s=t - 0.25)
+        t += 0.2
+    s = c.schedule
+    assert s.rate_hz == pytest.approx(5.0) and s.latency_s == pytest.approx(0.25)
+    assert c.pid_z.gains.kp == pytest.approx(1.06 * s.gain_scale_z)
+    assert c.pid_z.gains.kp * s.dead_time_s == pytest.approx(0.35)
+
+
+def test_filter_rejects_a_lone_outlier_and_follows_a_real_jump():
+    f = AlignmentFilter()
+    for k in range(10):
+        f.update(0.0, 0.0, 0.0, 1.6, k * 0.033, 0.1)
+    assert not f.plausible(-1.7, -0.8, 4.2, 0.34)   # a distractor 4 m away: not the entrance
+    assert f.value.depth_m == pytest.approx(1.6)
+    for k in range(3):
+        assert not f.plausible(0.4, 0.0, 1.6, 0.37 + 0.033 * k)
+    assert f.plausible(0.4, 0.0, 1.6, 0.5)          # the fifth in a row: the track was wrong, start again
+
+
+def test_filter_trend_blocks_aligned_while_the_error_still_moves():
+    sched = schedule(1 / 10, 0.2, 0.68, 1.06, 0.34)
+    f = AlignmentFilter()
+    t, y = 0.0, 0.04
+    results = []
+    while t < 3.0:
+        y = max(0.0, y - 0.02 * 0.1)   # error shrinking at 2 cm/s
+        f.update(y, 0.0, 0.0, 1.6, t, sched.filter_tau_s)
+        results.append((t, y, f.aligned(t, (0.015, 0.015, 6.0), (1.55, 1.65), sched)))
+        t += 0.1
+    first = next(r for r in results if r[2])
+    assert first[1] < 0.015                      # inside the threshold
+    # not as soon as the error crossed 1.5 cm: the trend said it was still moving, and it must settle
+    crossed = next(r for r in results if r[1] < 0.015)
+    assert first[0] >= crossed[0] + sched.settle_s - 1e-9
+
+
+def test_attitude_history_levels_a_frame_with_the_attitude_it_was_exposed_at():
+    h = AttitudeHistory()
+    for k in range(50):
+        t = k * 0.02
+        h.add(t, 0.0, math.radians(10.0) * (t >= 0.5))  # the vehicle pitches at 0.5 s
+    assert h.at(0.3, (9.0, 9.0)) == (0.0, 0.0)
+    assert h.at(0.9, (9.0, 9.0))[1] == pytest.approx(math.radians(10.0))
+    assert h.at(5.0, (1.0, 2.0)) == (1.0, 2.0)  # outside the history: the caller's default

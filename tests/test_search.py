@@ -1,0 +1,56 @@
+"""Search order and the height window, on scripted telemetry."""
+
+import math
+
+import pytest
+
+from companion.control.search import HeightWindow, SearchPattern, search_plan
+from tests.scripted import telemetry
+
+D = math.radians
+
+
+def test_plan_starts_where_the_entrance_likely_is_and_swings_first_to_the_side_it_left_by():
+    hw = HeightWindow.around(1.0, 0.3, 0.3, 0.8)
+    plan = search_plan(D(40), 1.0, hw, expected_bearing_rad=D(-10), last_side=-1)
+    yaws = [round(math.degrees(p.yaw_rad)) for p in plan]
+    assert yaws[:6] == [-10, -35, 15, -60, 40, -100]   # prior first, then widening, left first
+    assert all(p.height_m is None for p in plan[:10])   # yaw first, at the present height
+    heights = [p.height_m for p in plan if p.height_m is not None]
+    assert heights[0] == pytest.approx(1.3) and min(heights) == pytest.approx(0.7)  # widened with height
+    assert max(heights) == pytest.approx(1.6) and all(0.7 - 1e-9 <= h <= 1.8 for h in heights)
+
+
+def test_height_window_keeps_the_floor_margin_and_the_start_height():
+    low_start = HeightWindow.around(0.35, 0.3, 0.3, 0.8)
+    assert low_start.low_m == pytest.approx(0.3)   # the floor margin wins over the start height - 0.3
+    plan = search_plan(0.0, 0.35, low_start, None)
+    assert min(p.height_m for p in plan if p.height_m is not None) >= 0.3 - 1e-9
+    hw = HeightWindow.around(1.0, 0.3, 0.3, 0.8)
+    assert hw.guard(0.2, 0.25) < 0            # under the floor margin: climb, whatever was asked
+    assert hw.guard(0.2, 0.69) == 0.0         # under the window: no descending
+    assert hw.guard(0.2, 1.0) == 0.2
+    assert hw.guard(0.2, None) == 0.0         # no range reading: never descend blind
+    assert hw.guard_move(0.5, 0.9) == pytest.approx(0.2)
+
+
+def test_pattern_turns_toward_each_target_and_dwells_before_the_next():
+    hw = HeightWindow.around(1.0, 0.3, 0.3, 0.8)
+    plan = search_plan(0.0, 1.0, hw, expected_bearing_rad=D(30), last_side=1)
+    p = SearchPattern(plan, hw, D(30), 0.2, dwell_s=0.5)
+    cmd = p.command(telemetry(0.0, yaw_rad=0.0, height_m=1.0), 0.0)
+    assert cmd.yaw_rate_rad_s == pytest.approx(D(30))  # toward the expected bearing first
+    tel = telemetry(1.0, yaw_rad=D(30), height_m=1.0)
+    assert p.command(tel, 1.0).yaw_rate_rad_s == 0.0 and p.index == 0      # dwelling
+    assert p.command(tel, 1.6).yaw_rate_rad_s > 0 and p.index == 1         # on to 30 + 25 deg
+    # Simulate the vehicle following it: the whole plan ends, within a bounded number of ticks.
+    yaw, h, t = D(30), 1.0, 1.6
+    for _ in range(20000):
+        if p.done:
+            break
+        c = p.command(telemetry(t, yaw_rad=yaw, height_m=h), t)
+        yaw += c.yaw_rate_rad_s * 0.05
+        h -= c.down_m_s * 0.05
+        assert h >= 0.7 - 0.02
+        t += 0.05
+    assert p.done and t < 120.0
