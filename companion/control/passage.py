@@ -401,9 +401,13 @@ class PassageController:
         aligned = self.filter.aligned(t, (th.y_t_m, th.z_t_m, th.psi_t_px), (th.d_t1_m, th.d_t2_m), sched)
         self.info = TickInfo(Phase.ALIGN, y, z, psi, d, aligned)
         if aligned:
+            # the row of the decision carries the filtered errors it was made on
+            info = TickInfo(Phase.ALIGN, f.y_m, f.z_m, f.psi_px, f.depth_m, True)
             self.entry.begin(tel.position_ned_m)
             self._enter(Phase.ENTER, t)
-            return self._enter_box(obs, tel, t)
+            decision = self._enter_box(obs, tel, t)
+            self.info = info
+            return decision
         return Velocity(self._limit(cmd))
 
     # -- into the box ----------------------------------------------------------------------------------
@@ -464,9 +468,11 @@ class PassageController:
         aligned = self.filter.aligned(t, (th.y_t_m, th.z_t_m, None), (th.d_t3_m, th.d_t4_m), sched)
         self.info = TickInfo(Phase.ALIGN_EXIT, y, z, None, d, aligned)
         if aligned:
-            self._exit = (e.forward_m, y, z)
+            self._exit = (e.forward_m, f.y_m, f.z_m)
             self._enter(Phase.EXIT, t)
-            return self._exit_box(obs, tel, t)
+            decision = self._exit_box(obs, tel, t)
+            self.info = TickInfo(Phase.ALIGN_EXIT, f.y_m, f.z_m, None, f.depth_m, True)
+            return decision
         return Velocity(self._limit(cmd))
 
     def _exit_box(self, obs, tel, t) -> Decision:
