@@ -470,9 +470,7 @@ class PassageController:
         if aligned:
             self._exit = (e.forward_m, f.y_m, f.z_m)
             self._enter(Phase.EXIT, t)
-            decision = self._exit_box(obs, tel, t)
-            self.info = TickInfo(Phase.ALIGN_EXIT, f.y_m, f.z_m, None, f.depth_m, True)
-            return decision
+            return self._exit_box(obs, tel, t)
         return Velocity(self._limit(cmd))
 
     def _exit_box(self, obs, tel, t) -> Decision:
