@@ -239,9 +239,14 @@ class WallWorld:
         cx, cy = tw // 2, th // 2
         ww, wh = window.width_m * px_per_m, window.height_m * px_per_m
         # the box face (a panel around the opening) on the room wall, seen from outside
-        if kind != "inside" and rng.random() < 0.8:
-            side = rng.uniform(1.4, 1.8) * window.width_m * px_per_m / 2
-            panel = _surface(rng, int(2 * side), int(2 * side), float(rng.uniform(0.8, 1.2) * wall_base), "cardboard")
+        if kind != "inside" and (rng.random() < 0.8 or kind == "outside"):
+            # the paper's 75 x 75 cm box face (what the detector's face check looks for), a little lighter
+            # or darker than the wall
+            rng.uniform(1.4, 1.8)  # (the draw of the former random panel size: keeps the seeds' scenes)
+            side = 0.375 * px_per_m
+            f = float(rng.uniform(0.8, 1.2))
+            f = f + 0.15 if f >= 1.0 else f - 0.15
+            panel = _surface(rng, int(2 * side), int(2 * side), f * wall_base, "cardboard")
             y0, x0 = int(cy - side), int(cx - side)
             wall[y0:y0 + panel.shape[0], x0:x0 + panel.shape[1]] = panel[: th - y0, : tw - x0]
         keep = (int(cx - ww / 2 - 6), int(cy - wh / 2 - 6), int(cx + ww / 2 + 6), int(cy + wh / 2 + 6))

@@ -50,9 +50,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from companion.config import PAPER_CAMERA, CameraModel, Window
+from companion.config import PAPER_CAMERA, Box, CameraModel, Window
 from companion.vision import quad as Q
 from companion.vision.checks import check_bgr
+from companion.vision.face import face_evidence
 from companion.vision.observation import WindowObservation
 
 _POLARITIES = ("dark", "bright", "either")
@@ -69,6 +70,7 @@ class Candidate:
     contrast: float            # frame band mean minus inside band mean (grey levels), signed
     confidence: float
     fill: float = 0.0          # (centre median - inside band) / (frame band - inside band): ~0 for the opening
+    face: object = None        # FaceEvidence of the box face around it, when checked
 
 
 class WindowDetector:
@@ -93,7 +95,8 @@ class WindowDetector:
                  min_support: float = 0.55, min_confidence: float = 0.45, min_contrast: float = 12.0,
                  max_candidates: int = 6, border_px: float = 1.0, refine_passes: int = 1,
                  fallback: bool = True, good_confidence: float = 0.85,
-                 coarse_slack_px: float = 8.0, rect_slack_px: float = 1.5, max_fill: float = 0.5) -> None:
+                 coarse_slack_px: float = 8.0, rect_slack_px: float = 1.5, max_fill: float = 0.5,
+                 box: Box | None = Box(), face_check: bool | None = None, min_face_sides: int = 2) -> None:
         if polarity not in _POLARITIES:
             raise ValueError(f"polarity must be one of {_POLARITIES}, got {polarity!r}")
         if not 0.1 <= scale <= 1.0:
@@ -117,6 +120,14 @@ class WindowDetector:
         self.coarse_slack_px = float(coarse_slack_px)
         self.rect_slack_px = float(rect_slack_px)
         self.max_fill = float(max_fill)
+        # a hole in a box face: the face's outline where the box geometry puts it (outside views only by
+        # default; from inside, the face's edges are the box's inner corners, mostly out of frame)
+        self.box = box
+        self.face_check = (polarity == "dark") if face_check is None else bool(face_check)
+        if self.face_check and box is None:
+            raise ValueError("face_check needs the box geometry (box=Box(...))")
+        self.min_face_sides = int(min_face_sides)
+        self._grayf: np.ndarray | None = None
         self._kernel = np.ones((3, 3), np.uint8)
         # shortest outline (in downscaled px) of an entrance at max range, with a margin for tilt
         w_min = camera.fx * window.width_m / self.max_range_m * self.scale
@@ -151,7 +162,9 @@ class WindowDetector:
             best.corners, self.camera, self.window, source="contour", confidence=best.confidence,
             partial=False,
             extra={"support_min": float(best.support.min()), "edge_residual_px": best.residual_px,
-                   "rect_error": best.rect_error, "contrast": best.contrast})
+                   "rect_error": best.rect_error, "contrast": best.contrast,
+                   **({"face_sides": float(best.face.supported), "face_sides_visible": float(best.face.visible)}
+                      if best.face is not None else {})})
 
     # ------------------------------------------------------------------------------------------
     def coarse_quads(self, gray: np.ndarray, method: str = "canny") -> list[np.ndarray]:
@@ -275,6 +288,7 @@ class WindowDetector:
         """Refined, accepted candidates in a grey frame (the camera's size)."""
         out = []
         grayf = gray.astype(np.float32) if grayf is None else grayf
+        self._grayf = grayf
         passes = self.refine_passes if passes is None else passes
         for method in ("canny", "threshold", "global"):
             for q in self.coarse_quads(gray, method):
@@ -339,7 +353,14 @@ class WindowDetector:
             return False
         if not Q.corners_inside(c.corners, self.camera, self.border_px).all():
             return False
-        return c.confidence >= self.min_confidence
+        if c.confidence < self.min_confidence:
+            return False
+        if self.face_check and self._grayf is not None:
+            ev = face_evidence(self._grayf, c.corners, self.window, self.box)
+            c.face = ev
+            if not ev.ok(self.min_face_sides):
+                return False
+        return True
 
     def _refine(self, grayf: np.ndarray, quad: np.ndarray, radius: int) -> Candidate | None:
         """Fit a line to each side from gradient peaks across it; corners = intersections of the lines.

@@ -1,0 +1,162 @@
+"""The vision's acceptance figures (issue 9) on broadened image sets, beside the paper's plain pipeline.
+
+    PYTHONPATH=. MUJOCO_GL=egl python -m tests.vision_eval [--split heldout|tuning] [--n 300] [--json]
+
+Sets (:mod:`tests.vision_sets`): synthetic (broadened warper) and SITL (broadened MuJoCo world), each
+with ``part1`` frames (whole entrance in view, 1.0-2.6 m, +-15 deg), ``empty`` frames (no entrance) and
+``part2`` frames (from inside, 0.55-1.0 m, partial views included).  Figures:
+
+* Part 1 found: centre <= 5 px and depth <= 5 % of the truth; wrong: an answer outside that;
+* false positives: any answer on an ``empty`` frame;
+* Part 2 found: centre <= 8 px and depth <= 10 %; wrong: an answer outside that (SIFT on every frame,
+  ``track=False``, each frame on its own);
+* median ms per frame on one core (``cv2.setNumThreads(1)``), Part 2 also the mean.
+
+``--split heldout`` (default) uses seeds from :data:`companion.vision.broad.HELDOUT_BASE`, never used in
+tuning; ``--split tuning`` the seeds below it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+import cv2
+import numpy as np
+
+from companion.config import PAPER_CAMERA, Window
+from companion.vision import broad as B
+from companion.vision import quad as Q
+from companion.vision.detector import WindowDetector
+from companion.vision.homography import HomographyLocator, plain_locate
+from companion.vision.plain import plain_detect
+
+TOL = {"part1": (5.0, 0.05), "part2": (8.0, 0.10)}
+
+
+def _judge(kind: str, frame, centre, depth) -> str:
+    """'none' | 'found' | 'wrong' (| 'fp' on an empty frame)."""
+    if centre is None:
+        return "none"
+    if frame.kind == "empty":
+        return "fp"
+    c_tol, d_tol = TOL[kind]
+    err = math.hypot(centre[0] - frame.center_px[0], centre[1] - frame.center_px[1])
+    ok = err <= c_tol and depth is not None and abs(depth - frame.depth_m) <= d_tol * frame.depth_m
+    return "found" if ok else "wrong"
+
+
+def _tally(rows: list[str], times: list[float]) -> dict:
+    n = len(rows)
+    out = {"frames": n}
+    for k in ("found", "wrong", "fp"):
+        c = rows.count(k)
+        if c or k != "fp":
+            out[k] = c
+            out[f"{k}_rate"] = round(c / n, 4) if n else None
+    if times:
+        out["median_ms"] = round(float(np.median(times)), 3)
+        out["mean_ms"] = round(float(np.mean(times)), 3)
+    return out
+
+
+def eval_part1(frames) -> dict:
+    det = WindowDetector(PAPER_CAMERA, Window())
+    res = {"ours": ([], []), "plain": ([], [])}
+    for f in frames:
+        t0 = time.perf_counter()
+        obs = det.detect(f.image)
+        res["ours"][1].append((time.perf_counter() - t0) * 1e3)
+        res["ours"][0].append(_judge("part1", f, None if obs is None else obs.center_px,
+                                     None if obs is None else obs.depth_m))
+        t0 = time.perf_counter()
+        p = plain_detect(cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY))
+        res["plain"][1].append((time.perf_counter() - t0) * 1e3)
+        res["plain"][0].append(_judge("part1", f, None if p is None else p[1], None if p is None else p[2]))
+    return {k: _tally(*v) for k, v in res.items()}
+
+
+def eval_part2(frames, plain: bool = True) -> dict:
+    res = {"ours": ([], []), "plain": ([], [])}
+    loc = None
+    group = None
+    for f in frames:
+        if f.group != group:
+            group = f.group
+            ref_img, ref_c = f.ref
+            try:
+                loc = HomographyLocator(ref_img, ref_c, PAPER_CAMERA, Window(), track=False)
+            except Exception:  # noqa: BLE001 - a reference with too little texture: every frame unanswered
+                loc = None
+            ref_gray = cv2.cvtColor(ref_img, cv2.COLOR_BGR2GRAY)
+        t0 = time.perf_counter()
+        obs = loc.locate(f.image) if loc is not None else None
+        res["ours"][1].append((time.perf_counter() - t0) * 1e3)
+        res["ours"][0].append(_judge("part2", f, None if obs is None else obs.center_px,
+                                     None if obs is None else obs.depth_m))
+        if plain:
+            t0 = time.perf_counter()
+            c = plain_locate(ref_gray, ref_c, cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY))
+            res["plain"][1].append((time.perf_counter() - t0) * 1e3)
+            j = "none"
+            if c is not None and np.all(np.isfinite(c)) and Q.is_convex_clockwise(c):
+                j = _judge("part2", f, Q.diagonal_center(c), Q.width_depth_m(c, PAPER_CAMERA, Window()))
+            res["plain"][0].append(j)
+    out = {k: _tally(*v) for k, v in res.items() if v[0]}
+    out["partial_frames"] = sum(f.partial for f in frames)
+    return out
+
+
+def build(split: str, n: int, sitl: bool = True) -> dict[str, list]:
+    from tests import vision_sets as V
+
+    base = B.HELDOUT_BASE if split == "heldout" else 0
+    sets = {f"synthetic/{k}": V.synthetic_set(k, n, base + off)
+            for k, off in (("part1", 0), ("empty", 100_000), ("part2", 200_000))}
+    if sitl:
+        per = 10
+        worlds = max(1, (n + per - 1) // per)
+        for k, off in (("part1", 0), ("empty", 5000), ("part2", 10_000)):
+            sets[f"sitl/{k}"] = V.sitl_set(k, worlds, per, base + off)[:n]
+    return sets
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tests.vision_eval", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--split", choices=("heldout", "tuning"), default="heldout")
+    ap.add_argument("--n", type=int, default=300, help="frames per set (default 300)")
+    ap.add_argument("--no-sitl", action="store_true", help="synthetic sets only")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    cv2.setNumThreads(1)
+    sets = build(args.split, args.n, sitl=not args.no_sitl)
+    report: dict[str, dict] = {}
+    for name, frames in sets.items():
+        src, kind = name.split("/")
+        if kind == "part2":
+            report[name] = eval_part2(frames)
+        else:
+            report[name] = eval_part1(frames)
+    if args.json:
+        print(json.dumps({"split": args.split, "n": args.n, "sets": report}))
+        return 0
+    print(f"vision eval, split {args.split}, up to {args.n} frames per set, 1 thread")
+    for name, r in report.items():
+        for who in ("ours", "plain"):
+            if who not in r:
+                continue
+            d = r[who]
+            rate = " ".join(f"{k} {d[k]}/{d['frames']} ({100 * d[k + '_rate']:.1f} %)"
+                            for k in ("found", "wrong", "fp") if k in d)
+            print(f"  {name:18s} {who:5s} {rate}  median {d.get('median_ms', float('nan')):.2f} ms"
+                  f"  mean {d.get('mean_ms', float('nan')):.2f} ms")
+        if "partial_frames" in r:
+            print(f"  {'':18s} partial frames {r['partial_frames']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
