@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from companion.config import PAPER_CAMERA, Window
-from companion.vision import broad as B
+from sitl import broad as B
 from companion.vision import quad as Q
 from companion.vision.detector import WindowDetector
 from companion.vision.homography import HomographyLocator, plain_locate
@@ -54,9 +54,8 @@ def _tally(rows: list[str], times: list[float]) -> dict:
     out = {"frames": n}
     for k in ("found", "wrong", "fp"):
         c = rows.count(k)
-        if c or k != "fp":
-            out[k] = c
-            out[f"{k}_rate"] = round(c / n, 4) if n else None
+        out[k] = c
+        out[f"{k}_rate"] = round(c / n, 4) if n else None
     if times:
         out["median_ms"] = round(float(np.median(times)), 3)
         out["mean_ms"] = round(float(np.mean(times)), 3)
@@ -149,8 +148,8 @@ def main(argv: list[str] | None = None) -> int:
             if who not in r:
                 continue
             d = r[who]
-            rate = " ".join(f"{k} {d[k]}/{d['frames']} ({100 * d[k + '_rate']:.1f} %)"
-                            for k in ("found", "wrong", "fp") if k in d)
+            keys = ("fp",) if name.endswith("empty") else ("found", "wrong")
+            rate = " ".join(f"{k} {d[k]}/{d['frames']} ({100 * d[k + '_rate']:.1f} %)" for k in keys)
             print(f"  {name:18s} {who:5s} {rate}  median {d.get('median_ms', float('nan')):.2f} ms"
                   f"  mean {d.get('mean_ms', float('nan')):.2f} ms")
         if "partial_frames" in r:

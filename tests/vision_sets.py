@@ -23,9 +23,9 @@ import cv2
 import numpy as np
 
 from companion.config import PAPER_CAMERA
-from companion.vision import broad as B
+from sitl import broad as B
 from companion.vision import quad as Q
-from companion.vision import synthetic as S
+from sitl import synthetic as S
 
 
 @dataclass

@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from companion.config import PAPER_CAMERA, CameraModel, Window
-from companion.vision import synthetic as S
+from sitl import synthetic as S
 
 #: Seeds at or above this are held out: never used while tuning the vision.
 HELDOUT_BASE = 1_000_000

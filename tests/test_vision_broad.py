@@ -1,0 +1,81 @@
+"""The vision on broadened image sets with exact ground truth (issue 9), held-out seeds, figures as floors.
+
+Small samples of the sets of :mod:`tests.vision_sets` (the full figures, >= 300 frames each, come from
+``python -m tests.vision_eval``): synthetic frames from :mod:`sitl.broad` (entrance-aspect decoys around
+the box face, interiors lit 0.3-1 x the room and plainly textured, JPEG 50-70, gain 0.6-1.3, noise <= 8,
+blur) and frames of the broadened SITL world.  Scored as the issue scores them: Part 1 found = centre
+<= 5 px and depth <= 5 %; Part 2 found = centre <= 8 px and depth <= 10 %; wrong = an answer outside
+that; false positive = any answer on a frame without the entrance.  Each floor sits a little below what
+the vision achieves on the sample, and each is set beside the paper's plain pipeline on the same frames.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from sitl.broad import HELDOUT_BASE
+from tests import vision_eval as E
+from tests import vision_sets as V
+
+BASE = HELDOUT_BASE + 500_000  # held out, and apart from the seeds vision_eval reports on
+
+
+@pytest.fixture(scope="module")
+def synthetic_part1():
+    return E.eval_part1(V.synthetic_set("part1", 50, BASE))
+
+
+@pytest.fixture(scope="module")
+def synthetic_empty():
+    return E.eval_part1(V.synthetic_set("empty", 50, BASE + 1000))
+
+
+@pytest.fixture(scope="module")
+def synthetic_part2():
+    return E.eval_part2(V.synthetic_set("part2", 30, BASE + 2000), plain=False)
+
+
+def test_part1_found_and_never_wrong_on_broadened_synthetic_frames(synthetic_part1):
+    ours, plain = synthetic_part1["ours"], synthetic_part1["plain"]
+    assert ours["frames"] == 50
+    assert ours["found_rate"] >= 0.6
+    assert ours["wrong"] <= 1
+    assert ours["found_rate"] > plain["found_rate"] and ours["wrong"] < plain["wrong"]
+
+
+def test_decoys_rarely_taken_for_the_entrance(synthetic_empty):
+    ours, plain = synthetic_empty["ours"], synthetic_empty["plain"]
+    assert ours["fp_rate"] <= 0.3
+    assert plain["fp_rate"] >= 0.5  # the decoys do look like the entrance
+    assert ours["fp_rate"] < plain["fp_rate"] / 2.5
+
+
+def test_part2_on_dim_plain_interiors_with_partial_views(synthetic_part2):
+    ours = synthetic_part2["ours"]
+    assert synthetic_part2["partial_frames"] >= 10
+    assert ours["found_rate"] >= 0.2
+    assert ours["wrong"] <= 2
+
+
+pytest.importorskip("mujoco")
+
+
+@pytest.fixture(scope="module")
+def sitl_frames():
+    return {k: V.sitl_set(k, 2, 6, BASE + off) for k, off in (("part1", 0), ("empty", 100), ("part2", 200))}
+
+
+def test_sitl_sets_hold_the_truth(sitl_frames):
+    assert all(len(v) == 12 for v in sitl_frames.values())
+    assert sum(f.partial for f in sitl_frames["part2"]) == 6
+    for f in sitl_frames["part1"]:
+        assert f.corners_px[:, 0].min() >= 3 and 1.0 * 0.9 <= f.depth_m <= 2.6 * 1.1
+
+
+def test_part1_and_part2_on_broadened_sitl_frames(sitl_frames):
+    p1 = E.eval_part1(sitl_frames["part1"])["ours"]
+    empty = E.eval_part1(sitl_frames["empty"])["ours"]
+    p2 = E.eval_part2(sitl_frames["part2"], plain=False)["ours"]
+    assert p1["wrong"] == 0 and p1["found"] >= 5
+    assert empty["fp"] == 0
+    assert p2["found"] >= 1 and p2["wrong"] <= 1
