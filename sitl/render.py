@@ -1,7 +1,7 @@
 """The simulated camera: MuJoCo offscreen rendering with exact pinhole intrinsics, plus a sensor model.
 
-**Backend.**  Headless on the CPU.  Importing this module sets ``MUJOCO_GL=egl`` if it is unset (Mesa's EGL
-with llvmpipe needs no display); :func:`gl_context_class` falls back to OSMesa when EGL cannot be loaded
+**Backend.**  Headless on the CPU: EGL unless ``MUJOCO_GL=osmesa`` (Mesa's EGL with llvmpipe needs no
+display; importing ``sitl`` sets ``MUJOCO_GL=egl`` if it is unset); :func:`gl_context_class` falls back to OSMesa when EGL cannot be loaded
 (only possible if PyOpenGL has not been bound to EGL yet in this process; otherwise set ``MUJOCO_GL=osmesa``
 before the first import).  Shadows, reflections, skybox, fog and multisampling are off, and textures are
 sampled bilinearly from the nearest mipmap (see :meth:`CameraRenderer._set_texture_filter`).  Each
@@ -31,13 +31,11 @@ import math
 import os
 import sys
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import cv2
+import mujoco
+import numpy as np
 
-import cv2  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from companion.config import CameraModel  # noqa: E402
+from companion.geometry import CameraModel
 
 __all__ = [
     "CameraRenderer",

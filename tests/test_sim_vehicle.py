@@ -58,7 +58,7 @@ async def test_lifecycle_and_errors_on_the_ground():
         await v.hold()          # no-ops on the ground
         await v.land()
         assert v.clock() == 0.0
-    assert v.world.closed and v.world._renderer is None
+    assert v.world.closed and v.world.camera.renderer is None
     with pytest.raises(VehicleConnectionError):
         await v.connect()
     with pytest.raises(VehicleConnectionError):

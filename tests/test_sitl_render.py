@@ -162,8 +162,8 @@ def test_render_speed_and_close():
             w.render_clean()
         per = (w.render_time_s - t0) / n
         assert per < 0.02, f"render took {per * 1e3:.1f} ms per frame"
-        assert w._renderer is not None
-    assert w._renderer is None and w.closed
+        assert w.camera.renderer is not None
+    assert w.camera.renderer is None and w.closed
 
 
 def test_sensor_model_noise():

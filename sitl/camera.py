@@ -1,0 +1,139 @@
+"""The simulated camera's timing: exposures at the frame rate, drops, latency and the delivery queue.
+
+:class:`Camera` exposes at every physics step at or after k / fps of sim time (exposures are counted
+whether or not the camera streams, so ``seq`` numbers are sim-time slots).  While :attr:`Camera.streaming`
+is on (and the world renders) an exposure is rendered (``sitl.render``: MuJoCo offscreen, then the sensor
+model), possibly dropped (``drop_prob``), and queued in :attr:`Camera.pending` for delivery
+``latency_s`` (+ uniform jitter, never before the previous frame) later; :meth:`Camera.pop_delivered`
+hands out the frames whose delivery time has come.  Its random draws come from its own streams, so
+rendering never changes the physics.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+from companion.geometry import body_from_camera
+from sitl import render as _render
+from sitl.layout import quat_matrix
+from sitl.scenarios import CameraConfig
+
+__all__ = ["Camera", "RenderedFrame"]
+
+
+@dataclass(frozen=True)
+class RenderedFrame:
+    """A camera image (BGR uint8), its exposure time, sequence number and delivery time (sim seconds)."""
+
+    image: np.ndarray
+    time_s: float
+    seq: int
+    delivery_s: float
+
+
+class Camera:
+    """The world's camera over MuJoCo ``model``/``data`` (see the module docstring).
+
+    ``render=False``: no GL context is ever created.  ``frame_buffer`` bounds the frames in flight beyond
+    the ones the latency itself holds.
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, camera_name: str, config: CameraConfig,
+                 frames_rng: np.random.Generator, sensor_rng: np.random.Generator, *, render: bool = True,
+                 frame_buffer: int = 16) -> None:
+        self.model, self.data, self.name, self.config = model, data, camera_name, config
+        self.render_enabled = bool(render)
+        self.streaming = False
+        self.renderer: _render.CameraRenderer | None = None
+        self._rng = frames_rng
+        self._sensor = _render.SensorModel(config, sensor_rng)
+        self._period = 1.0 / config.fps
+        self.next_exposure_s = 0.0
+        self.exposures = 0
+        self._last_delivery = -math.inf
+        in_flight = int(math.ceil(config.fps * (config.latency_s + config.latency_jitter_s))) + 1
+        self.pending: collections.deque[RenderedFrame] = collections.deque(
+            maxlen=in_flight + max(1, int(frame_buffer)))
+        self.frames_rendered = 0
+        self.frames_dropped = 0
+        self.render_time_s = 0.0
+        self.on_exposure: Callable[[float], None] | None = None
+
+    def expose(self) -> None:
+        """An exposure now (the world calls it at the first physics step at or after the next slot)."""
+        t = float(self.data.time)
+        self.exposures += 1
+        self.next_exposure_s = self.exposures * self._period
+        seq = self.exposures - 1
+        cam = self.config
+        if self.on_exposure is not None:
+            self.on_exposure(t)
+        if not (self.streaming and self.render_enabled):
+            return
+        if cam.drop_prob > 0 and self._rng.random() < cam.drop_prob:
+            self.frames_dropped += 1
+            return
+        jitter = float(self._rng.uniform(0.0, cam.latency_jitter_s)) if cam.latency_jitter_s > 0 else 0.0
+        bgr = self.render_frame(t)
+        delivery = max(t + cam.latency_s + jitter, self._last_delivery)
+        self._last_delivery = delivery
+        self.pending.append(RenderedFrame(bgr, t, seq, delivery))
+
+    def _flow_px_s(self) -> tuple[float, float]:
+        """Image motion (u, v) px/s at the image centre from the camera's rotation and translation."""
+        d = self.data
+        cam = self.config
+        rbc = body_from_camera(cam.tilt_rad)  # camera -> body
+        w_c = rbc.T @ d.qvel[3:6]
+        v_c = (quat_matrix(d.qpos[3:7].tolist()) @ rbc).T @ d.qvel[0:3]
+        depth = 1.5
+        mdl = cam.model
+        return (mdl.fx * (-w_c[1] - v_c[0] / depth), mdl.fy * (w_c[0] - v_c[1] / depth))
+
+    def render_clean(self) -> np.ndarray:
+        """Render the camera now, RGB, without the sensor model (for tests and ground truth)."""
+        if not self.render_enabled:
+            raise RuntimeError("this world was built with render=False")
+        if self.renderer is None:
+            cm = self.config.model
+            self.renderer = _render.CameraRenderer(self.model, self.name, cm.width, cm.height)
+        m, d = self.model, self.data
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_camlight(m, d)
+        t0 = time.perf_counter()
+        img = self.renderer.render(d)
+        self.render_time_s += time.perf_counter() - t0
+        self.frames_rendered += 1
+        return img
+
+    def render_frame(self, t: float | None = None) -> np.ndarray:
+        """Render the camera now and apply the sensor model: the BGR image the camera would deliver."""
+        rgb = self.render_clean()
+        return self._sensor.apply(rgb, float(self.data.time) if t is None else t, self._flow_px_s())
+
+    def pop_delivered(self, now: float | None = None) -> list[RenderedFrame]:
+        """Frames whose delivery time has come (oldest first), removed from :attr:`pending`."""
+        t = float(self.data.time) if now is None else now
+        out = []
+        while self.pending and self.pending[0].delivery_s <= t + 1e-9:
+            out.append(self.pending.popleft())
+        return out
+
+    def next_delivery_s(self) -> float:
+        """When the next frame will be delivered if streaming (pending one, else next exposure + latency)."""
+        if self.pending:
+            return self.pending[0].delivery_s
+        return self.next_exposure_s + self.config.latency_s
+
+    def release_renderer(self) -> None:
+        """Free the GL context (from the thread that rendered last); the next render makes a new one."""
+        if self.renderer is not None:
+            self.renderer.close()
+            self.renderer = None
