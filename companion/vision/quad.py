@@ -17,6 +17,7 @@ OpenCV is imported lazily inside the functions that need it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Iterable
 
@@ -243,6 +244,20 @@ def corners_inside(corners: np.ndarray, camera: CameraModel, margin_px: float = 
             & (c[:, 1] >= margin_px) & (c[:, 1] <= camera.height - 1 - margin_px))
 
 
+def undistort_px(points: np.ndarray, camera: CameraModel) -> np.ndarray:
+    """Pixels measured in the (distorted) image -> the ideal pinhole image of the same K (N x 2).
+
+    The identity when the camera has no distortion.  Only measured points are undistorted, never the
+    frame: a few corners cost microseconds, a remap of the whole frame milliseconds.
+    """
+    import cv2
+
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if not any(camera.dist):
+        return p
+    return cv2.undistortPoints(p.reshape(-1, 1, 2), camera.K, camera.dist_coeffs, P=camera.K).reshape(-1, 2)
+
+
 def make_observation(corners: np.ndarray, camera: CameraModel, window: Window, *, source: str,
                      confidence: float, partial: bool | None = None, inliers: int | None = None,
                      extra: dict[str, float] | None = None, max_pose_error_px: float = 3.0,
@@ -254,11 +269,18 @@ def make_observation(corners: np.ndarray, camera: CameraModel, window: Window, *
     and bottom edges.  Both are kept in ``extra`` (``depth_width_m``, ``depth_pnp_m``).  Eq. 7 assumes
     the entrance faces the camera: it over-estimates the distance by 1/cos(yaw) (+6 % at 20 deg), which
     PnP does not.
+
+    With a distorted camera (``camera.dist``, e.g. from ``companion calibrate``) ``corners_px`` stay as
+    measured in the image (they are drawn on it and a Part 2 reference is cut from it) while the centre,
+    depth, yaw error and pose are computed from the corners undistorted into the ideal pinhole image
+    (:func:`undistort_px`), which is what the pinhole equations of the controller assume.
     """
-    c = np.asarray(corners, dtype=np.float64).reshape(4, 2)
+    raw = np.asarray(corners, dtype=np.float64).reshape(4, 2)
+    c = undistort_px(raw, camera)
+    pinhole = camera if not any(camera.dist) else dataclasses.replace(camera, dist=())
     yaw_px = yaw_error_px(c)
-    d_width = width_depth_m(c, camera, window)
-    pose = solve_pose(c, camera, window, yaw_hint_px=yaw_px)
+    d_width = width_depth_m(c, pinhole, window)
+    pose = solve_pose(c, pinhole, window, yaw_hint_px=yaw_px)
     ex: dict[str, float] = {"depth_width_m": d_width}
     depth = d_width
     if pose is not None:
@@ -268,9 +290,9 @@ def make_observation(corners: np.ndarray, camera: CameraModel, window: Window, *
     if extra:
         ex.update(extra)
     if partial is None:
-        partial = not bool(corners_inside(c, camera).all())
+        partial = not bool(corners_inside(raw, camera).all())
     return WindowObservation(
-        center_px=diagonal_center(c), corners_px=c, depth_m=float(depth), yaw_error_px=yaw_px,
+        center_px=diagonal_center(c), corners_px=raw, depth_m=float(depth), yaw_error_px=yaw_px,
         confidence=float(np.clip(confidence, 0.0, 1.0)), partial=bool(partial), source=source,
         moments_center_px=moments_center(c) if moments_center_px is None else moments_center_px,
         inliers=inliers, pose=pose, extra=ex)
