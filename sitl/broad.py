@@ -88,18 +88,20 @@ def draw_decoys(rng: np.random.Generator, wall: np.ndarray, px_per_m: float, win
     return placed
 
 
-def plain_surface(rng: np.random.Generator, h: int, w: int, base: float) -> np.ndarray:
-    """A plainly textured surface (uint8 BGR): soft blotches and a few flat-coloured shapes."""
-    g = base * (1.0 + 0.35 * S._fbm(rng, h, w, cells=(max(8, w // 3), max(6, w // 10)), amps=(0.6, 0.4)))
+def plain_surface(rng: np.random.Generator, h: int, w: int, base: float, px_per_m: float = 140.0) -> np.ndarray:
+    """A plainly textured surface (uint8 BGR): soft blotches (5-30 cm) and a few flat-coloured shapes
+    (3-15 cm, most within 0.6 m of the centre, where the camera looks)."""
+    cell = max(4.0, 0.25 * px_per_m)
+    g = base * (1.0 + 0.3 * S._fbm(rng, h, w, cells=(cell, cell / 3.0, cell / 6.0), amps=(0.6, 0.3, 0.1)))
     img = S._tint(g.astype(np.float32), tuple(float(v) for v in rng.uniform(0.8, 1.15, 3)))
-    for _ in range(int(rng.integers(2, 7))):
-        col = tuple(float(v) for v in base * rng.uniform(0.5, 1.5, 3))
-        c = (int(rng.integers(0, w)), int(rng.integers(0, h)))
-        r = int(rng.integers(w // 30 + 2, w // 8 + 3))
+    for _ in range(int(rng.integers(3, 9))):
+        col = tuple(float(v) for v in base * rng.uniform(0.55, 1.5, 3))
+        c = (int(w / 2 + rng.uniform(-0.6, 0.6) * px_per_m), int(h / 2 + rng.uniform(-0.45, 0.45) * px_per_m))
+        r = int(rng.uniform(0.015, 0.075) * px_per_m) + 1
         if rng.random() < 0.5:
             cv2.circle(img, c, r, col, -1, cv2.LINE_AA)
         else:
-            cv2.rectangle(img, c, (c[0] + r, c[1] + int(r * rng.uniform(0.4, 2.0))), col, -1)
+            cv2.rectangle(img, c, (c[0] + 2 * r, c[1] + int(2 * r * rng.uniform(0.4, 2.0))), col, -1)
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
@@ -144,7 +146,7 @@ def outside_world(seed: int, window: Window = Window(), *, decoys: int | None = 
         th, tw = wall.shape[:2]
         face_level = float(np.median(wall[th // 2 - 10:th // 2 + 10, tw // 2 - int(0.34 * world.px_per_m):tw // 2 - int(0.28 * world.px_per_m)]))
         if rng.random() < 0.5:
-            world.background = plain_surface(rng, bh, bw, face_level * lit)
+            world.background = plain_surface(rng, bh, bw, face_level * lit, world.bg_px_per_m)
         else:
             bg = world.background.astype(np.float32)
             bg *= lit * face_level / max(1.0, float(np.median(bg)))
@@ -192,7 +194,7 @@ def inside_world(seed: int, window: Window = Window(), *, plain: bool | None = N
     lit = float(rng.uniform(0.3, 1.0))
     th, tw = world.wall.shape[:2]
     if plain:
-        wall = plain_surface(rng, th, tw, room * lit * float(rng.uniform(0.6, 0.9)))
+        wall = plain_surface(rng, th, tw, room * lit * float(rng.uniform(0.6, 0.9)), world.px_per_m)
     else:
         wall = world.wall.astype(np.float32)
         wall *= room * lit * 0.8 / max(1.0, float(np.median(wall)))

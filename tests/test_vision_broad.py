@@ -51,10 +51,10 @@ def test_decoys_rarely_taken_for_the_entrance(synthetic_empty):
 
 
 def test_part2_on_dim_plain_interiors_with_partial_views(synthetic_part2):
-    ours = synthetic_part2["ours"]
+    ours, loc = synthetic_part2["ours"], synthetic_part2["locator"]
     assert synthetic_part2["partial_frames"] >= 10
-    assert ours["found_rate"] >= 0.2
-    assert ours["wrong"] <= 2
+    assert loc["found_rate"] >= 0.3 and loc["wrong"] == 0
+    assert ours["found_rate"] >= 0.55 and ours["wrong"] == 0
 
 
 pytest.importorskip("mujoco")
@@ -78,4 +78,4 @@ def test_part1_and_part2_on_broadened_sitl_frames(sitl_frames):
     p2 = E.eval_part2(sitl_frames["part2"], plain=False)["ours"]
     assert p1["wrong"] == 0 and p1["found"] >= 5
     assert empty["fp"] == 0
-    assert p2["found"] >= 1 and p2["wrong"] <= 1
+    assert p2["found"] >= 11 and p2["wrong"] == 0

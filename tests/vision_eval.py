@@ -79,7 +79,11 @@ def eval_part1(frames) -> dict:
 
 
 def eval_part2(frames, plain: bool = True) -> dict:
-    res = {"ours": ([], []), "plain": ([], [])}
+    """``locator``: the homography locator alone (SIFT every frame); ``ours``: Part 2 as the mission runs
+    it, the locator and, when it has no answer, the bright opening (``WindowDetector(polarity="bright")``,
+    whole opening in view only); ``plain``: the paper's plain way."""
+    res = {"ours": ([], []), "locator": ([], []), "plain": ([], [])}
+    bright = WindowDetector(PAPER_CAMERA, Window(), polarity="bright")
     loc = None
     group = None
     for f in frames:
@@ -93,6 +97,12 @@ def eval_part2(frames, plain: bool = True) -> dict:
             ref_gray = cv2.cvtColor(ref_img, cv2.COLOR_BGR2GRAY)
         t0 = time.perf_counter()
         obs = loc.locate(f.image) if loc is not None else None
+        t_loc = (time.perf_counter() - t0) * 1e3
+        res["locator"][1].append(t_loc)
+        res["locator"][0].append(_judge("part2", f, None if obs is None else obs.center_px,
+                                        None if obs is None else obs.depth_m))
+        if obs is None:
+            obs = bright.detect(f.image)
         res["ours"][1].append((time.perf_counter() - t0) * 1e3)
         res["ours"][0].append(_judge("part2", f, None if obs is None else obs.center_px,
                                      None if obs is None else obs.depth_m))
@@ -144,13 +154,13 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"vision eval, split {args.split}, up to {args.n} frames per set, 1 thread")
     for name, r in report.items():
-        for who in ("ours", "plain"):
+        for who in ("ours", "locator", "plain"):
             if who not in r:
                 continue
             d = r[who]
             keys = ("fp",) if name.endswith("empty") else ("found", "wrong")
             rate = " ".join(f"{k} {d[k]}/{d['frames']} ({100 * d[k + '_rate']:.1f} %)" for k in keys)
-            print(f"  {name:18s} {who:5s} {rate}  median {d.get('median_ms', float('nan')):.2f} ms"
+            print(f"  {name:18s} {who:7s} {rate}  median {d.get('median_ms', float('nan')):.2f} ms"
                   f"  mean {d.get('mean_ms', float('nan')):.2f} ms")
         if "partial_frames" in r:
             print(f"  {'':18s} partial frames {r['partial_frames']}")

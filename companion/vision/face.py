@@ -1,16 +1,16 @@
-"""Is a detected quad a hole in a box face?  The face's own outline, where the box geometry puts it.
+"""Edge evidence along predicted lines: is a detected quad a hole in a box face, is a projected exit real?
 
-A dark print, a screen or a shelf of the entrance's aspect on a room wall cannot be told from the opening
-by its own outline.  The opening, though, is cut into the box's front face (``Box.width_m`` x
-``Box.height_m``, the entrance centred on it), and that face ends in edges: folds toward the box's sides,
-top and bottom, or its silhouette against the room.  From the opening's four corners the plane
-homography puts those edges in the image; :func:`face_evidence` looks for them there.
+:func:`side_support` samples intensity profiles across each side of a predicted quad (each averaged over
+three parallel lines, so sensor noise and JPEG blocks average out) and asks whether an edge runs along
+it: the mean profile's strongest gradient (of either polarity, or the one asked for), within ``band`` of
+the predicted line, shared by most of the individual profiles.  Texture has gradients too, but they
+neither add up in the mean profile nor agree from profile to profile.
 
-For each side of the face that lies inside the image, ``samples`` intensity profiles across the
-predicted edge (each averaged over three parallel lines, so sensor noise and JPEG blocks average out) give
-the position of the strongest gradient, of either polarity; the side is *supported* when most profiles
-agree on one position (a straight edge parallel to the predicted one, within ``band`` of it), with a
-gradient above ``min_grad``.  A print on a wall has wall texture there, whose gradient peaks scatter.
+:func:`face_evidence`: a dark print, a screen or a shelf of the entrance's aspect on a room wall cannot
+be told from the opening by its own outline.  The opening, though, is cut into the box's front face
+(``Box.width_m`` x ``Box.height_m``, the entrance centred on it), and that face ends in edges: folds
+toward the box's sides, top and bottom, or its silhouette against the room.  From the opening's four
+corners the plane homography puts those edges in the image; the face is confirmed where they are found.
 """
 
 from __future__ import annotations
@@ -44,6 +44,64 @@ _SAMPLES = 14
 _T = np.linspace(0.12, 0.88, _SAMPLES)
 
 
+def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: float = 3.0,
+                 agree_px: float = 1.5, min_agree: float = 0.6, polarity: int = 0, min_visible: float = 1.0,
+                 sides: tuple[int, ...] = (0, 1, 2, 3)) -> list[tuple[float, bool] | None]:
+    """Per side of ``quad`` (4 x 2, clockwise; side i runs from corner i to i+1): ``None`` when fewer than
+    ``min_visible`` of its profiles lie inside the image, else (agreeing fraction, supported).
+
+    ``polarity``: 0 either; +1 the inside of the quad brighter than the outside; -1 darker.
+    """
+    h, w = grayf.shape
+    r = int(np.ceil(band)) + 2
+    offs = np.arange(-r, r + 1, dtype=np.float64)
+    out: list[tuple[float, bool] | None] = [None] * 4
+    todo = []
+    for i in sides:
+        a, b = quad[i], quad[(i + 1) % 4]
+        d = b - a
+        ln = float(np.hypot(*d))
+        if ln < 12:
+            continue
+        d = d / ln
+        n = np.array([d[1], -d[0]])  # outward for a clockwise quad (v down)
+        p = a[None, :] + (_T * ln)[:, None] * d[None, :]
+        inside = np.ones(_SAMPLES, bool)
+        for e in (p + r * n, p - r * n):
+            inside &= (e[:, 0] >= 1) & (e[:, 0] <= w - 2) & (e[:, 1] >= 1) & (e[:, 1] <= h - 2)
+        if inside.mean() < min_visible or inside.sum() < 4:
+            continue
+        todo.append((i, p, d, n, inside))
+    if not todo:
+        return out
+    mx, my = [], []
+    for _i, p, d, n, _in in todo:
+        for along in (-1.0, 0.0, 1.0):
+            q = p + along * d[None, :]
+            mx.append(q[:, 0, None] + offs[None, :] * n[0])
+            my.append(q[:, 1, None] + offs[None, :] * n[1])
+    prof = cv2.remap(grayf, np.concatenate(mx).astype(np.float32), np.concatenate(my).astype(np.float32),
+                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    prof = prof.reshape(len(todo), 3, _SAMPLES, offs.size).mean(axis=1)
+    gs = (prof[:, :, 2:] - prof[:, :, :-2]) * 0.5            # signed gradient along the outward normal
+    for s, (i, _p, _d, _n, inside) in enumerate(todo):
+        g = gs[s][inside]
+        gm = g.mean(axis=0)                                   # of the mean profile: an edge adds up
+        if polarity:
+            k = int(np.argmax(-polarity * gm))               # inside brighter: the profile falls outward
+        else:
+            k = int(np.argmax(np.abs(gm)))
+        peak = float(gm[k])
+        lo, hi = max(0, k - int(agree_px)), min(gm.size, k + int(agree_px) + 1)
+        near = (g[:, lo:hi] * np.sign(peak)).max(axis=1)
+        frac = float((near >= max(0.4 * abs(peak), 0.5 * min_grad)).mean())
+        ok = abs(peak) >= min_grad and frac >= min_agree and abs(offs[1:-1][k]) <= band
+        if polarity and peak * -polarity <= 0:
+            ok = False
+        out[i] = (frac, bool(ok))
+    return out
+
+
 def face_evidence(grayf: np.ndarray, corners: np.ndarray, window: Window, box: Box, *,
                   band_frac: float = 0.06, min_grad: float = 3.0, agree_px: float = 1.5,
                   min_agree: float = 0.6) -> FaceEvidence:
@@ -54,52 +112,7 @@ def face_evidence(grayf: np.ndarray, corners: np.ndarray, window: Window, box: B
     pf = cv2.perspectiveTransform(face.reshape(-1, 1, 2), hgr).reshape(4, 2)
     if not np.all(np.isfinite(pf)) or not Q.is_convex_clockwise(pf):
         return FaceEvidence(0, 0)
-    h, w = grayf.shape
-    size = float(np.hypot(*(pf[2] - pf[0])))
-    band = max(3.0, band_frac * size)
-    r = int(np.ceil(band)) + 2
-    offs = np.arange(-r, r + 1, dtype=np.float64)
-    sides = []
-    for i in range(4):
-        a, b = pf[i], pf[(i + 1) % 4]
-        d = b - a
-        ln = float(np.hypot(*d))
-        if ln < 12:
-            sides.append(None)
-            continue
-        d /= ln
-        n = np.array([d[1], -d[0]])
-        p = a[None, :] + (_T * ln)[:, None] * d[None, :]
-        # the whole band of every profile inside the image: else this side is not in view
-        ends = np.concatenate([p + r * n, p - r * n])
-        if (ends[:, 0] < 1).any() or (ends[:, 0] > w - 2).any() or (ends[:, 1] < 1).any() or (ends[:, 1] > h - 2).any():
-            sides.append(None)
-            continue
-        sides.append((p, d, n))
-    visible = [s for s in sides if s is not None]
-    if not visible:
-        return FaceEvidence(0, 0)
-    mx, my = [], []
-    for p, d, n in visible:
-        for along in (-1.0, 0.0, 1.0):
-            q = p + along * d[None, :]
-            mx.append(q[:, 0, None] + offs[None, :] * n[0])
-            my.append(q[:, 1, None] + offs[None, :] * n[1])
-    prof = cv2.remap(grayf, np.concatenate(mx).astype(np.float32), np.concatenate(my).astype(np.float32),
-                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    prof = prof.reshape(len(visible), 3, _SAMPLES, offs.size).mean(axis=1)
-    gs = (prof[:, :, 2:] - prof[:, :, :-2]) * 0.5            # signed gradient across the edge, per profile
-    gm = gs.mean(axis=1)                                      # of the mean profile: an edge adds up, texture not
-    per = []
-    supported = 0
-    for s in range(len(visible)):
-        k = int(np.argmax(np.abs(gm[s])))
-        peak = float(gm[s, k])
-        lo, hi = max(0, k - int(agree_px)), min(gm.shape[1], k + int(agree_px) + 1)
-        # each profile's own gradient of that sign near there: most must share the edge
-        near = (gs[s, :, lo:hi] * np.sign(peak)).max(axis=1)
-        frac = float((near >= max(0.4 * abs(peak), 0.5 * min_grad)).mean())
-        per.append(frac)
-        if abs(peak) >= min_grad and frac >= min_agree and abs(offs[1:-1][k]) <= band:
-            supported += 1
-    return FaceEvidence(len(visible), supported, tuple(per))
+    band = max(3.0, band_frac * float(np.hypot(*(pf[2] - pf[0]))))
+    res = side_support(grayf, pf, band=band, min_grad=min_grad, agree_px=agree_px, min_agree=min_agree)
+    seen = [x for x in res if x is not None]
+    return FaceEvidence(len(seen), sum(ok for _f, ok in seen), tuple(f for f, _ok in seen))

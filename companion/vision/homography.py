@@ -16,11 +16,20 @@ centre.  Here:
   between SIFT key frames (every ``keyframe_interval`` frames, or sooner when tracking weakens); each
   tracked point keeps its reference position, so every homography is still reference -> live frame and
   no error accumulates from frame to frame;
+* every image SIFT sees is contrast-normalised (CLAHE), so a dim, plainly textured wall keeps its few
+  blotches and shapes above SIFT's contrast threshold; a reference short of features
+  (``min_ref_features``) is described at full resolution with a lower threshold, and the live frames
+  follow; the opening is masked out of the reference *shrunk* by ``-mask_margin_px``, so the features
+  on the opening's own corners and edges (on the wall's plane, the best a plain wall has) are kept;
 * **every homography is validated** before it is trusted (:func:`check_homography`): enough inliers and
   inlier ratio, median reprojection error, orientation-preserving ``det(H[:2,:2])`` within bounds, the
   condition number of H in normalised coordinates, and a convex, clockwise, non-degenerate projected
-  quad of plausible size and angles that is the image of the W x H entrance through this camera.  On
-  any failure the answer is ``None``, never a guess;
+  quad of plausible size and angles that is the image of the W x H entrance through this camera, whose
+  sides in view lie on edges of the frame (``edge_check``: gradient profiles across each side, see
+  :func:`~companion.vision.face.side_support`; at least half of the sides in view).  Between
+  ``min_inliers_strong`` and ``min_inliers`` inliers an answer needs strong geometry as well (rectangle
+  error <= 0.1, median residual <= 1.2 px, a side in view on an edge).  On any failure the answer is
+  ``None``, never a guess;
 * the reference corners projected into the frame give the centre (diagonal intersection), the depth
   (PnP, and Eq. 7 in ``extra``) and Eq. 8, also when part of the opening is outside the frame
   (``partial=True``).
@@ -40,6 +49,7 @@ from companion.config import PAPER_CAMERA, CameraModel, Window
 from companion.errors import VisionInputError
 from companion.vision import quad as Q
 from companion.vision.checks import check_bgr, check_corners
+from companion.vision.face import side_support
 from companion.vision.observation import WindowObservation
 
 _METHODS = {"magsac": cv2.USAC_MAGSAC, "ransac": cv2.RANSAC, "usac": cv2.USAC_DEFAULT}
@@ -152,10 +162,11 @@ class HomographyLocator:
                  n_octave_layers: int = 3, ratio: float = 0.75, method: str = "magsac",
                  reproj_threshold_px: float = 3.0, min_inliers: int = 10, min_inlier_ratio: float = 0.3,
                  max_median_error_px: float = 2.0, det_range: tuple[float, float] = (0.1, 10.0),
-                 max_condition: float = 1e4, max_rect_error: float = 0.3, mask_margin_px: float = 6.0,
+                 max_condition: float = 1e4, max_rect_error: float = 0.3, mask_margin_px: float = -2.0,
                  matcher: str = "auto", flann_above: int = 1500, roi: bool = False, roi_margin: float = 0.6,
                  track: bool = True, keyframe_interval: int = 6, min_track_points: int = 30,
-                 max_track_points: int = 120) -> None:
+                 max_track_points: int = 120, normalise: bool = True, min_ref_features: int = 30,
+                 min_inliers_strong: int = 6, edge_check: bool = True) -> None:
         ref = check_bgr(reference_bgr, camera, what="reference image")
         corners = check_corners(reference_corners_px, what="reference_corners_px")
         if not 0.1 <= scale <= 1.0:
@@ -178,23 +189,29 @@ class HomographyLocator:
         self.roi, self.roi_margin = bool(roi), float(roi_margin)
         self.track, self.keyframe_interval = bool(track), max(1, int(keyframe_interval))
         self.min_track_points, self.max_track_points = int(min_track_points), int(max_track_points)
+        self.min_inliers_strong = min(int(min_inliers_strong), self.min_inliers)
+        self.edge_check = bool(edge_check)
+        # contrast normalisation (CLAHE) of every image SIFT sees: a dim, plain interior keeps its few
+        # blotches and shapes at a contrast SIFT's threshold lets through
+        self._clahe = cv2.createCLAHE(clipLimit=2.5, tileGridSize=(4, 4)) if normalise else None
+        gray_ref = _to_gray(ref)
+        kps, desc = self._describe_reference(gray_ref, self.scale, mask_margin_px, int(ref_nfeatures),
+                                             int(n_octave_layers), float(contrast_threshold))
+        n_feat = 0 if desc is None else len(kps)
+        if n_feat < min_ref_features and self.scale < 1.0:
+            # short of texture at this scale: the full resolution and a lower contrast threshold (the live
+            # frames follow: same scale, same budget per pixel)
+            k2, d2 = self._describe_reference(gray_ref, 1.0, mask_margin_px, 2 * int(ref_nfeatures),
+                                              int(n_octave_layers), float(contrast_threshold) / 2)
+            if d2 is not None and len(k2) > n_feat:
+                kps, desc, n_feat = k2, d2, len(k2)
+                self.scale, nfeatures, contrast_threshold = 1.0, 2 * int(nfeatures), float(contrast_threshold) / 2
         self._sift = cv2.SIFT_create(nfeatures=int(nfeatures), nOctaveLayers=int(n_octave_layers),
                                      contrastThreshold=float(contrast_threshold))
-        ref_sift = cv2.SIFT_create(nfeatures=int(ref_nfeatures), nOctaveLayers=int(n_octave_layers),
-                                   contrastThreshold=float(contrast_threshold))
-        # the reference, once: the opening (and a margin) masked out
-        small = _down(_to_gray(ref), self.scale)
-        mask = np.full(small.shape, 255, np.uint8)
-        c_small = (self.reference_corners + 0.5) * self.scale - 0.5
-        centre = c_small.mean(axis=0)
-        grow = c_small + (c_small - centre) / (np.linalg.norm(c_small - centre, axis=1)[:, None] + 1e-9) \
-            * mask_margin_px * self.scale * math.sqrt(2)
-        cv2.fillPoly(mask, [np.round(grow).astype(np.int32)], 0)
-        kps, desc = ref_sift.detectAndCompute(small, mask)
-        if desc is None or len(kps) < self.min_inliers:
+        if desc is None or n_feat < self.min_inliers_strong:
             raise VisionInputError(
-                f"the reference image has only {0 if desc is None else len(kps)} usable SIFT features on the "
-                f"wall around the opening; at least {self.min_inliers} are needed (more texture or light)")
+                f"the reference image has only {n_feat} usable SIFT features on the wall around the opening; "
+                f"at least {self.min_inliers_strong} are needed (more texture or light)")
         self.ref_points = _kp_full(kps, self.scale)
         self.ref_desc = desc.astype(np.float32)
         use_flann = matcher == "flann" or (matcher == "auto" and len(kps) > flann_above)
@@ -205,6 +222,7 @@ class HomographyLocator:
         self._matcher.add([self.ref_desc])
         self._matcher.train()
         self.matcher_name = "flann" if use_flann else "bf"
+        self._gray: np.ndarray | None = None
         self.reset()
 
     @classmethod
@@ -222,6 +240,25 @@ class HomographyLocator:
                                    f"(corners {np.round(c, 1).tolist()} in a {camera.width} x {camera.height} frame)")
         return cls(bgr, c, camera, window, **tuning)
 
+    def _prep(self, small: np.ndarray) -> np.ndarray:
+        return self._clahe.apply(small) if self._clahe is not None else small
+
+    def _describe_reference(self, gray: np.ndarray, scale: float, margin_px: float, nfeatures: int,
+                            n_octave_layers: int, contrast_threshold: float):
+        """SIFT of the reference at ``scale`` with the opening masked out: grown by ``margin_px``, or, when
+        negative, shrunk by it, which keeps the features on the opening's own corners and edges (on the
+        wall's plane; on a plain wall the best there are)."""
+        sift = cv2.SIFT_create(nfeatures=nfeatures, nOctaveLayers=n_octave_layers,
+                               contrastThreshold=contrast_threshold)
+        small = self._prep(_down(gray, scale))
+        mask = np.full(small.shape, 255, np.uint8)
+        c_small = (self.reference_corners + 0.5) * scale - 0.5
+        centre = c_small.mean(axis=0)
+        grow = c_small + (c_small - centre) / (np.linalg.norm(c_small - centre, axis=1)[:, None] + 1e-9) \
+            * margin_px * scale * math.sqrt(2)
+        cv2.fillPoly(mask, [np.round(grow).astype(np.int32)], 0)
+        return sift.detectAndCompute(small, mask)
+
     def reset(self) -> None:
         """Forget the last quad and the tracked points (e.g. after a jump or a long gap)."""
         self._last_quad: np.ndarray | None = None
@@ -236,6 +273,7 @@ class HomographyLocator:
         """The exit in ``bgr`` (H x W x 3 uint8, the camera's size), or None when it cannot be trusted."""
         img = check_bgr(bgr, self.camera)
         gray = _to_gray(img)
+        self._gray = gray.astype(np.float32) if self.edge_check or self.min_inliers_strong < self.min_inliers else None
         result = None
         if self.track and self._trk_cur is not None and self._since_key < self.keyframe_interval:
             result = self._from_tracks(gray)
@@ -265,7 +303,7 @@ class HomographyLocator:
             self.last_check = HomographyCheck(False, f"{len(src)} matches")
             return None
         h, inl = cv2.findHomography(src, dst, self.method, threshold, maxIters=2000, confidence=0.995)
-        chk = check_homography(h, src, dst, inl, self.camera, min_inliers=self.min_inliers,
+        chk = check_homography(h, src, dst, inl, self.camera, min_inliers=self.min_inliers_strong,
                                min_inlier_ratio=self.min_inlier_ratio if mode == "sift" else 0.6,
                                max_median_error_px=self.max_median_error_px, det_range=self.det_range,
                                max_condition=self.max_condition)
@@ -275,12 +313,34 @@ class HomographyLocator:
         h = h / h[2, 2]
         corners = cv2.perspectiveTransform(self.reference_corners.reshape(-1, 1, 2), h).reshape(4, 2)
         why = projected_quad_ok(corners, self.camera, self.window, max_rect_error=self.max_rect_error)
+        if not why:
+            why = self._edges_agree(corners, chk)
         if why:
             self.last_check = HomographyCheck(False, why, chk.inliers, chk.inlier_ratio, chk.median_error_px,
                                               chk.det, chk.condition)
             return None
         m = inl.reshape(-1).astype(bool)
         return corners, chk, mode, dst[m], src[m]
+
+    def _edges_agree(self, corners: np.ndarray, chk: HomographyCheck) -> str:
+        """'' when the projected opening's sides in view lie on edges of the frame (at least half of them),
+        else why not.  Below ``min_inliers`` (down to ``min_inliers_strong``) the geometry must be strong
+        too: a near-exact rectangle, sub-pixel residuals and at least one side in view on an edge."""
+        weak = chk.inliers < self.min_inliers
+        if weak:
+            err = Q.rectangle_error(corners, self.camera, self.window)
+            if err > 0.1 or chk.median_error_px > 1.2:
+                return f"{chk.inliers} inliers < {self.min_inliers} and weak geometry"
+        if not (self.edge_check or weak) or self._gray is None:
+            return ""
+        size = float(np.hypot(*(corners[2] - corners[0])))
+        res = side_support(self._gray, corners, band=2.5 + 0.01 * size, min_grad=3.0, min_visible=0.5)
+        seen = [ok for x in res if x is not None for ok in (x[1],)]
+        if not seen:
+            return f"{chk.inliers} inliers < {self.min_inliers} and no side in view" if weak else ""
+        if 2 * sum(seen) < len(seen) or (weak and not any(seen)):
+            return f"the projected opening is not on the frame's edges ({sum(seen)} of {len(seen)} sides)"
+        return ""
 
     def _from_tracks(self, gray: np.ndarray):
         nxt, st, _ = cv2.calcOpticalFlowPyrLK(self._prev_gray, gray, self._trk_cur.reshape(-1, 1, 2), None,
@@ -318,17 +378,17 @@ class HomographyLocator:
             x0, y0, x1, y1 = box
             if (x1 - x0) * (y1 - y0) > 0.8 * gray.size:  # the crop would not save anything
                 return None
-            small = _down(gray[y0:y1, x0:x1], self.scale)
+            small = self._prep(_down(gray[y0:y1, x0:x1], self.scale))
             off = (x0 * self.scale, y0 * self.scale)
         else:
-            small, off = _down(gray, self.scale), (0.0, 0.0)
+            small, off = self._prep(_down(gray, self.scale)), (0.0, 0.0)
         kps, desc = self._sift.detectAndCompute(small, None)
-        if desc is None or len(kps) < self.min_inliers:
+        if desc is None or len(kps) < self.min_inliers_strong:
             self.last_check = HomographyCheck(False, f"{0 if desc is None else len(kps)} features in the frame")
             return None
         pairs = self._matcher.knnMatch(desc.astype(np.float32), k=2)
         good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < self.ratio * p[1].distance]
-        if len(good) < self.min_inliers:
+        if len(good) < self.min_inliers_strong:
             self.last_check = HomographyCheck(False, f"{len(good)} matches pass the ratio test")
             return None
         pts = _kp_full(kps, self.scale, off)
