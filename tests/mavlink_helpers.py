@@ -1,0 +1,60 @@
+"""Shared pieces of the MAVLink tests: free loopback ports and a pymavlink ground-station client."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import socket
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 nobody uses right now (not 14540, so tests never meet a real SITL)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Client:
+    """A pymavlink ground station (sysid 255, compid 190) listening on a loopback port.
+
+    Blocking pymavlink calls run in a thread so the autopilot on the test's event loop keeps running.
+    """
+
+    def __init__(self, port: int, signing_key: bytes | None = None) -> None:
+        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
+                                               source_component=190, dialect="common")
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True)
+
+    async def recv(self, kind: str | list[str], timeout_s: float = 3.0, condition=None):
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            msg = await asyncio.to_thread(self.conn.recv_match, type=kind, blocking=True, timeout=0.1)
+            if msg is not None and (condition is None or condition(msg)):
+                return msg
+        return None
+
+    async def heartbeat(self, timeout_s: float = 3.0):
+        return await self.recv("HEARTBEAT", timeout_s)
+
+    def command(self, cmd: int, *params: float) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.conn.mav.command_long_send(1, 1, cmd, 0, *p)
+
+    async def ack(self, cmd: int, *params: float, timeout_s: float = 2.0) -> int | None:
+        self.command(cmd, *params)
+        msg = await self.recv("COMMAND_ACK", timeout_s, lambda m: m.command == cmd)
+        return None if msg is None else msg.result
+
+    def velocity_body(self, forward: float, right: float = 0.0, down: float = 0.0, yaw_rate: float = 0.0) -> None:
+        self.conn.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_BODY_NED, 0x05C7, 0, 0, 0,
+                                                         forward, right, down, 0, 0, 0, 0, yaw_rate)
+
+    def close(self) -> None:
+        self.conn.close()

@@ -1,0 +1,137 @@
+"""The ``sim`` camera source: frames rendered by the SITL world from the vehicle's reported pose.
+
+With it the mission flies against any simulated autopilot (the scripted one of ``sitl.mavlink``, a PX4
+or ArduPilot SITL): the scenario's room and box are built here too, and each exposure places the camera
+where the autopilot says the vehicle is.  The autopilot's local NED origin is taken to be the scenario's
+start position (where a PX4/ArduPilot EKF puts it at boot when the vehicle stands there) and its heading
+the world's (x is north).  Exposure at the scenario's frame rate, delivery after its latency, its sensor
+noise and blur; stamps on the vehicle clock.  Rendering runs in one worker thread (it owns the GL
+context), only while a ``frames()`` iterator is open.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import concurrent.futures
+import contextlib
+import logging
+import math
+from typing import Any, AsyncIterator
+
+from companion.config import CameraModel
+from companion.errors import ConfigError
+from vehicles.base import Frame, VehicleConnectionError, VehicleTimeout
+from vehicles.cameras import FRAME_TIMEOUT_S, CameraSource
+
+log = logging.getLogger(__name__)
+
+
+class SimCamera(CameraSource):
+    def __init__(self, scenario: Any = "paper-1") -> None:
+        from sitl.scenarios import Scenario, resolve
+
+        if not isinstance(scenario, Scenario):
+            found = resolve(str(scenario))
+            if len(found) != 1:
+                raise ConfigError(f"camera sim:{scenario}: names {len(found)} scenarios; pick one")
+            scenario = found[0]
+        self.scenario = scenario
+        self.name = f"sim:{scenario.name}"
+        self.model: CameraModel = scenario.camera.model
+        self._exec = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="sim-camera")
+        self._world = None
+        self._origin = (0.0, 0.0, 0.0)
+        self._vehicle = None
+        self._task: asyncio.Task | None = None
+        self._delivered: collections.deque[Frame] = collections.deque(maxlen=4)
+        self._event = asyncio.Event()
+        self._streams = 0
+        self.frames_rendered = 0
+        self._closed = False
+
+    def _build(self) -> None:
+        from sitl.world import World
+
+        self._world = World(self.scenario, render=True)
+        self._origin = tuple(float(v) for v in self._world.pose().position_ned_m)
+
+    async def open(self, vehicle: Any) -> None:
+        if self._closed:
+            raise VehicleConnectionError("this camera is closed")
+        self._vehicle = vehicle
+        await asyncio.get_running_loop().run_in_executor(self._exec, self._build)
+        self._task = asyncio.create_task(self._run(), name="sim-camera")
+
+    def _render(self, tel: Any, t: float):
+        w = self._world
+        n, e, d = tel.position_ned_m
+        ox, oy, oz = self._origin
+        c, s = math.cos(tel.yaw_rad), math.sin(tel.yaw_rad)
+        vf, vr, vd = tel.velocity_body_m_s
+        w.set_pose((n + ox, e + oy, d + oz), tel.yaw_rad, tel.roll_rad, tel.pitch_rad,
+                   (c * vf - s * vr, s * vf + c * vr, vd))
+        return w.render_frame(t)
+
+    async def _run(self) -> None:
+        cam = self.scenario.camera
+        period = 1.0 / cam.fps
+        loop = asyncio.get_running_loop()
+        seq = 0
+        next_t = self._vehicle.clock()
+        pending: collections.deque[tuple[float, Frame]] = collections.deque()
+        while True:
+            now = self._vehicle.clock()
+            if now < next_t:
+                await asyncio.sleep(next_t - now)
+            t = self._vehicle.clock()
+            next_t = max(next_t + period, t)
+            if self._streams > 0:
+                tel = self._vehicle.telemetry()
+                try:
+                    img = await loop.run_in_executor(self._exec, self._render, tel, t)
+                except Exception as exc:
+                    log.error("sim camera render failed: %s", exc)
+                    continue
+                self.frames_rendered += 1
+                pending.append((t + cam.latency_s, Frame(image=img, time_s=t, seq=seq)))
+            seq += 1
+            now = self._vehicle.clock()
+            while pending and pending[0][0] <= now:
+                self._delivered.append(pending.popleft()[1])
+                self._event.set()
+
+    async def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await self._task
+        if self._world is not None:
+            w = self._world
+            await asyncio.get_running_loop().run_in_executor(self._exec, w.close)
+        self._exec.shutdown(wait=False)
+        self._event.set()
+
+    async def frames(self) -> AsyncIterator[Frame]:  # type: ignore[override]
+        if self._task is None:
+            raise VehicleConnectionError("the sim camera is not open (connect the vehicle first)")
+        self._streams += 1
+        try:
+            while True:
+                if self._closed:
+                    raise VehicleConnectionError("the sim camera is closed")
+                if self._delivered:
+                    f = self._delivered.pop()
+                    self._delivered.clear()
+                    yield f
+                    continue
+                self._event.clear()
+                try:
+                    await asyncio.wait_for(self._event.wait(), FRAME_TIMEOUT_S)
+                except asyncio.TimeoutError:
+                    raise VehicleTimeout(f"sim camera: no frame for {FRAME_TIMEOUT_S} s") from None
+        finally:
+            self._streams -= 1
