@@ -33,11 +33,23 @@ class Client:
             self.conn.setup_signing(signing_key, sign_outgoing=True)
 
     async def recv(self, kind: str | list[str], timeout_s: float = 3.0, condition=None):
+        """The next message of ``kind`` (and ``condition``) within ``timeout_s``, else None."""
+        kinds = {kind} if isinstance(kind, str) else set(kind)
         t_end = time.monotonic() + timeout_s
+
+        def scan():  # read what has arrived (mavutil's recv_match stalls on a backlog here)
+            while True:
+                msg = self.conn.recv_msg()
+                if msg is None:
+                    return None
+                if msg.get_type() in kinds and (condition is None or condition(msg)):
+                    return msg
+
         while time.monotonic() < t_end:
-            msg = await asyncio.to_thread(self.conn.recv_match, type=kind, blocking=True, timeout=0.1)
-            if msg is not None and (condition is None or condition(msg)):
+            msg = await asyncio.to_thread(scan)
+            if msg is not None:
                 return msg
+            await asyncio.sleep(0.01)
         return None
 
     async def heartbeat(self, timeout_s: float = 3.0):

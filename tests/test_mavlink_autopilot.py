@@ -104,7 +104,7 @@ async def _fly_with_setpoints(server, client, flavour):
     for _ in range(30):
         client.velocity_body(0.5)
         await asyncio.sleep(0.05)
-    v = server.world.pose().velocity_ned_m_s
+    v = server.autopilot.pose().velocity_ned_m_s
     assert v[0] > 0.3, f"not flying forward: {v}"
 
 
@@ -122,7 +122,7 @@ async def test_failsafes_when_the_setpoints_stop(pair):
     assert fl.offboard_loss_s <= delay <= fl.offboard_loss_s + 0.15
     assert ap.mode == (fl.hold_mode if fl is PX4 else "GUIDED")
     await asyncio.sleep(2.0)
-    speed = math.hypot(*server.world.pose().velocity_ned_m_s[:2])
+    speed = math.hypot(*server.autopilot.pose().velocity_ned_m_s[:2])
     assert speed < 0.1, f"still moving at {speed:.2f} m/s 2 s after the failsafe"
 
 
@@ -139,7 +139,7 @@ async def test_setpoints_outside_guided_are_ignored_by_ardupilot():
         for _ in range(20):
             client.velocity_body(0.8)
             await asyncio.sleep(0.05)
-        assert abs(server.world.pose().velocity_ned_m_s[0]) < 0.05
+        assert abs(server.autopilot.pose().velocity_ned_m_s[0]) < 0.05
         assert server.autopilot.setpoint is None
     client.close()
 

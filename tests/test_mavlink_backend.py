@@ -72,7 +72,7 @@ async def test_arm_takeoff_fly_move_turn_land(flight):
         await v.move_relative(1.0, 0.0, 0.0, 50.0)
     await v.land()
     assert not v.telemetry().flying and not v.state.armed
-    assert len(server.world.truth.collisions) == 0
+    assert server.runner.state().collisions == 0
 
 
 async def test_deadman_hovers_when_the_mission_stops_sending(flight):
@@ -85,7 +85,7 @@ async def test_deadman_hovers_when_the_mission_stops_sending(flight):
     assert sp is not None and sp.velocity == (0.0, 0.0, 0.0), sp  # the backend streams hover now
     assert v.deadman_trips == 1
     await asyncio.sleep(1.5)
-    assert math.hypot(*server.world.pose().velocity_ned_m_s[:2]) < 0.1
+    assert math.hypot(*server.autopilot.pose().velocity_ned_m_s[:2]) < 0.1
     assert server.autopilot.mode == server.autopilot.flavour.offboard_mode  # no autopilot failsafe needed
 
 
@@ -109,7 +109,7 @@ async def test_close_while_flying_leaves_the_autopilot_holding(flight):
     ap = server.autopilot
     assert ap.mode == ap.flavour.hold_mode or ap.mode == "BRAKE"
     await asyncio.sleep(2.0)
-    assert math.hypot(*server.world.pose().velocity_ned_m_s[:2]) < 0.1 and ap.flying
+    assert math.hypot(*server.autopilot.pose().velocity_ned_m_s[:2]) < 0.1 and ap.flying
 
 
 COMPANION = """
@@ -141,7 +141,7 @@ async def test_killed_companion_leaves_the_vehicle_holding(autopilot):
             line = await asyncio.wait_for(proc.stdout.readline(), 30)
             assert line.strip() == b"flying"
             await asyncio.sleep(1.0)
-            assert math.hypot(*server.world.pose().velocity_ned_m_s[:2]) > 0.3
+            assert math.hypot(*server.autopilot.pose().velocity_ned_m_s[:2]) > 0.3
         finally:
             proc.send_signal(signal.SIGKILL)
             await proc.wait()
@@ -151,9 +151,9 @@ async def test_killed_companion_leaves_the_vehicle_holding(autopilot):
         fs = [t for t, e in ap.events if "failsafe" in e]
         assert fs and fs[0] - ap.last_setpoint_s <= loss + 0.15 and fs[0] - t_kill <= loss + 0.15
         await asyncio.sleep(1.5)
-        p0 = server.world.pose().position_ned_m
+        p0 = server.autopilot.pose().position_ned_m
         await asyncio.sleep(2.0)
-        drift = math.dist(p0, server.world.pose().position_ned_m)
+        drift = math.dist(p0, server.autopilot.pose().position_ned_m)
         assert ap.flying and drift < 0.1, f"drifted {drift:.2f} m in 2 s after the failsafe"
         if autopilot == "px4":
             assert ap.mode == "AUTO_LOITER"

@@ -28,16 +28,18 @@ log = logging.getLogger(__name__)
 
 __all__ = ["AutopilotServer", "Faults", "Flavour", "FLAVOURS", "MavLink", "ScriptedAutopilot"]
 
-#: How often the run loop wakes to step the world and send what is due (s).
+#: How often the run loop wakes to apply the rules and send what is due (s).
 TICK_S = 0.005
 
 
 class AutopilotServer:
-    """The autopilot on its UDP link and a task that keeps the world at the wall clock."""
+    """The autopilot on its UDP link, the world paced to the wall clock by a WorldRunner, and a task that
+    applies the autopilot's rules and streams telemetry."""
 
     def __init__(self, autopilot: str | Flavour = "px4", scenario="paper-1", *,
                  target: tuple[str, int] | None = None, listen: tuple[str, int] | None = None,
                  signing_key: bytes | None = None, faults: Faults | None = None) -> None:
+        from sitl.runner import WorldRunner
         from sitl.scenarios import Scenario, resolve
         from sitl.world import World
 
@@ -49,12 +51,14 @@ class AutopilotServer:
             scenario = found[0]
         self.scenario = scenario
         self.world = World(scenario, render=False)
+        self.runner = WorldRunner(self.world)
         self.link = MavLink(lambda m: None, target=target, listen=listen, signing_key=signing_key, faults=faults)
-        self.autopilot = ScriptedAutopilot(self.world, flavour, self.link)
+        self.autopilot = ScriptedAutopilot(self.runner, flavour, self.link)
         self._task: asyncio.Task | None = None
 
     async def start(self) -> "AutopilotServer":
         await self.link.open()
+        self.runner.start()  # paced to the wall clock, in its own thread
         self._task = asyncio.create_task(self._run(), name="sitl.mavlink")
         return self
 
@@ -71,7 +75,7 @@ class AutopilotServer:
                 await self._task
             self._task = None
         self.link.close()
-        self.world.close()
+        self.runner.close()
 
     async def __aenter__(self) -> "AutopilotServer":
         return await self.start()

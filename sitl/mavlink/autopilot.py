@@ -6,8 +6,8 @@ takeoff (denied while disarmed), land, DO_SET_MODE, REQUEST_MESSAGE, SET_MESSAGE
 capabilities request; anything else UNSUPPORTED), PARAM_SET/PARAM_REQUEST_READ/LIST, and streams
 telemetry from the world at the rates asked for.  SET_POSITION_TARGET_LOCAL_NED (LOCAL_NED and BODY_NED
 velocities, LOCAL_NED positions, yaw or yaw rate) drives the vehicle under the flavour's offboard rules
-(:mod:`sitl.mavlink.flavours`).  The world is stepped in :meth:`tick`, which the run loop calls paced
-to the wall clock.
+(:mod:`sitl.mavlink.flavours`).  The world is stepped by a :class:`sitl.runner.WorldRunner` paced to
+the wall clock (its own thread); :meth:`tick` applies the rules and sends what is due.
 
 It records what a test wants to assert: every setpoint's arrival time (:meth:`setpoint_stats`), mode
 changes and failsafes (:attr:`events`), the world's truth (collisions, clearance).
@@ -23,16 +23,15 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl.dynamics import Mode
 from sitl.mavlink.flavours import STREAMABLE, Flavour
 from sitl.mavlink.link import MavLink
 from sitl.mavlink.messages import CELL_EMPTY_V, CELL_FULL_V, CELLS, MessageBuilder, local_origin
+from sitl.runner import ActionStatus, WorldRunner
 
 log = logging.getLogger(__name__)
 
 ACCEPTED, DENIED, UNSUPPORTED, FAILED = (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED,
                                          mavlink.MAV_RESULT_UNSUPPORTED, mavlink.MAV_RESULT_FAILED)
-_BATTERY_S = 13 * 60.0
 _KILL_MAGIC = 21196
 #: Position setpoints: P gain (1/s) and speed limit of the position loop (m/s); yaw setpoints: P gain.
 KP_POS, VMAX_POS, KP_YAW = 1.2, 0.5, 2.0
@@ -78,15 +77,17 @@ def _wrap(a: float) -> float:
 
 
 class ScriptedAutopilot:
-    """See the module docstring.  ``world`` is a :class:`sitl.world.World` (physics; render not needed)."""
+    """See the module docstring.  ``runner`` is a paced :class:`WorldRunner` (its world needs no camera)."""
 
-    def __init__(self, world, flavour: Flavour, link: MavLink) -> None:
-        self.world = world
+    def __init__(self, runner: WorldRunner, flavour: Flavour, link: MavLink) -> None:
+        self.runner = runner
+        self.world = runner.world
         self.flavour = flavour
         self.link = link
         link.on_message = self.handle
         self.mav = link.mav
-        self.origin = local_origin(world)
+        self.origin = local_origin(runner.world)
+        self._motion_id: int | None = None   # the take-off or landing under way
         self.builder = MessageBuilder(self.mav, self.origin)
         self.params = dict(flavour.params)
         self.mode = flavour.boot_mode
@@ -123,24 +124,27 @@ class ScriptedAutopilot:
     # -- state ------------------------------------------------------------------------------------------
     @property
     def flying(self) -> bool:
-        ap = self.world.autopilot
-        return ap.motors_on and ap.mode not in (Mode.OFF, Mode.ESTOP)
+        return self.runner.state().flying
+
+    def pose(self):
+        """The vehicle's true pose now (world NED)."""
+        return self.runner.state().pose
 
     def state(self) -> State:
-        w = self.world
-        p = w.pose()
+        vs = self.runner.state()
+        p = vs.pose
         ox, oy, oz = self.origin
         x, y, z = p.position_ned_m
         vn, ve, vd = p.velocity_ned_m_s
         c, s = math.cos(p.yaw_rad), math.sin(p.yaw_rad)
-        frac = max(0.0, 1.0 - w.flight_time_s / _BATTERY_S)
+        frac = vs.battery_pct / 100.0
         return State(
             boot_ms=int(self.now() * 1000), local_ned=(x - ox, y - oy, z - oz), velocity_ned=(vn, ve, vd),
             velocity_body=(c * vn + s * ve, -s * vn + c * ve, vd), roll=p.roll_rad, pitch=p.pitch_rad,
             yaw=p.yaw_rad, quat_wxyz=tuple(p.quat_wxyz), rates_body=tuple(p.rates_body_rad_s),
-            range_down_m=w.range_down_m, landed_state=self.landed_state, battery_pct=100.0 * frac,
-            voltage_v=CELLS * (CELL_EMPTY_V + (CELL_FULL_V - CELL_EMPTY_V) * frac),
-            current_a=4.0 if self.flying else 0.2)
+            range_down_m=vs.height_m if vs.height_m is not None else math.inf, landed_state=self.landed_state,
+            battery_pct=vs.battery_pct, voltage_v=CELLS * (CELL_EMPTY_V + (CELL_FULL_V - CELL_EMPTY_V) * frac),
+            current_a=4.0 if vs.flying else 0.2)
 
     # -- receiving --------------------------------------------------------------------------------------
     def handle(self, msg) -> None:
@@ -182,7 +186,7 @@ class ScriptedAutopilot:
         if self.flying and int(m.param2) != _KILL_MAGIC:
             return DENIED  # disarming in the air needs the kill magic
         if self.flying:
-            self.world.estop()
+            self.runner.estop()
             self._event("killed in the air")
         if self.armed:
             self.armed = False
@@ -203,7 +207,7 @@ class ScriptedAutopilot:
         ceiling = self.world.scenario.room.height_m - 0.3
         alt = min(alt, ceiling)
         self.setpoint = None
-        self.world.takeoff(alt)
+        self._motion_id = self.runner.takeoff(alt)
         self.landed_state = mavlink.MAV_LANDED_STATE_TAKEOFF
         self._set_mode(f.takeoff_mode, f"take-off to {alt:.2f} m")
         return ACCEPTED
@@ -212,7 +216,7 @@ class ScriptedAutopilot:
         if not self.flying:
             return ACCEPTED if self.armed else DENIED
         self.setpoint = None
-        self.world.land()
+        self._motion_id = self.runner.land()
         self.landed_state = mavlink.MAV_LANDED_STATE_LANDING
         self._set_mode(self.flavour.land_mode)
         return ACCEPTED
@@ -230,12 +234,12 @@ class ScriptedAutopilot:
         if mode == f.offboard_mode:
             self._set_mode(mode, "offboard requested")
             if self.flying and self.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR:
-                self.world.hold()
+                self.runner.hold()
             return ACCEPTED
         if mode in (f.hold_mode, "POSCTL", "ALT_HOLD", "LOITER", "POSHOLD", "BRAKE", "AUTO_LOITER"):
             self.setpoint = None
             if self.flying and self.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR:
-                self.world.hold()
+                self.runner.hold()
             self._set_mode(mode, "requested")
             return ACCEPTED
         if mode in ("STABILIZE", "STABILIZED", "MANUAL", "ALTCTL", "ACRO") and not self.flying:
@@ -296,7 +300,7 @@ class ScriptedAutopilot:
             self.rejected_setpoints += 1
             if f.name == "ardupilot" and self.mode == f.offboard_mode and self.flying:
                 self.setpoint = None
-                self.world.hold()  # ArduCopter stops on a setpoint it cannot use
+                self.runner.hold()  # ArduCopter stops on a setpoint it cannot use
             return
         if f.name == "ardupilot" and self.mode != f.offboard_mode:
             return  # silently ignored outside GUIDED
@@ -330,8 +334,8 @@ class ScriptedAutopilot:
 
     # -- per tick ---------------------------------------------------------------------------------------
     def tick(self, now: float) -> None:
-        """Apply the setpoint and the flavour's rules, step the world to ``now``, send what is due."""
-        w, f = self.world, self.flavour
+        """Apply the setpoint and the flavour's rules, send what is due (the runner steps the world)."""
+        w, f = self.runner, self.flavour
         # failsafes
         if self.mode == f.offboard_mode and self.flying and self.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR:
             silent = now - self.last_setpoint_s
@@ -345,19 +349,11 @@ class ScriptedAutopilot:
                 self._event(f"failsafe: no setpoint for {silent:.2f} s, stopped (still {self.mode})")
         if self.setpoint is not None:
             self._drive(self.setpoint)
-        # the world, paced to the wall clock (catch-up bounded so a stall never turns into a spiral)
-        lag = now - w.time_s
-        if lag > 0.5:
-            self._event(f"world {lag:.2f} s behind the wall clock: skipped ahead")
-            self._t0 += lag - 0.1
-            now = self.now()
-        while w.time_s < now - 1e-9:
-            w.step()
         self._flight_phase(now)
         self._stream(now)
 
     def _drive(self, sp: Setpoint) -> None:
-        p = self.world.pose()
+        p = self.pose()
         yaw = p.yaw_rad
         c, s = math.cos(yaw), math.sin(yaw)
         vn = ve = vd = 0.0
@@ -386,18 +382,20 @@ class ScriptedAutopilot:
         rmax = self.world.scenario.vehicle.max_yaw_rate_rad_s
         h = math.hypot(body[0], body[1])
         k = 1.0 if h <= vmax else vmax / h
-        self.world.command_velocity(body[0] * k, body[1] * k, max(-vmax, min(vmax, body[2])),
-                                    max(-rmax, min(rmax, rate)), timeout_s=self.flavour.offboard_loss_s + 1.0)
+        self.runner.velocity(body[0] * k, body[1] * k, max(-vmax, min(vmax, body[2])),
+                             max(-rmax, min(rmax, rate)), timeout_s=self.flavour.offboard_loss_s + 1.0)
 
     def _flight_phase(self, now: float) -> None:
-        f, ap = self.flavour, self.world.autopilot
-        if self.landed_state == mavlink.MAV_LANDED_STATE_TAKEOFF and ap.done:
+        f = self.flavour
+        # commands reach the world between two control periods: judge by the action, not the first snapshot
+        pending = self._motion_id is not None and self.runner.action_status(self._motion_id) is ActionStatus.RUNNING
+        flying = self.flying
+        if self.landed_state == mavlink.MAV_LANDED_STATE_TAKEOFF and not pending and flying:
             self.landed_state = mavlink.MAV_LANDED_STATE_IN_AIR
             self._event("take-off done")
             if self.mode == f.takeoff_mode and f.takeoff_mode != f.offboard_mode:
                 self._set_mode(f.hold_mode, "take-off done")
-        if self.landed_state in (mavlink.MAV_LANDED_STATE_LANDING, mavlink.MAV_LANDED_STATE_IN_AIR,
-                                 mavlink.MAV_LANDED_STATE_TAKEOFF) and not self.flying:
+        if self.landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND and not pending and not flying:
             self.landed_state = mavlink.MAV_LANDED_STATE_ON_GROUND
             self.setpoint = None
             self._landed_at = now
@@ -443,11 +441,12 @@ class ScriptedAutopilot:
                 "interval_max_ms": round(max(gaps) * 1000, 2)}
 
     def summary(self) -> dict:
-        t = self.world.truth
+        t, vs = self.world.truth, self.runner.state()
         return {
-            "autopilot": self.flavour.name, "mode": self.mode, "armed": self.armed, "flying": self.flying,
-            "collisions": len(t.collisions), "min_clearance_m": None if not math.isfinite(t.min_clearance_m)
-            else round(t.min_clearance_m, 4), "entered": t.entered, "passed_through": t.passed_through,
+            "autopilot": self.flavour.name, "mode": self.mode, "armed": self.armed, "flying": vs.flying,
+            "collisions": vs.collisions, "min_clearance_m": None if not math.isfinite(vs.min_clearance_m)
+            else round(vs.min_clearance_m, 4), "entered": t.entered, "passed_through": t.passed_through,
+            "lag_s": round(vs.lag_s, 3),
             "setpoints": self.setpoint_stats(), "rejected_setpoints": self.rejected_setpoints,
             "events": self.events[-50:], "link": vars(self.link.stats),
             "commands": {str(k): v for k, v in sorted(self.command_counts.items())},
