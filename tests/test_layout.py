@@ -80,3 +80,17 @@ def test_flight_log_outputs_stay_out_of_sitl_and_vehicles():
             for name in imports_of(path):
                 assert name not in ("companion.foxglove_sink", "companion.replay", "foxglove", "mcap"), \
                     f"{path.relative_to(ROOT)} imports {name}"
+
+
+def test_mavlink_backend_and_cameras_keep_sitl_out():
+    """The MAVLink backend never imports sitl; of the camera sources only ``sim`` does (the real ones stay
+    free of MuJoCo); the scripted autopilot never imports vehicles or the mission."""
+    for path in modules("vehicles/mavlink") + modules("vehicles/cameras"):
+        for name in imports_of(path):
+            if name.startswith("sitl"):
+                assert path.relative_to(ROOT).as_posix() == "vehicles/cameras/sim.py", \
+                    f"{path.relative_to(ROOT)} imports {name}"
+    for path in modules("sitl/mavlink"):
+        for name in imports_of(path):
+            assert not name.startswith(("vehicles", "companion.mission", "companion.control")), \
+                f"{path.relative_to(ROOT)} imports {name}"

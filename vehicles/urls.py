@@ -38,6 +38,15 @@ SCHEMES: dict[str, Scheme] = {
     "tello": Scheme("vehicles.tello.vehicle:open_tello",
                     "tello[://HOST[:PORT]][?state_port=P&video_port=P&local_host=H]  a DJI/Ryze Tello "
                     "(default 192.168.10.1:8889)"),
+    # MAVLink (PX4, ArduPilot) through MAVSDK: the URL is MAVSDK's; --camera SOURCE gives the frames
+    "udpin": Scheme("vehicles.mavlink:open_udpin", "udpin://0.0.0.0:PORT  MAVLink over UDP, listening "
+                    "(PX4 SITL sends to 14540)"),
+    "udpout": Scheme("vehicles.mavlink:open_udpout", "udpout://HOST:PORT  MAVLink over UDP to HOST "
+                     "(e.g. mavlink-router's server endpoint)"),
+    "tcpout": Scheme("vehicles.mavlink:open_tcpout", "tcpout://HOST:PORT  MAVLink over TCP "
+                     "(e.g. ArduPilot SITL on 5760)"),
+    "serial": Scheme("vehicles.mavlink:open_serial", "serial:///dev/serial0:921600  MAVLink on a serial port "
+                     "(the flight controller's TELEM2)"),
 }
 
 

@@ -58,6 +58,28 @@ MOVE_KP, MOVE_DECEL = 1.5, 0.6
 TURN_TOL_RAD, TURN_TOL_RATE, TURN_KP = math.radians(1.5), math.radians(5.0), 2.0
 
 
+_MAVSDK_LOG = logging.getLogger("mavsdk")
+_log_routed = False
+
+
+def _route_mavsdk_log() -> None:
+    """MAVSDK's own log lines into the ``mavsdk`` logger (instead of coloured lines on stderr)."""
+    global _log_routed
+    if _log_routed:
+        return
+    from mavsdk import LogLevel, log_subscribe
+
+    levels = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.INFO, LogLevel.WARN: logging.WARNING,
+              LogLevel.ERROR: logging.ERROR}
+
+    def handler(level, message, file, line) -> bool:
+        _MAVSDK_LOG.log(levels.get(level, logging.INFO), "%s", message)
+        return True
+
+    log_subscribe(handler)
+    _log_routed = True
+
+
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -104,6 +126,11 @@ class MavlinkVehicle(Vehicle):
     def camera(self) -> CameraModel | None:
         return getattr(self.camera_source, "model", None)
 
+    @property
+    def scenario(self):
+        """The SITL scenario the ``sim`` camera renders (its box and window), else None."""
+        return getattr(self.camera_source, "scenario", None)
+
     def clock(self) -> float:
         return time.monotonic()
 
@@ -121,6 +148,7 @@ class MavlinkVehicle(Vehicle):
         except ImportError as exc:
             raise VehicleConnectionError(f"MAVSDK is not installed ({exc}): pip install "
                                          f"'narrow-passage-companion[mavlink]'") from exc
+        _route_mavsdk_log()
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         self._mavsdk = Mavsdk(cfg)
         try:
