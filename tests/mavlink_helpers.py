@@ -60,9 +60,14 @@ class Client:
         self.conn.mav.command_long_send(1, 1, cmd, 0, *p)
 
     async def ack(self, cmd: int, *params: float, timeout_s: float = 2.0) -> int | None:
-        self.command(cmd, *params)
-        msg = await self.recv("COMMAND_ACK", timeout_s, lambda m: m.command == cmd)
-        return None if msg is None else msg.result
+        """Send COMMAND_LONG and wait for its ACK, re-sending every 0.5 s as MAVSDK does (UDP may drop)."""
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            self.command(cmd, *params)
+            msg = await self.recv("COMMAND_ACK", min(0.5, t_end - time.monotonic()), lambda m: m.command == cmd)
+            if msg is not None:
+                return msg.result
+        return None
 
     def velocity_body(self, forward: float, right: float = 0.0, down: float = 0.0, yaw_rate: float = 0.0) -> None:
         self.conn.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_BODY_NED, 0x05C7, 0, 0, 0,
