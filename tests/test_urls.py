@@ -56,3 +56,19 @@ def test_a_scheme_whose_backend_cannot_be_imported_says_what_to_install(monkeypa
 
 def _dummy_factory(rest, *, camera=None, config=None, **options):
     return (rest, camera, config, options)
+
+
+def test_tello_scheme_parses_host_port_and_options():
+    v = urls.open_vehicle("tello://127.0.0.2:18889?state_port=18890&video_port=11112&local_host=127.0.0.1")
+    s = v.settings
+    assert (s.host, s.command_port, s.state_port, s.video_port, s.local_host) == \
+        ("127.0.0.2", 18889, 18890, 11112, "127.0.0.1")
+    d = urls.open_vehicle("tello").settings
+    assert (d.host, d.command_port, d.state_port, d.video_port) == ("192.168.10.1", 8889, 8890, 11111)
+    assert urls.open_vehicle("tello://10.0.0.5").settings.host == "10.0.0.5"
+    with pytest.raises(ConfigError, match="unknown option"):
+        urls.open_vehicle("tello?bogus=1")
+    with pytest.raises(ConfigError, match="port"):
+        urls.open_vehicle("tello://h:99999")
+    with pytest.raises(ConfigError, match="camera"):
+        urls.open_vehicle("tello", camera="/dev/video0")

@@ -64,15 +64,14 @@ def split_url(url: str) -> tuple[str, str, dict[str, str]]:
     """
     if not isinstance(url, str) or not url.strip():
         raise ConfigError(f"a vehicle URL must be a non-empty string, got {url!r}; known: {known_schemes()}")
-    text = url.strip()
+    text, _, qs = url.strip().partition("?")
     scheme, sep, rest = text.partition(":")
     if not sep:
         rest = ""
     if rest.startswith("//"):
         rest = rest[2:]
     query: dict[str, str] = {}
-    if "?" in rest:
-        rest, _, qs = rest.partition("?")
+    if qs:
         try:
             query = dict(parse_qsl(qs, keep_blank_values=True, strict_parsing=True))
         except ValueError as exc:
