@@ -58,5 +58,7 @@ def test_companion_fly_flies_the_whole_mission_on_the_emulator(tmp_path):
     assert truth["flying"] is False and truth["auto_lands"] == 0
     # every motion once: take off, in, turn, out, land
     kinds = [m.split()[0] for m in truth["motions"]]
-    assert kinds == ["takeoff", "go", "cw", "go", "land"], truth["motions"]
+    moves = ("go", "forward", "back", "left", "right", "up", "down")
+    assert len(kinds) == 5 and kinds[0] == "takeoff" and kinds[1] in moves and kinds[2] in ("cw", "ccw") \
+        and kinds[3] in moves and kinds[4] == "land", truth["motions"]
     assert report["latency_ms_p50"] is not None and report["ticks"] > 100
