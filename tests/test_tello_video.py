@@ -5,22 +5,21 @@ from __future__ import annotations
 
 import random
 
-import cv2
 import numpy as np
 
 from companion.config import PAPER_CAMERA, Window
 from companion.vision.detector import WindowDetector
+from sitl import synthetic as S
 from sitl.tello.video import DATAGRAM_BYTES, H264Encoder, packetize
 from vehicles.tello.video import H264Decoder
 
 
+_SCENE = S.random_outside_scene(5, pose=S.ViewPose(distance_m=1.6), degrade_strength=0.0)
+
+
 def _scene(i: int) -> np.ndarray:
-    """A 480 x 360 scene: a dark rectangular opening in a textured wall, drifting right."""
-    rng = np.random.default_rng(0)
-    img = (rng.integers(150, 200, (360, 480, 3))).astype(np.uint8)
-    img = cv2.GaussianBlur(img, (7, 7), 2)
-    cv2.rectangle(img, (150 + i, 120), (330 + i, 225), (25, 25, 25), -1)
-    return img
+    """A 480 x 360 view of an entrance in a wall (sitl.synthetic), drifting right a pixel a frame."""
+    return np.ascontiguousarray(np.roll(_SCENE.image, i, axis=1))
 
 
 def _stream(n: int) -> list[bytes]:
@@ -73,5 +72,5 @@ def test_corrupted_streams_give_no_crash_and_nothing_detected():
     # whatever survives is a clean key frame or its clean successors: the scene, or nothing
     for f in frames:
         obs = det.detect(f)
-        assert obs is None or abs(obs.center_px[1] - 172) < 15  # only the true opening, never garbage
+        assert obs is None or abs(obs.center_px[1] - _SCENE.center_px[1]) < 15  # only the true opening, never garbage
     assert dec.errors > 0
