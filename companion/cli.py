@@ -22,6 +22,7 @@ COMMANDS = {
     "bench": "Measure per-frame latency of Part 1 and Part 2 at 480x360 on one core.",
     "replay": "Run the vision and the controller (open loop) over a recorded flight, MCAP file or video.",
     "calibrate": "Calibrate the camera (K, distortion) from pictures of a checkerboard or ChArUco board.",
+    "reference": "Make a Part 2 reference (exit image and corners) from a photo or a recorded frame, checked.",
     "plot": "Redraw a flight's plots (errors and depth against time) from its log.",
 }
 

@@ -1,5 +1,6 @@
 """A SITL flight logged as Foxglove data: the MCAP file read back with the ``mcap`` reader, the flight
-replayed from it, and the live view received by a Foxglove WebSocket client while the flight goes on.
+replayed from it, the live view received by a Foxglove WebSocket client while the flight goes on, and a
+Part 2 reference cut from the recording flown on another start.
 
 One real closed-loop flight (MuJoCo, rendered camera, vision, controller) for the whole module.
 """
@@ -143,3 +144,24 @@ def test_a_websocket_client_receives_frames_and_detections_live(flight):
     assert received["last_image_bytes"] > 5_000
     det = received["detections"][-1]
     assert len(det["center_px"]) == 2 and len(det["corners_px"]) == 4 and det["depth_m"] > 0
+
+
+def test_a_reference_cut_from_the_recording_flies_another_start(flight, tmp_path, capsys):
+    """`companion reference FLIGHT_DIR` takes an exit frame of the recording; `sim --reference` flies with it."""
+    import argparse
+
+    from companion.commands import reference as ref_cmd
+    from companion.commands import sim as sim_cmd
+
+    _, out, _ = flight
+    for mod, argv in ((ref_cmd, [str(out), "--out", str(tmp_path / "ref"), "--json"]),
+                      (sim_cmd, ["--scenario", "paper-2", "--reference", str(tmp_path / "ref"), "--no-video",
+                                 "--no-mcap", "--json", "--out", str(tmp_path / "f2")])):
+        p = argparse.ArgumentParser()
+        mod.add_arguments(p)
+        code = mod.run(p.parse_args(argv))
+        result = json.loads(capsys.readouterr().out)
+        assert code == 0, result
+    assert result["success"] and not result["reference_captured"]  # flown on the given reference
+    assert result["phase_durations_s"]["ALIGN_EXIT"] > 0
+    assert not (tmp_path / "f2" / "flight.mcap").exists()

@@ -1,7 +1,7 @@
 """``companion fly``: the passage mission on a real or emulated vehicle named by a URL.
 
     companion fly --vehicle URL [--camera SOURCE] [--json] [--out DIR] [--config FILE.toml] [--no-video]
-                  [--no-mcap] [--live [PORT]] [--live-host HOST]
+                  [--reference DIR] [--no-mcap] [--live [PORT]] [--live-host HOST]
 
 URL: ``sim[:SCENARIO]``, ``tello[://HOST[:PORT]]`` or any scheme of :data:`vehicles.urls.SCHEMES`.
 The same mission, progress, outputs and JSON summary as ``companion sim`` (the code is shared with it);
@@ -28,15 +28,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="folder for the flight log, plots and video (default: flights/<time>-<vehicle>)")
     p.add_argument("--config", type=Path, default=None, help="mission config TOML (camera, window, gains ...)")
     p.add_argument("--no-video", action="store_true", help="do not write the annotated video")
-    from companion.commands.sim import add_log_arguments
+    from companion.commands.sim import add_flight_options
 
-    add_log_arguments(p)
+    add_flight_options(p)
 
 
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from companion.commands.sim import _print_summary, _progress_printer, log_options
+    from companion.commands.sim import _print_summary, _progress_printer, flight_options
     from companion.config import MissionConfig, load_config
     from vehicles.urls import open_vehicle, split_url
 
@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     scheme = split_url(args.vehicle)[0]
     out = args.out or Path("flights") / f"{time.strftime('%Y%m%d-%H%M%S')}-{scheme}"
     progress = None if args.json else _progress_printer()
-    options = log_options(args)
+    options = flight_options(args)
     if "live_port" in options and not args.json:
         print(f"live view: ws://{args.live_host}:{args.live} (Foxglove: Open connection > Foxglove WebSocket)",
               file=sys.stderr, flush=True)

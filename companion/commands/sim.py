@@ -2,7 +2,7 @@
 
     companion sim [--scenario NAME|FILE.toml] [--trials N] [--seed S] [--json] [--out DIR]
                   [--config FILE.toml] [--jobs J] [--no-video] [--realtime]
-                  [--no-mcap] [--live [PORT]] [--live-host HOST]
+                  [--reference DIR] [--no-mcap] [--live [PORT]] [--live-host HOST]
 
 One flight prints progress (phase changes) to stderr and a summary; ``--json`` prints one JSON object
 with ``success``, ``phase``, ``collisions``, ``min_clearance_m``, ``duration_s`` and ``out`` (and more).
@@ -38,11 +38,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=1, help="flights flown in parallel processes (default 1)")
     p.add_argument("--no-video", action="store_true", help="do not write the annotated video")
     p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
-    add_log_arguments(p)
+    add_flight_options(p)
 
 
-def add_log_arguments(p: argparse.ArgumentParser) -> None:
-    """``--no-mcap``, ``--live [PORT]`` and ``--live-host`` (shared with ``companion fly``)."""
+def add_flight_options(p: argparse.ArgumentParser) -> None:
+    """``--reference``, ``--no-mcap``, ``--live [PORT]`` and ``--live-host`` (shared with ``companion fly``)."""
+    p.add_argument("--reference", type=Path, default=None, metavar="DIR",
+                   help="Part 2 reference made by `companion reference` (default: captured in flight)")
     p.add_argument("--no-mcap", action="store_true",
                    help="do not write flight.mcap (written by default when foxglove-sdk is installed)")
     p.add_argument("--live", type=int, nargs="?", const=8765, default=None, metavar="PORT",
@@ -51,13 +53,17 @@ def add_log_arguments(p: argparse.ArgumentParser) -> None:
                    help="address the live view binds to (default 127.0.0.1: this machine only; 0.0.0.0: all)")
 
 
-def log_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The :func:`companion.mission.fly` keywords that ``add_log_arguments`` gave."""
+def flight_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The :func:`companion.mission.fly` keywords that :func:`add_flight_options` gave."""
     from companion.errors import ConfigError
 
     if args.live is not None and not 0 <= args.live <= 65535:
         raise ConfigError(f"--live PORT must be 0..65535, got {args.live}")
     opts: dict[str, Any] = {"mcap": False if args.no_mcap else None}
+    if args.reference is not None:
+        from companion.reference import load_reference
+
+        opts["reference"] = load_reference(args.reference)
     if args.live is not None:
         opts.update(live_port=args.live, live_host=args.live_host)
     return opts
@@ -78,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     outs = [base if single else base / f"{i:03d}-{s.name.replace('#', '-')}" for i, s in enumerate(scenarios)]
     video = not args.no_video
     progress = None if args.json or not single else _progress_printer()
-    options = log_options(args)
+    options = flight_options(args)
     if "live_port" in options and not single:
         raise ConfigError("--live serves one flight: fly a single scenario with it (no --trials, not 'paper')")
     jobs = [(s, o, config, video, args.realtime, options) for s, o in zip(scenarios, outs)]
