@@ -21,6 +21,7 @@ Ground truth (collisions, clearance, passed through) is printed as one JSON line
 from __future__ import annotations
 
 import asyncio
+import collections
 import logging
 import math
 import re
@@ -52,6 +53,7 @@ class EmulatorStats:
     replies: int = 0
     state_sent: int = 0
     motions: list[str] = field(default_factory=list)   # every motion command executed, in order
+    received: collections.deque = field(default_factory=lambda: collections.deque(maxlen=500))  # recent texts
     auto_lands: int = 0
 
 
@@ -72,6 +74,12 @@ def format_state(st: VehicleState, sdk: str, temp_c: int = 60) -> bytes:
     if sdk != "1.3":
         text = "mid:-1;x:-100;y:-100;z:-100;mpry:-1,-1,-1;" + text
     return text.encode("ascii")
+
+
+def _send(transport: asyncio.DatagramTransport | None, data: bytes, addr) -> None:
+    """Send unless the transport closed meanwhile (delayed datagrams outlive a stopped emulator)."""
+    if transport is not None and not transport.is_closing():
+        transport.sendto(data, addr)
 
 
 class _Port(asyncio.DatagramProtocol):
@@ -190,7 +198,7 @@ class TelloEmulator:
         if self._transport is None or self._transport.is_closing():
             return
         self.stats.replies += 1
-        self._schedule(self._plans["command"], text.encode("ascii"), lambda d: self._transport.sendto(d, addr))
+        self._schedule(self._plans["command"], text.encode("ascii"), lambda d: _send(self._transport, d, addr))
 
     def _handle(self, data: bytes, addr) -> None:
         try:
@@ -208,6 +216,7 @@ class TelloEmulator:
             return  # not in SDK mode for this sender: silence
         self.client = addr
         self.stats.commands += 1
+        self.stats.received.append(text)
         word, *args = text.split()
         try:
             reply = self._dispatch(word.lower(), args, addr)
@@ -240,6 +249,8 @@ class TelloEmulator:
             self._sender.target = (addr[0], self.video_port)
             self._sender.enabled = on
             r.streaming = on
+            return "ok"
+        if word == "keepalive":  # undocumented, sent by DJITelloPy's send_keepalive()
             return "ok"
         if word == "stop":
             if self._motion is not None:
@@ -355,7 +366,7 @@ class TelloEmulator:
                 log.exception("state snapshot failed")
                 continue
             target = (client[0], self.state_port)
-            self._schedule(self._plans["state"], data, lambda d: sock.sendto(d, target))
+            self._schedule(self._plans["state"], data, lambda d: _send(sock, d, target))
             self.stats.state_sent += 1
 
     async def _watchdog(self) -> None:
