@@ -94,3 +94,15 @@ def test_mavlink_backend_and_cameras_keep_sitl_out():
         for name in imports_of(path):
             assert not name.startswith(("vehicles", "companion.mission", "companion.control")), \
                 f"{path.relative_to(ROOT)} imports {name}"
+
+
+def test_vehicle_urls_import_backends_lazily():
+    """vehicles.urls names backends as strings; importing it imports no backend (MuJoCo, PyAV, MAVSDK)."""
+    tree = ast.parse((ROOT / "vehicles" / "urls.py").read_text())
+    top = set()
+    for node in tree.body:
+        if isinstance(node, ast.Import):
+            top.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            top.add(node.module)
+    assert not {n for n in top if n.startswith(("vehicles.sim", "vehicles.tello", "vehicles.mavlink", "sitl"))}

@@ -74,3 +74,17 @@ def test_corrupted_streams_give_no_crash_and_nothing_detected():
         obs = det.detect(f)
         assert obs is None or abs(obs.center_px[1] - _SCENE.center_px[1]) < 15  # only the true opening, never garbage
     assert dec.errors > 0
+
+
+def test_latency_benchmark_runs_and_every_frame_arrives():
+    """benchmarks/tello_video.py (our receiver only; the figures themselves belong to the benchmark)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "tello_video.py"
+    spec = importlib.util.spec_from_file_location("tello_video_bench", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    r = bench.bench_backend(30, (480, 360))
+    assert r["in_thread"]["frames"] >= 20 and r["decode_errors"] == 0
+    assert r["in_thread"]["median_ms"] > 0

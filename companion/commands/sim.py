@@ -164,6 +164,9 @@ async def fly_vehicle(vehicle, config, out: Path, video: bool = True, on_tick=No
     summary = result.to_json()
     truth = getattr(vehicle, "truth", None)
     summary.update(scenario=scenario.name if scenario is not None else None, vehicle=vehicle.name)
+    stats = getattr(vehicle, "stats", None)
+    if callable(stats):  # link counters of real backends (lost replies, malformed state, video errors)
+        summary["vehicle_stats"] = stats()
     if truth is None:
         summary.update(collisions=None, collision_surfaces=None, min_clearance_m=None, passed_through=None)
     else:
