@@ -23,6 +23,7 @@ COMMANDS = {
     "replay": "Run the vision and the controller (open loop) over a recorded flight, MCAP file or video.",
     "calibrate": "Calibrate the camera (K, distortion) from pictures of a checkerboard or ChArUco board.",
     "reference": "Make a Part 2 reference (exit image and corners) from a photo or a recorded frame, checked.",
+    "config": "Show the effective config, or check a config file naming every bad key.",
     "plot": "Redraw a flight's plots (errors and depth against time) from its log.",
 }
 

@@ -247,6 +247,18 @@ class MissionConfig:
                  "(the exit alignment happens inside the box)")
 
 
+#: Tables of the one config file that are not the mission's: the vehicle and the outputs, read by
+#: :mod:`companion.settings` (``load_config`` skips them, so one file serves both).
+NON_MISSION_TABLES = ("vehicle", "output")
+
+
+def _mission_tables(data: dict, source: str) -> dict:
+    return {k: v for k, v in data.items() if k not in NON_MISSION_TABLES}
+
+
 def load_config(path: str | Path) -> MissionConfig:
-    """Load a :class:`MissionConfig` from a TOML file; keys left out keep the paper's defaults."""
-    return _load_toml(MissionConfig, path)
+    """Load a :class:`MissionConfig` from a TOML file; keys left out keep the paper's defaults.
+
+    The file may also hold the ``[vehicle]`` and ``[output]`` tables of :mod:`companion.settings`.
+    """
+    return _load_toml(MissionConfig, path, upgrade=_mission_tables)

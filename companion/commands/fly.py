@@ -19,8 +19,9 @@ from typing import Any
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--vehicle", required=True,
-                   help="vehicle URL: sim[:SCENARIO], tello[://HOST[:PORT]] (a Tello on its Wi-Fi: 'tello'), ...")
+    p.add_argument("--vehicle", default=None,
+                   help="vehicle URL: sim[:SCENARIO], tello[://HOST[:PORT]] (a Tello on its Wi-Fi: 'tello'), ... "
+                        "(default: the config's [vehicle] url, else sim)")
     p.add_argument("--camera", default=None,
                    help="camera SOURCE for vehicles without a camera of their own (MAVLink)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
@@ -37,19 +38,23 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from companion.commands.sim import _print_summary, _progress_printer, flight_options
-    from companion.config import MissionConfig, load_config
+    from companion.settings import load_settings
     from vehicles.urls import open_vehicle, split_url
 
-    config = load_config(args.config) if args.config else MissionConfig()
+    settings = load_settings(args.config)  # one file: mission tables, [vehicle], [output]
+    config = settings.mission
+    args.vehicle = args.vehicle or settings.vehicle.url
+    args.camera = args.camera or settings.vehicle.camera or None
     vehicle = open_vehicle(args.vehicle, camera=args.camera, config=config)
     scheme = split_url(args.vehicle)[0]
     out = args.out or Path("flights") / f"{time.strftime('%Y%m%d-%H%M%S')}-{scheme}"
     progress = None if args.json else _progress_printer()
-    options = flight_options(args)
+    options = flight_options(args, settings.output)
     if "live_port" in options and not args.json:
         print(f"live view: ws://{args.live_host}:{args.live} (Foxglove: Open connection > Foxglove WebSocket)",
               file=sys.stderr, flush=True)
-    report = asyncio.run(_fly(vehicle, config, out, not args.no_video, progress, options))
+    video = not args.no_video and settings.output.video
+    report = asyncio.run(_fly(vehicle, config, out, video, progress, options))
     if args.json:
         print(json.dumps(report))
     else:

@@ -49,17 +49,23 @@ def add_flight_options(p: argparse.ArgumentParser) -> None:
                    help="do not write flight.mcap (written by default when foxglove-sdk is installed)")
     p.add_argument("--live", type=int, nargs="?", const=8765, default=None, metavar="PORT",
                    help="serve a live view over the Foxglove WebSocket protocol (default port 8765)")
-    p.add_argument("--live-host", default="127.0.0.1",
+    p.add_argument("--live-host", default=None,
                    help="address the live view binds to (default 127.0.0.1: this machine only; 0.0.0.0: all)")
 
 
-def flight_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The :func:`companion.mission.fly` keywords that :func:`add_flight_options` gave."""
+def flight_options(args: argparse.Namespace, output=None) -> dict[str, Any]:
+    """The :func:`companion.mission.fly` keywords that :func:`add_flight_options` gave, over the config's
+    ``[output]`` (a :class:`companion.settings.OutputSettings`)."""
     from companion.errors import ConfigError
+    from companion.settings import OutputSettings
 
+    output = output or OutputSettings()
+    if args.live is None and output.live:
+        args.live = output.live_port
+    args.live_host = args.live_host or output.live_host
     if args.live is not None and not 0 <= args.live <= 65535:
         raise ConfigError(f"--live PORT must be 0..65535, got {args.live}")
-    opts: dict[str, Any] = {"mcap": False if args.no_mcap else None}
+    opts: dict[str, Any] = {"mcap": False if args.no_mcap or not output.mcap else None}
     if args.reference is not None:
         from companion.reference import load_reference
 
@@ -70,21 +76,22 @@ def flight_options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.config import MissionConfig, load_config
     from companion.errors import ConfigError
+    from companion.settings import load_settings
     from sitl.scenarios import resolve
 
     if args.jobs < 1:
         raise ConfigError(f"--jobs must be >= 1, got {args.jobs}")
-    config = load_config(args.config) if args.config else MissionConfig()
+    settings = load_settings(args.config)  # one file: mission tables, [vehicle], [output]
+    config = settings.mission
     scenarios = resolve(args.scenario, trials=args.trials, seed=args.seed)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     base = args.out or Path("flights") / f"{stamp}-{Path(args.scenario).stem}"
     single = len(scenarios) == 1
     outs = [base if single else base / f"{i:03d}-{s.name.replace('#', '-')}" for i, s in enumerate(scenarios)]
-    video = not args.no_video
+    video = not args.no_video and settings.output.video
     progress = None if args.json or not single else _progress_printer()
-    options = flight_options(args)
+    options = flight_options(args, settings.output)
     if "live_port" in options and not single:
         raise ConfigError("--live serves one flight: fly a single scenario with it (no --trials, not 'paper')")
     jobs = [(s, o, config, video, args.realtime, options) for s, o in zip(scenarios, outs)]
