@@ -76,6 +76,8 @@ class Perception:
     #: A captured reference needs the whole opening at least this far inside the frame (pixels).
     capture_margin_px = 6.0
     capture_min_confidence = 0.5
+    #: After a frame that could not become a reference (a plain wall: too few features), wait this long.
+    capture_retry_s = 0.5
 
     def __init__(self, camera: CameraModel, window: Window, reference: ExitReference | None = None):
         from companion.vision.detector import WindowDetector
@@ -86,6 +88,8 @@ class Perception:
         self.inside = WindowDetector(camera, window, polarity="bright")
         self.locator = None
         self.reference_captured_at: float | None = None
+        self.capture_failures = 0
+        self._capture_failed_at: float | None = None
         if reference is not None:
             self._make_locator(reference.image, reference.corners_px)
 
@@ -108,8 +112,17 @@ class Perception:
         obs = self.inside.detect(image)
         if obs is None:
             return None
-        if self.locator is None and self._capturable(obs):
-            self._make_locator(image, obs.corners_px)
+        if self.locator is None and self._capturable(obs) and (
+                self._capture_failed_at is None or time_s - self._capture_failed_at >= self.capture_retry_s):
+            try:
+                self._make_locator(image, obs.corners_px)
+            except VisionInputError as exc:
+                # too plain a wall for a homography: the bright opening alone guides the exit (full views)
+                # and the capture is tried again on a later frame
+                self.capture_failures += 1
+                self._capture_failed_at = time_s
+                log.info("Part 2 reference not captured at t=%.2f s: %s", time_s, exc)
+                return obs
             self.reference_captured_at = time_s
             log.info("Part 2 reference captured in flight at t=%.2f s", time_s)
         return obs

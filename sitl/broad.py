@@ -27,6 +27,7 @@ import numpy as np
 
 from companion.config import PAPER_CAMERA, CameraModel, Window
 from sitl import synthetic as S
+from sitl import textures as T
 
 #: Seeds at or above this are held out: never used while tuning the vision.
 HELDOUT_BASE = 1_000_000
@@ -38,27 +39,6 @@ def broad_degrade(rng: np.random.Generator) -> S.Degrade:
                      shading=float(rng.uniform(0, 0.3)),
                      blur_sigma=float(rng.uniform(0.4, 1.5)) if rng.random() < 0.5 else 0.0,
                      noise_sigma=float(rng.uniform(0, 8)), jpeg_quality=int(rng.integers(50, 71)))
-
-
-def _decoy(rng: np.random.Generator, w: int, h: int) -> np.ndarray:
-    """A dark rectangle look-alike: a print, a screen, a shelf or a picture frame (BGR float32)."""
-    kind = int(rng.integers(0, 4))
-    base = float(rng.uniform(12, 60))
-    img = np.full((h, w, 3), base, np.float32) * rng.uniform(0.85, 1.15, 3).astype(np.float32)
-    img += (S._fbm(rng, h, w, cells=(max(4, w // 2), max(3, w // 6))) * rng.uniform(10, 40))[..., None]
-    if kind == 1:  # shelf: a few lighter horizontal boards and objects
-        for _ in range(int(rng.integers(1, 3))):
-            y = int(rng.integers(h // 4, 3 * h // 4))
-            cv2.line(img, (0, y), (w - 1, y), tuple(float(v) for v in rng.uniform(60, 140, 3)), max(1, h // 25))
-    elif kind == 2:  # a dark photo print: soft shapes
-        for _ in range(int(rng.integers(1, 4))):
-            c = (int(rng.integers(0, w)), int(rng.integers(0, h)))
-            cv2.circle(img, c, int(rng.integers(h // 8, h // 3)), tuple(float(v) for v in rng.uniform(20, 90, 3)),
-                       -1, cv2.LINE_AA)
-    elif kind == 3:  # frame: a thin light border
-        cv2.rectangle(img, (0, 0), (w - 1, h - 1), tuple(float(v) for v in rng.uniform(150, 230, 3)),
-                      max(1, w // 40))
-    return np.clip(img, 0, 255)
 
 
 def draw_decoys(rng: np.random.Generator, wall: np.ndarray, px_per_m: float, window: Window, count: int,
@@ -82,27 +62,10 @@ def draw_decoys(rng: np.random.Generator, wall: np.ndarray, px_per_m: float, win
         pad = int(0.05 * px_per_m)
         if any(not (x + rw + pad < b[0] or x - pad > b[2] or y + rh + pad < b[1] or y - pad > b[3]) for b in boxes):
             continue
-        wall[y:y + rh, x:x + rw] = _decoy(rng, rw, rh).astype(np.uint8)
+        wall[y:y + rh, x:x + rw] = T.decoy(rng, rh, rw)
         boxes.append((x, y, x + rw, y + rh))
         placed += 1
     return placed
-
-
-def plain_surface(rng: np.random.Generator, h: int, w: int, base: float, px_per_m: float = 140.0) -> np.ndarray:
-    """A plainly textured surface (uint8 BGR): soft blotches (5-30 cm) and a few flat-coloured shapes
-    (3-15 cm, most within 0.6 m of the centre, where the camera looks)."""
-    cell = max(4.0, 0.25 * px_per_m)
-    g = base * (1.0 + 0.3 * S._fbm(rng, h, w, cells=(cell, cell / 3.0, cell / 6.0), amps=(0.6, 0.3, 0.1)))
-    img = S._tint(g.astype(np.float32), tuple(float(v) for v in rng.uniform(0.8, 1.15, 3)))
-    for _ in range(int(rng.integers(3, 9))):
-        col = tuple(float(v) for v in base * rng.uniform(0.55, 1.5, 3))
-        c = (int(w / 2 + rng.uniform(-0.6, 0.6) * px_per_m), int(h / 2 + rng.uniform(-0.45, 0.45) * px_per_m))
-        r = int(rng.uniform(0.015, 0.075) * px_per_m) + 1
-        if rng.random() < 0.5:
-            cv2.circle(img, c, r, col, -1, cv2.LINE_AA)
-        else:
-            cv2.rectangle(img, c, (c[0] + 2 * r, c[1] + int(2 * r * rng.uniform(0.4, 2.0))), col, -1)
-    return np.clip(img, 0, 255).astype(np.uint8)
 
 
 def draw_face(rng: np.random.Generator, wall: np.ndarray, px_per_m: float, window: Window,
@@ -146,7 +109,7 @@ def outside_world(seed: int, window: Window = Window(), *, decoys: int | None = 
         th, tw = wall.shape[:2]
         face_level = float(np.median(wall[th // 2 - 10:th // 2 + 10, tw // 2 - int(0.34 * world.px_per_m):tw // 2 - int(0.28 * world.px_per_m)]))
         if rng.random() < 0.5:
-            world.background = plain_surface(rng, bh, bw, face_level * lit, world.bg_px_per_m)
+            world.background = T.plain_board(rng, bh, bw, face_level * lit, world.bg_px_per_m)
         else:
             bg = world.background.astype(np.float32)
             bg *= lit * face_level / max(1.0, float(np.median(bg)))
@@ -194,7 +157,7 @@ def inside_world(seed: int, window: Window = Window(), *, plain: bool | None = N
     lit = float(rng.uniform(0.3, 1.0))
     th, tw = world.wall.shape[:2]
     if plain:
-        wall = plain_surface(rng, th, tw, room * lit * float(rng.uniform(0.6, 0.9)), world.px_per_m)
+        wall = T.plain_board(rng, th, tw, room * lit * float(rng.uniform(0.6, 0.9)), world.px_per_m)
     else:
         wall = world.wall.astype(np.float32)
         wall *= room * lit * 0.8 / max(1.0, float(np.median(wall)))

@@ -206,7 +206,7 @@ class CameraRenderer:
 
 
 class SensorModel:
-    """Turns a clean RGB render into what the camera delivers: BGR with gain, blur and noise.
+    """Turns a clean RGB render into what the camera delivers: BGR with blur, gain, noise and compression.
 
     ``config`` is a :class:`sitl.scenarios.CameraConfig`; ``rng`` a ``numpy.random.Generator`` used for
     nothing else (so rendering never changes the physics' random streams).
@@ -254,6 +254,8 @@ class SensorModel:
                     k[int(round(ctr + a * dv)), int(round(ctr + a * du))] += 1.0
                 k /= k.sum()
                 img = cv2.filter2D(img, -1, k, borderType=cv2.BORDER_REPLICATE)
+        if c.blur_sigma_px > 0.05:
+            img = cv2.GaussianBlur(img, (0, 0), c.blur_sigma_px)
         dt = 0.0 if self._last_t is None else max(0.0, t_s - self._last_t)
         self._last_t = t_s
         if c.gain_jitter_std > 0:
@@ -278,4 +280,8 @@ class SensorModel:
             oy, ox = int(self.rng.integers(self._pad)), int(self.rng.integers(self._pad))
             h, w = bgr.shape[:2]
             bgr = cv2.add(bgr, bank[oy:oy + h, ox:ox + w], dtype=cv2.CV_8U)
+        if c.jpeg_quality > 0:  # the video link's compression
+            ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(c.jpeg_quality)])
+            if ok:
+                bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR)
         return bgr

@@ -12,7 +12,10 @@ What the textures are for:
   stickers, scribbles).  The inner front wall (``box_inner_front``) is the richest: Part 2 of the mission
   matches SIFT features on it from 0.7-0.95 m, so every part of it around the opening differs;
 * the room (floor, walls, ceiling): low-contrast paint/concrete/wood, with distractor posters and
-  rectangular frames (``poster_k``) that the entrance detector must reject.
+  rectangular frames (``poster_k``) that the entrance detector must reject;
+* optionally (issue 9) a *plain* inside (:func:`plain_board`: soft blotches, a few flat shapes) and dark
+  *decoys of the entrance's aspect* on the room walls (:func:`decoy`, ``poster_d<k>``: prints, screens,
+  shelves, picture frames), which only the face around the opening tells apart.
 """
 
 from __future__ import annotations
@@ -29,6 +32,8 @@ __all__ = [
     "fractal_noise",
     "painted_wall",
     "poster",
+    "decoy",
+    "plain_board",
     "print_marks",
     "wood",
     "world_textures",
@@ -316,6 +321,48 @@ def poster(rng: np.random.Generator, h: int, w: int, kind: float | None = None) 
     return out
 
 
+def plain_board(rng: np.random.Generator, h: int, w: int, level: float, px_per_m: float,
+                tint: tuple[float, float, float] = (1.0, 1.0, 1.0)) -> np.ndarray:
+    """A plainly textured surface: soft blotches (5-30 cm) and a few flat-coloured shapes (3-15 cm, most
+    within 0.6 m of the middle), instead of printed cardboard: what SIFT finds least to hold on to."""
+    cell = max(4.0, 0.25 * px_per_m)
+    g = np.zeros((h, w), np.float32)
+    for c, a in ((cell, 0.6), (cell / 3.0, 0.3), (cell / 6.0, 0.1)):
+        gy, gx = max(2, int(h / c) + 2), max(2, int(w / c) + 2)
+        g += a * (cv2.resize(rng.random((gy, gx)).astype(np.float32), (w, h), interpolation=cv2.INTER_CUBIC) - 0.5)
+    g = level * (1.0 + 0.3 * g)
+    img = g[:, :, None] * (np.asarray(tint, np.float32) * rng.uniform(0.85, 1.15, 3).astype(np.float32))[None, None, :]
+    for _ in range(int(rng.integers(3, 9))):
+        col = tuple(float(v) for v in level * rng.uniform(0.55, 1.5, 3))
+        c = (int(w / 2 + rng.uniform(-0.6, 0.6) * px_per_m), int(h / 2 + rng.uniform(-0.45, 0.45) * px_per_m))
+        r = int(rng.uniform(0.015, 0.075) * px_per_m) + 1
+        if rng.random() < 0.5:
+            cv2.circle(img, c, r, col, -1, cv2.LINE_AA)
+        else:
+            cv2.rectangle(img, c, (c[0] + 2 * r, c[1] + int(2 * r * rng.uniform(0.4, 2.0))), col, -1)
+    return _to_uint8(img)
+
+
+def decoy(rng: np.random.Generator, h: int, w: int) -> np.ndarray:
+    """A dark look-alike of the entrance: a screen or dark print, a shelf, a dark photo or a picture frame."""
+    kind = int(rng.integers(0, 4))
+    img = np.full((h, w, 3), float(rng.uniform(12, 60)), np.float32) * rng.uniform(0.85, 1.15, 3).astype(np.float32)
+    img += (fractal_noise(rng, h, w, cells=2, octaves=3) * float(rng.uniform(3, 12)))[:, :, None]
+    if kind == 1:  # shelf: a few lighter boards
+        for _ in range(int(rng.integers(1, 3))):
+            y = int(rng.integers(h // 4, 3 * h // 4))
+            cv2.line(img, (0, y), (w - 1, y), tuple(float(v) for v in rng.uniform(60, 140, 3)), max(1, h // 25))
+    elif kind == 2:  # a dark photo: soft shapes
+        for _ in range(int(rng.integers(1, 4))):
+            c = (int(rng.integers(0, w)), int(rng.integers(0, h)))
+            cv2.circle(img, c, int(rng.integers(h // 8, h // 3)), tuple(float(v) for v in rng.uniform(20, 90, 3)),
+                       -1, cv2.LINE_AA)
+    elif kind == 3:  # picture frame: a thin light border
+        cv2.rectangle(img, (0, 0), (w - 1, h - 1), tuple(float(v) for v in rng.uniform(150, 230, 3)),
+                      max(1, w // 40))
+    return _to_uint8(img)
+
+
 # --------------------------------------------------------------------------------------------------
 # The world's texture set
 
@@ -354,12 +401,17 @@ def entrance_keep_out_px(size_px: tuple[int, int], face_w_m: float, face_h_m: fl
 @functools.lru_cache(maxsize=4)
 def world_textures(seed: int, print_density: float = 1.0, distractors: int = 4,
                    face_m: tuple[float, float] = (0.75, 0.75),
-                   window_m: tuple[float, float] = (0.48, 0.28)) -> dict[str, np.ndarray]:
+                   window_m: tuple[float, float] = (0.48, 0.28), interior: str = "printed",
+                   decoys: int = 0) -> dict[str, np.ndarray]:
     """All the world's textures for a texture seed (cached; the arrays are read-only).
 
     ``face_m`` is the box's front face (width, height) and ``window_m`` the entrance, used to keep the printed
-    marks on the outer front face at least 4 cm away from the entrance edges.
+    marks on the outer front face at least 4 cm away from the entrance edges.  ``interior="plain"``: the
+    inside of the box plainly textured (:func:`plain_board`) instead of printed cardboard.  ``decoys``: dark
+    rectangles of the entrance's aspect (within +-6 %) on the room walls (:func:`decoy`, ``poster_d<k>``).
     """
+    if interior not in ("printed", "plain"):
+        raise ValueError(f"interior must be 'printed' or 'plain', got {interior!r}")
     ss = np.random.SeedSequence([int(seed), 0x7E47])
     gens = {name: np.random.default_rng(child)
             for name, child in zip(list(SIZES) + [f"poster_{k}" for k in range(16)], ss.spawn(len(SIZES) + 16))}
@@ -393,6 +445,14 @@ def world_textures(seed: int, print_density: float = 1.0, distractors: int = 4,
         img = cardboard(gens[name], h, w, board, corrugation_px=11.0)
         print_marks(gens[name], img, int(round(big * d)), (40, 150))
         tex[name] = print_marks(gens[name], img, int(round(small * d)), (16, 40))
+    if interior == "plain":
+        prng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x9A1E]))
+        level = float(np.mean(board)) * float(prng.uniform(0.8, 1.15))
+        tint = tuple(float(b / np.mean(board)) for b in board)
+        for name in ("box_inner_front", "box_inner_back", "box_inner_side", "box_inner_floor", "box_inner_lid"):
+            w, h = sz(name)
+            span = 0.75 if name in ("box_inner_front", "box_inner_back") else 1.2  # metres across the texture
+            tex[name] = plain_board(prng, h, w, level, w / span, tint)
     w, h = sz("box_rim")
     rim = cardboard(gens["box_rim"], h, w, (board[0] * 0.8, board[1] * 0.8, board[2] * 0.8))
     tex["box_rim"] = rim
@@ -411,6 +471,11 @@ def world_textures(seed: int, print_density: float = 1.0, distractors: int = 4,
         ph = int(g.integers(128, 256))
         pw = int(ph * poster_aspect(g, kind))
         tex[f"poster_{k}"] = poster(g, ph, min(pw, 768), kind)
+    aspect = window_m[0] / window_m[1]
+    for k in range(int(decoys)):
+        g = np.random.default_rng(np.random.SeedSequence([int(seed), 0xDEC0, k]))
+        ph = int(g.integers(96, 200))
+        tex[f"poster_d{k}"] = decoy(g, ph, int(ph * aspect * math.exp(g.uniform(-0.06, 0.06))))
     for arr in tex.values():
         arr.setflags(write=False)
     return tex

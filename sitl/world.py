@@ -69,7 +69,8 @@ class World:
         sc = scenario
         self.textures = world_textures(sc.textures.seed, sc.textures.print_density, sc.textures.distractors,
                                        (sc.box.width_m, sc.box.height_m),
-                                       (sc.window.width_m, sc.window.height_m))
+                                       (sc.window.width_m, sc.window.height_m), sc.textures.interior,
+                                       sc.textures.decoys)
         self.xml = build_mjcf(sc, self.layout, self.textures)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self._fill_textures()

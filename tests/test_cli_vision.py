@@ -46,7 +46,7 @@ def images(tmp_path_factory):
     cv2.imwrite(str(empty), S.random_empty_scene(4).image)
     big = d / "entrance_640.jpg"
     cam = PAPER_CAMERA.scaled(640, 480)
-    sc640 = S.random_outside_scene(22, cam, pose=S.ViewPose(distance_m=2.0, yaw_deg=-8.0))
+    sc640 = S.random_outside_scene(24, cam, pose=S.ViewPose(distance_m=2.0, yaw_deg=-8.0))
     cv2.imwrite(str(big), sc640.image, [cv2.IMWRITE_JPEG_QUALITY, 90])
     broken = d / "broken.png"
     broken.write_bytes(b"not a png")

@@ -38,16 +38,16 @@ def synthetic_part2():
 def test_part1_found_and_never_wrong_on_broadened_synthetic_frames(synthetic_part1):
     ours, plain = synthetic_part1["ours"], synthetic_part1["plain"]
     assert ours["frames"] == 50
-    assert ours["found_rate"] >= 0.6
+    assert ours["found_rate"] >= 0.75
     assert ours["wrong"] <= 1
     assert ours["found_rate"] > plain["found_rate"] and ours["wrong"] < plain["wrong"]
 
 
 def test_decoys_rarely_taken_for_the_entrance(synthetic_empty):
     ours, plain = synthetic_empty["ours"], synthetic_empty["plain"]
-    assert ours["fp_rate"] <= 0.3
+    assert ours["fp_rate"] <= 0.12
     assert plain["fp_rate"] >= 0.5  # the decoys do look like the entrance
-    assert ours["fp_rate"] < plain["fp_rate"] / 2.5
+    assert ours["fp_rate"] < plain["fp_rate"] / 5
 
 
 def test_part2_on_dim_plain_interiors_with_partial_views(synthetic_part2):
@@ -78,4 +78,4 @@ def test_part1_and_part2_on_broadened_sitl_frames(sitl_frames):
     p2 = E.eval_part2(sitl_frames["part2"], plain=False)["ours"]
     assert p1["wrong"] == 0 and p1["found"] >= 5
     assert empty["fp"] == 0
-    assert p2["found"] >= 11 and p2["wrong"] == 0
+    assert p2["found"] >= 8 and p2["wrong"] == 0

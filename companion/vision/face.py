@@ -33,11 +33,11 @@ class FaceEvidence:
     per_side: tuple[float, ...] = ()
 
     def ok(self, min_supported: int = 2) -> bool:
-        """The face is confirmed by at least ``min_supported`` sides (or by every side in view when
-        fewer are), and nothing is decided when no side is in view."""
+        """The face is confirmed by all sides in view but one, and by at least ``min_supported`` (or by
+        every side in view when fewer are); nothing is decided when no side is in view."""
         if self.visible == 0:
             return True
-        return self.supported >= min(min_supported, self.visible)
+        return self.supported >= max(min(min_supported, self.visible), self.visible - 1)
 
 
 _SAMPLES = 14

@@ -68,9 +68,11 @@ def random_scenarios(n: int, seed: int = 0) -> list[Scenario]:
     """``n`` randomized scenarios, reproducible from ``seed``.
 
     Varied: start position (within :data:`RANDOM_START_REGION`, entrance in view), yaw, lighting (seed,
-    brightness, ambient, interior dimness), textures (seed, distractors, print density), sensor noise,
-    latency (60-200 ms), exposure jitter and auto-exposure, gusts (0-0.15 m/s) and the wall-effect
-    switches (each on with probability 0.8).  The paper's box and camera are kept.
+    brightness 0.6-1.3, ambient, the interior lit 0.3-1 x), textures (seed, distractors, print density,
+    half of the interiors plain, 0-4 entrance-aspect decoys on the walls), sensor noise (sigma 0.5-8),
+    latency (60-200 ms), exposure jitter and auto-exposure, JPEG at quality 50-70 (80 %), defocus blur
+    (30 %), gusts (0-0.15 m/s) and the wall-effect switches (each on with probability 0.8).  The paper's
+    box and camera are kept.
     """
     if not isinstance(n, int) or n < 0:
         raise ConfigError(f"the number of random scenarios must be a whole number >= 0, got {n!r}")
@@ -93,16 +95,16 @@ def random_scenarios(n: int, seed: int = 0) -> list[Scenario]:
             raise ConfigError("could not draw a random start with the entrance in view")
         camera = CameraConfig(
             latency_s=round(float(rng.uniform(0.06, 0.2)), 3),
-            noise_std_dn=round(float(rng.uniform(0.5, 5.0)), 2),
+            noise_std_dn=round(float(rng.uniform(0.5, 8.0)), 2),
             gain_jitter_std=round(float(rng.uniform(0.0, 0.03)), 3),
             auto_exposure=bool(rng.random() < 0.8),
             motion_blur=bool(rng.random() < 0.3),
         )
         lighting = LightingConfig(
             seed=int(rng.integers(0, 2**31)),
-            brightness=round(float(rng.uniform(0.7, 1.3)), 3),
+            brightness=round(float(rng.uniform(0.6, 1.3)), 3),
             ambient=round(float(rng.uniform(0.2, 0.4)), 3),
-            box_interior=round(float(rng.uniform(0.4, 0.65)), 3),
+            box_interior=round(float(rng.uniform(0.3, 1.0)), 3),
             lights=int(rng.integers(2, 6)),
         )
         textures = TextureConfig(seed=int(rng.integers(0, 2**31)), distractors=int(rng.integers(0, 8)),
@@ -110,6 +112,15 @@ def random_scenarios(n: int, seed: int = 0) -> list[Scenario]:
         wind = WindConfig(gust_std_m_s=round(float(rng.uniform(0.0, 0.15)), 3))
         aero = AeroConfig(ground_effect=bool(rng.random() < 0.8), ceiling_effect=bool(rng.random() < 0.8),
                           wall_effect=bool(rng.random() < 0.8), box_turbulence=bool(rng.random() < 0.8))
+        # the vision's conditions (issue 9), from a stream of their own (every earlier draw stays as it was):
+        # plain interiors, entrance-aspect decoys on the walls, the video link's JPEG (Tello: about quality
+        # 50-70), defocus blur
+        vr = np.random.default_rng(np.random.SeedSequence([int(seed), 0x1559, i]))
+        textures = dataclasses.replace(textures, interior="plain" if vr.random() < 0.5 else "printed",
+                                       decoys=int(vr.integers(0, 5)))
+        camera = dataclasses.replace(camera, jpeg_quality=int(vr.integers(50, 71)) if vr.random() < 0.8 else 0,
+                                     blur_sigma_px=round(float(vr.uniform(0.4, 1.2)), 2) if vr.random() < 0.3
+                                     else 0.0)
         out.append(dataclasses.replace(cand, camera=camera, lighting=lighting, textures=textures,
                                        wind=wind, aero=aero))
     return out

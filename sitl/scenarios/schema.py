@@ -202,6 +202,9 @@ class CameraConfig:
       ``auto_exposure`` (on by default, as on the Tello): a slow auto-exposure that drives the mean brightness
       toward ``auto_exposure_target_dn`` with ``auto_exposure_time_constant_s`` (gain limited to 0.25..4), so
       the dim inside of the box brightens after the vehicle enters.
+    * ``blur_sigma_px``: Gaussian defocus blur (px, 0 off); ``jpeg_quality``: the frame is JPEG-compressed at
+      this quality (1..100) as a video link would (the Tello's 720p stream at its bitrate is about quality
+      50-70 at 480 x 360); 0 leaves it uncompressed.
     """
 
     model: CameraModel = field(default_factory=lambda: PAPER_CAMERA)
@@ -218,9 +221,15 @@ class CameraConfig:
     auto_exposure: bool = True
     auto_exposure_target_dn: float = 110.0
     auto_exposure_time_constant_s: float = 0.6
+    blur_sigma_px: float = 0.0
+    jpeg_quality: int = 0
 
     def __post_init__(self) -> None:
         check_finite("camera.tilt_rad", self.tilt_rad)
+        check_nonnegative("camera.blur_sigma_px", self.blur_sigma_px)
+        require(self.blur_sigma_px <= 5.0, "camera.blur_sigma_px must be <= 5")
+        require(isinstance(self.jpeg_quality, int) and 0 <= self.jpeg_quality <= 100,
+                "camera.jpeg_quality must be a whole number 0..100 (0: no compression)")
         require(abs(self.tilt_rad) < math.radians(60), "camera.tilt_rad must be within +-60 deg")
         for i, v in enumerate(self.offset_m):
             check_finite(f"camera.offset_m[{i}]", v)
@@ -268,11 +277,15 @@ class LightingConfig:
 @dataclass(frozen=True)
 class TextureConfig:
     """Procedural textures (``sitl.textures``): ``seed`` picks them; ``distractors`` posters/rectangles on the
-    room walls; ``print_density`` scales the printed marks on the box (inside and outside)."""
+    room walls; ``print_density`` scales the printed marks on the box (inside and outside); ``interior``
+    ``"printed"`` (cardboard with dense printed marks) or ``"plain"`` (soft blotches and a few flat shapes);
+    ``decoys``: dark rectangles of the entrance's aspect on the room walls (prints, shelves, frames)."""
 
     seed: int = 1
     distractors: int = 4
     print_density: float = 1.0
+    interior: str = "printed"
+    decoys: int = 0
 
     def __post_init__(self) -> None:
         check_seed("textures.seed", self.seed)
@@ -280,6 +293,8 @@ class TextureConfig:
              "textures.distractors must be 0..16")
         check_nonnegative("textures.print_density", self.print_density)
         require(self.print_density <= 3.0, "textures.print_density must be <= 3")
+        require(self.interior in ("printed", "plain"), "textures.interior must be 'printed' or 'plain'")
+        require(isinstance(self.decoys, int) and 0 <= self.decoys <= 8, "textures.decoys must be 0..8")
 
 
 @dataclass(frozen=True)
