@@ -111,7 +111,10 @@ def test_bench_json_small(capsys):
         assert p2[name]["median_ms"] > 0 and p2[name]["found"] >= 3
         assert p2[name]["center_error_px_median"] < 2.0
     assert p2["speedup"] > 1.0
-    assert set(res["meets_targets"]) == {"part1_ms", "part2_ms", "part2_speedup"}
+    pc = res["part1_cluttered"]
+    assert pc["median_ms"] > 0 and pc["empty_frames"] == 4 and pc["frames"] == 4
+    assert pc["found"] >= 2 and pc["wrong"] == 0 and pc["false_positives"] <= 1
+    assert set(res["meets_targets"]) == {"part1_ms", "part1_cluttered_ms", "part2_ms", "part2_speedup"}
 
 
 @pytest.mark.skipif(not _all_commands_importable(), reason="another sub-command module of companion.cli is "

@@ -8,6 +8,9 @@ frame, and the centre error in pixels against the ground truth.
 * Part 1: :class:`~companion.vision.detector.WindowDetector` on ``--frames`` random outside views
   (0.8-3 m, yaw +-20 deg, roll/pitch +-5 deg, lighting, noise, blur, JPEG, distractors), each frame
   ``--repeats`` times.
+* Part 1 on cluttered frames: ``--frames`` views of :mod:`sitl.broad` (entrance-aspect decoys around the
+  box face, dim or plain interiors, JPEG 50-70, noise up to 8, blur) and as many frames with decoys and no
+  entrance (timed together; false positives counted on the latter).
 * Part 2: a ``--frames``-long flight inside the box toward the exit (some frames partial), through
   :class:`~companion.vision.homography.HomographyLocator` as configured by default (SIFT key frames and
   Lucas-Kanade tracking in between), through the same locator with SIFT on every frame
@@ -93,6 +96,27 @@ def measure(frames: int = 40, repeats: int = 3, seed: int = 0) -> dict:
                     else:
                         errs1.append(e)
         part1 = {**_stats(t1), **_err_stats(errs1, frames), "wrong": wrong1}
+        # cluttered, textured frames (issue 9): entrance-aspect decoys around the box face, dim or plain
+        # interiors, JPEG 50-70, noise <= 8, blur; and frames with decoys but no entrance at all
+        from sitl import broad as B
+
+        clutter = [B.part1_item(seed * 7919 + i).scene for i in range(frames)]
+        empties = [B.empty_item(seed * 7919 + i).scene for i in range(frames)]
+        tc, errs_c, wrong_c, fp = [], [], 0, 0
+        for r in range(repeats):
+            for sc in clutter + empties:
+                t0 = clock()
+                obs = det.detect(sc.image)
+                tc.append((clock() - t0) * 1e3)
+                if r == 0 and obs is not None:
+                    if not sc.has_entrance:
+                        fp += 1
+                    elif (e := cerr(obs.center_px, sc.center_px)) > 5:
+                        wrong_c += 1
+                    else:
+                        errs_c.append(e)
+        part1_cluttered = {**_stats(tc), **_err_stats(errs_c, frames), "wrong": wrong_c,
+                           "false_positives": fp, "empty_frames": frames}
 
         # ---- Part 2
         world = S.inside_world(seed + 1000, window)
@@ -132,10 +156,12 @@ def measure(frames: int = 40, repeats: int = 3, seed: int = 0) -> dict:
     finally:
         cv2.setNumThreads(threads_before)
     meets = {"part1_ms": part1["median_ms"] <= TARGETS["part1_ms"],
+             "part1_cluttered_ms": part1_cluttered["median_ms"] <= TARGETS["part1_ms"],
              "part2_ms": part2["tracked"]["median_ms"] <= TARGETS["part2_ms"],
              "part2_speedup": part2["speedup"] >= TARGETS["part2_speedup"]}
     return {"image_size": [camera.width, camera.height], "threads": 1, "frames": frames, "repeats": repeats,
-            "seed": seed, "opencv": cv2.__version__, "part1": part1, "part2": part2,
+            "seed": seed, "opencv": cv2.__version__, "part1": part1, "part1_cluttered": part1_cluttered,
+            "part2": part2,
             "targets": TARGETS, "meets_targets": meets}
 
 
@@ -156,6 +182,10 @@ def run(args) -> int:
           f"{res['frames']} frames x {res['repeats']}")
     print(f"  Part 1 detector      median {p1['median_ms']:7.2f} ms  mean {p1['mean_ms']:7.2f}  p90 "
           f"{p1['p90_ms']:7.2f}   {acc(p1)}, wrong {p1['wrong']}   (target <= {TARGETS['part1_ms']} ms)")
+    pc = res["part1_cluttered"]
+    print(f"  Part 1 cluttered     median {pc['median_ms']:7.2f} ms  mean {pc['mean_ms']:7.2f}  p90 "
+          f"{pc['p90_ms']:7.2f}   {acc(pc)}, wrong {pc['wrong']}, false positives {pc['false_positives']}/"
+          f"{pc['empty_frames']} empty frames")
     for name, label in (("tracked", "Part 2 (SIFT + LK)  "), ("sift_only", "Part 2 (SIFT only)  "),
                         ("plain", "Part 2 plain way    ")):
         d = p2[name]
