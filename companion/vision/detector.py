@@ -139,6 +139,12 @@ class WindowDetector:
         self._min_area = 0.6 * w_min * h_min
         # adaptive-threshold block: about the height of the entrance at 1.5 m (downscaled px)
         self._block = max(15, int(camera.fy * window.height_m / 1.5 * self.scale))
+        self._blocks = [int(2 * (self._block // 2) + 1)]
+        if polarity != "dark":
+            # from inside the box the opening is close (0.5-1 m) and big: a block about twice its height
+            # there takes it in whole (the smaller one sees only its rim)
+            near = int(2 * camera.fy * window.height_m / 0.8 * self.scale)
+            self._blocks.append(int(2 * (near // 2) + 1))
         self._max_area = 1.3 * w_max * h_max
 
     # ------------------------------------------------------------------------------------------
@@ -205,14 +211,14 @@ class WindowDetector:
                     contours += list(cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)[0])
         else:
             contours = []
-            block = int(2 * (self._block // 2) + 1)
             modes = {"dark": (cv2.THRESH_BINARY_INV,), "bright": (cv2.THRESH_BINARY,),
                      "either": (cv2.THRESH_BINARY_INV, cv2.THRESH_BINARY)}[self.polarity]
-            for mode in modes:
-                c = -self.min_contrast / 2 if mode == cv2.THRESH_BINARY else self.min_contrast / 2
-                mask = cv2.adaptiveThreshold(small, 255, cv2.ADAPTIVE_THRESH_MEAN_C, mode, block, c)
-                mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
-                contours += list(cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)[0])
+            for block in self._blocks:
+                for mode in modes:
+                    c = -self.min_contrast / 2 if mode == cv2.THRESH_BINARY else self.min_contrast / 2
+                    mask = cv2.adaptiveThreshold(small, 255, cv2.ADAPTIVE_THRESH_MEAN_C, mode, block, c)
+                    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
+                    contours += list(cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)[0])
         lo, hi = self._min_len, self._max_len
         quads: list[tuple[float, np.ndarray]] = []
         bw_lo = self._min_len / 3.0
