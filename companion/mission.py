@@ -89,6 +89,9 @@ class Perception:
         self.locator = None
         self.reference_captured_at: float | None = None
         self.capture_failures = 0
+        from companion.vision.confirm import EntranceConfirmer
+
+        self.confirmer = EntranceConfirmer()
         self._capture_failed_at: float | None = None
         if reference is not None:
             self._make_locator(reference.image, reference.corners_px)
@@ -126,6 +129,17 @@ class Perception:
             self.reference_captured_at = time_s
             log.info("Part 2 reference captured in flight at t=%.2f s", time_s)
         return obs
+
+    def confirm(self, obs: WindowObservation, time_s: float, tel: Telemetry) -> WindowObservation:
+        """The entrance detection with the multi-frame verdict in ``extra`` (``confirmed``, ``contradicted``,
+        ``confirm_frames``, ``confirm_spread_m``, ``confirm_baseline_m``; see
+        :class:`companion.vision.confirm.EntranceConfirmer`): the same place in the odometry frame while the
+        vehicle moves, as a real opening is and a look-alike print is not."""
+        if obs.pose is None:
+            return obs
+        v = self.confirmer.update(obs.pose.center_cam_m, time_s, tel.position_ned_m, tel.roll_rad,
+                                  tel.pitch_rad, tel.yaw_rad)
+        return replace(obs, extra={**obs.extra, **v.as_extra()})
 
     def _capturable(self, obs: WindowObservation) -> bool:
         c = np.asarray(obs.corners_px)
@@ -275,6 +289,8 @@ class _Mission:
                 self.vision_ms.append(vision_ms)
         tel = self.vehicle.telemetry()
         now = self.vehicle.clock()
+        if obs is not None and obs.source == "contour" and ctl.vision == "entrance":
+            obs = self.perception.confirm(obs, frame.time_s, tel)
         decision = ctl.step(obs, tel, now, frame_time_s=frame.time_s if vision_ms is not None else None)
         info = ctl.info  # what the decision was made on, before an action moves the phase on
         latency_ms = await self._execute(decision, t_frame_wall if frame is not None else None)
