@@ -25,7 +25,7 @@ def one_thread():
 
 @pytest.fixture(scope="module")
 def outside():
-    return S.random_outside_scene(123, pose=S.ViewPose(distance_m=1.8, yaw_deg=10.0, roll_deg=3.0))
+    return S.random_outside_scene(124, pose=S.ViewPose(distance_m=1.8, yaw_deg=10.0, roll_deg=3.0))
 
 
 @pytest.fixture(scope="module")
