@@ -18,9 +18,10 @@ centre.  Here:
   no error accumulates from frame to frame;
 * every image SIFT sees is contrast-normalised (CLAHE), so a dim, plainly textured wall keeps its few
   blotches and shapes above SIFT's contrast threshold; a reference short of features
-  (``min_ref_features``) is described at full resolution with a lower threshold, and the live frames
-  follow; the opening is masked out of the reference *shrunk* by ``-mask_margin_px``, so the features
-  on the opening's own corners and edges (on the wall's plane, the best a plain wall has) are kept;
+  (fewer than ``min_ref_features``, default 6) is described at full resolution with a lower threshold (the
+  live frames follow; on the tuning sets a higher bar cost 40 % more time for no more found frames);
+  the opening is masked out of the reference *shrunk* by ``-mask_margin_px``, so the features on the
+  opening's own corners and edges (on the wall's plane, the best a plain wall has) are kept;
 * **every homography is validated** before it is trusted (:func:`check_homography`): enough inliers and
   inlier ratio, median reprojection error, orientation-preserving ``det(H[:2,:2])`` within bounds, the
   condition number of H in normalised coordinates, and a convex, clockwise, non-degenerate projected
@@ -165,7 +166,7 @@ class HomographyLocator:
                  max_condition: float = 1e4, max_rect_error: float = 0.3, mask_margin_px: float = -2.0,
                  matcher: str = "auto", flann_above: int = 1500, roi: bool = False, roi_margin: float = 0.6,
                  track: bool = True, keyframe_interval: int = 6, min_track_points: int = 30,
-                 max_track_points: int = 120, normalise: bool = True, min_ref_features: int = 30,
+                 max_track_points: int = 120, normalise: bool = True, min_ref_features: int = 6,
                  min_inliers_strong: int = 6, edge_check: bool = True) -> None:
         ref = check_bgr(reference_bgr, camera, what="reference image")
         corners = check_corners(reference_corners_px, what="reference_corners_px")
