@@ -73,7 +73,7 @@ class TelloSettings:
 
 
 _OK = lambda r: P.classify_reply(r) != "value"      # noqa: E731  (control commands: ok or an error)
-_VALUE = lambda r: P.classify_reply(r) == "value"   # noqa: E731
+_READ = lambda r: P.classify_reply(r) != "ok"       # noqa: E731  (reads: a value or an error, never "ok")
 
 
 class TelloVehicle(Vehicle):
@@ -185,7 +185,7 @@ class TelloVehicle(Vehicle):
     async def _setup(self, text: str, kind: str = "setup") -> str:
         """A harmless command (setting or read): repeated when its reply is lost."""
         k = P.KINDS[kind]
-        accept = _VALUE if kind == "read" else _OK
+        accept = _READ if kind == "read" else _OK
         last: Exception | None = None
         for _ in range(k.tries):
             try:
@@ -193,14 +193,15 @@ class TelloVehicle(Vehicle):
             except VehicleTimeout as exc:
                 last = exc
                 continue
-            if kind != "read" and P.classify_reply(reply) == "error":
+            if P.classify_reply(reply) == "error":
                 raise CommandRejected(f"the Tello refused {text!r}: {reply}")
             return reply
         assert last is not None
         raise VehicleTimeout(f"the Tello did not answer {text!r} in {k.tries} tries; check the Wi-Fi link") from last
 
     async def read(self, query: str) -> str:
-        """A read command (``battery?``, ``sdk?``, ``tof?`` ...): the raw reply text."""
+        """A read command (``battery?``, ``sdk?``, ``tof?`` ...): the raw reply text (an error reply, e.g.
+        ``unknown command: sdk?`` from SDK 1.3 firmware, raises :class:`CommandRejected`)."""
         self._check()
         return await self._setup(query, "read")
 
