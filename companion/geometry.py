@@ -1,6 +1,6 @@
 """Pinhole geometry: pixels to metres, depth from a known width, camera to body to level frame.
 
-Frames (see DESIGN.md):
+Frames (the README's "Frames and units"):
 
 * camera (OpenCV): x right, y down, z forward along the optical axis;
 * body FRD: x forward, y right, z down; with the camera looking straight ahead, body = (z_c, x_c, y_c);

@@ -5,14 +5,17 @@ whether or not the camera streams, so ``seq`` numbers are sim-time slots).  Whil
 is on (and the world renders) an exposure is rendered (``sitl.render``: MuJoCo offscreen, then the sensor
 model), possibly dropped (``drop_prob``), and queued in :attr:`Camera.pending` for delivery
 ``latency_s`` (+ uniform jitter, never before the previous frame) later; :meth:`Camera.pop_delivered`
-hands out the frames whose delivery time has come.  Its random draws come from its own streams, so
+hands out the frames whose delivery time has come.  :class:`LatestFrame` is a thread-safe newest-frame slot
+for consumers in other threads (``sitl.runner`` frame listeners).  Its random draws come from its own streams, so
 rendering never changes the physics.
 """
 
 from __future__ import annotations
 
+import asyncio
 import collections
 import math
+import threading
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -25,7 +28,7 @@ from sitl import render as _render
 from sitl.layout import quat_matrix
 from sitl.scenarios import CameraConfig
 
-__all__ = ["Camera", "RenderedFrame"]
+__all__ = ["Camera", "LatestFrame", "RenderedFrame"]
 
 
 @dataclass(frozen=True)
@@ -137,3 +140,68 @@ class Camera:
         if self.renderer is not None:
             self.renderer.close()
             self.renderer = None
+
+
+class LatestFrame:
+    """A thread-safe slot that keeps only the newest frame (older undelivered ones are dropped).
+
+    Use ``runner.add_frame_listener(slot.put)``; a consumer calls :meth:`get` (blocking, from a thread)
+    or ``await slot.aget(timeout_s)`` (from an asyncio loop).  Both return None on timeout.
+    """
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._frame: RenderedFrame | None = None
+        self._waiters: list[tuple[asyncio.AbstractEventLoop, asyncio.Future]] = []
+        self.dropped = 0
+
+    def put(self, frame: RenderedFrame) -> None:
+        with self._cond:
+            if self._frame is not None:
+                self.dropped += 1
+            self._frame = frame
+            waiters, self._waiters = self._waiters, []
+            self._cond.notify_all()
+        for loop, fut in waiters:
+            loop.call_soon_threadsafe(_set_if_pending, fut)
+
+    def get_nowait(self) -> RenderedFrame | None:
+        with self._cond:
+            f, self._frame = self._frame, None
+            return f
+
+    def get(self, timeout_s: float) -> RenderedFrame | None:
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while self._frame is None:
+                left = deadline - time.monotonic()
+                if left <= 0 or not self._cond.wait(left):
+                    if self._frame is None:
+                        return None
+            f, self._frame = self._frame, None
+            return f
+
+    async def aget(self, timeout_s: float) -> RenderedFrame | None:
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        while True:
+            with self._cond:
+                if self._frame is not None:
+                    f, self._frame = self._frame, None
+                    return f
+                fut = loop.create_future()
+                self._waiters.append((loop, fut))
+            left = deadline - loop.time()
+            if left <= 0:
+                return None
+            try:
+                await asyncio.wait_for(fut, left)
+            except asyncio.TimeoutError:
+                with self._cond:
+                    f, self._frame = self._frame, None
+                return f
+
+
+def _set_if_pending(fut: asyncio.Future) -> None:
+    if not fut.done():
+        fut.set_result(None)

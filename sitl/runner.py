@@ -63,7 +63,8 @@ from typing import Callable
 
 from companion.errors import PassageError
 from sitl.dynamics import Mode
-from sitl.world import RenderedFrame, TruePose, World
+from sitl.camera import LatestFrame, RenderedFrame
+from sitl.world import TruePose, World
 
 __all__ = [
     "BATTERY_S",
@@ -143,77 +144,6 @@ class _Action:
     future: concurrent.futures.Future
     status: ActionStatus = ActionStatus.RUNNING
 
-    def finish(self, status: ActionStatus) -> None:
-        if self.status is ActionStatus.RUNNING:
-            self.status = status
-            if not self.future.done():
-                self.future.set_result(status)
-
-
-class LatestFrame:
-    """A thread-safe slot that keeps only the newest frame (older undelivered ones are dropped).
-
-    Use ``runner.add_frame_listener(slot.put)``; a consumer calls :meth:`get` (blocking, from a thread)
-    or ``await slot.aget(timeout_s)`` (from an asyncio loop).  Both return None on timeout.
-    """
-
-    def __init__(self) -> None:
-        self._cond = threading.Condition()
-        self._frame: RenderedFrame | None = None
-        self._waiters: list[tuple[asyncio.AbstractEventLoop, asyncio.Future]] = []
-        self.dropped = 0
-
-    def put(self, frame: RenderedFrame) -> None:
-        with self._cond:
-            if self._frame is not None:
-                self.dropped += 1
-            self._frame = frame
-            waiters, self._waiters = self._waiters, []
-            self._cond.notify_all()
-        for loop, fut in waiters:
-            loop.call_soon_threadsafe(_set_if_pending, fut)
-
-    def get_nowait(self) -> RenderedFrame | None:
-        with self._cond:
-            f, self._frame = self._frame, None
-            return f
-
-    def get(self, timeout_s: float) -> RenderedFrame | None:
-        deadline = time.monotonic() + timeout_s
-        with self._cond:
-            while self._frame is None:
-                left = deadline - time.monotonic()
-                if left <= 0 or not self._cond.wait(left):
-                    if self._frame is None:
-                        return None
-            f, self._frame = self._frame, None
-            return f
-
-    async def aget(self, timeout_s: float) -> RenderedFrame | None:
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + timeout_s
-        while True:
-            with self._cond:
-                if self._frame is not None:
-                    f, self._frame = self._frame, None
-                    return f
-                fut = loop.create_future()
-                self._waiters.append((loop, fut))
-            left = deadline - loop.time()
-            if left <= 0:
-                return None
-            try:
-                await asyncio.wait_for(fut, left)
-            except asyncio.TimeoutError:
-                with self._cond:
-                    f, self._frame = self._frame, None
-                return f
-
-
-def _set_if_pending(fut: asyncio.Future) -> None:
-    if not fut.done():
-        fut.set_result(None)
-
 
 def _finite(what: str, **values: float) -> None:
     for name, v in values.items():
@@ -243,6 +173,7 @@ class WorldRunner:
         self._next_id = 0
         self._actions: collections.OrderedDict[int, _Action] = collections.OrderedDict()
         self._current: _Action | None = None
+        self._ended: list[_Action] = []
         self._listeners: list[Callable[[RenderedFrame], None]] = []
         self._anchor: tuple[float, float] | None = None   # (wall, sim) at the start of pacing
         self._thread: threading.Thread | None = None
@@ -306,8 +237,9 @@ class WorldRunner:
         self._closed = True
         with self._lock:
             for a in self._actions.values():
-                a.finish(ActionStatus.INTERRUPTED)
+                self._finish(a, ActionStatus.INTERRUPTED)
             self.world.close()
+        self._flush()
 
     def __enter__(self) -> "WorldRunner":
         return self
@@ -322,6 +254,20 @@ class WorldRunner:
         if self._closed:
             raise RunnerStopped("the world runner is closed; create a new one")
 
+    # -- actions ----------------------------------------------------------------------------------------
+    def _finish(self, action: _Action, status: ActionStatus) -> None:
+        """Mark an action ended (lock held); its future resolves in :meth:`_flush`, after the state that
+        shows the end is published, so a waiter never wakes up to an older snapshot."""
+        if action.status is ActionStatus.RUNNING:
+            action.status = status
+            self._ended.append(action)
+
+    def _flush(self) -> None:
+        ended, self._ended = self._ended, []
+        for a in ended:
+            if not a.future.done():
+                a.future.set_result(a.status)
+
     # -- commands ---------------------------------------------------------------------------------------
     def _submit(self, kind: str, apply: Callable[[], None]) -> int:
         self._check()
@@ -335,6 +281,7 @@ class WorldRunner:
             self._inbox.append((aid, kind, apply))
             if self._thread is None:
                 self._apply_inbox()
+                self._flush()
         return aid
 
     def _apply_inbox(self) -> None:
@@ -344,13 +291,13 @@ class WorldRunner:
             aid, kind, apply = self._inbox.popleft()
             action = self._actions.get(aid)
             if self._current is not None:
-                self._current.finish(ActionStatus.INTERRUPTED)
+                self._finish(self._current, ActionStatus.INTERRUPTED)
             apply()
             if action is None:
                 continue
             self._current = action
             if kind not in _MOTIONS or w.autopilot.done:
-                action.finish(ActionStatus.DONE)
+                self._finish(action, ActionStatus.DONE)
         self._state = None
 
     def takeoff(self, height_m: float | None = None) -> int:
@@ -494,7 +441,7 @@ class WorldRunner:
         self._v_prev = v
         cur = self._current
         if cur is not None and cur.status is ActionStatus.RUNNING and w.autopilot.done:
-            cur.finish(ActionStatus.DONE)
+            self._finish(cur, ActionStatus.DONE)
         if w.pending and w.pending[0].delivery_s <= w.time_s + 1e-9:
             for f in w.pop_delivered():
                 for cb in self._listeners:
@@ -506,6 +453,7 @@ class WorldRunner:
         self._check_lockstep()
         with self._lock:
             self._step_locked()
+            self._flush()
 
     def _check_lockstep(self) -> None:
         self._check()
@@ -521,6 +469,7 @@ class WorldRunner:
                 if self.world.time_s >= t_end - 1e-9:
                     return False
                 self._step_locked()
+                self._flush()
         return True
 
     async def run_until(self, done: Callable[[], bool], max_time_s: float, *,
@@ -552,6 +501,7 @@ class WorldRunner:
             with self._lock:
                 while True:
                     self._step_locked()
+                    self._flush()
                     t = w.time_s
                     if t >= next_yield or done() or t >= t_end - 1e-9 or t >= time_limit_s:
                         break
@@ -580,17 +530,20 @@ class WorldRunner:
                         self._step_locked()
                         self._lag_s = max(0.0, target - w.time_s)
                         self._state = self._snapshot()
+                    self._flush()
                     n += 1
                 if n == 0:
                     with self._lock:
                         if self._inbox:
                             self._apply_inbox()
                             self._state = self._snapshot()
+                    self._flush()
                     self._stop.wait(max(0.0005, (w.time_s + dt - target) / self.speed))
         except BaseException as e:  # noqa: BLE001 - reported to every later caller
             self._error = e
             with self._lock:
                 for a in self._actions.values():
-                    a.finish(ActionStatus.INTERRUPTED)
+                    self._finish(a, ActionStatus.INTERRUPTED)
+            self._flush()
         finally:
             self.world.release_renderer()  # in the thread its GL context is current in

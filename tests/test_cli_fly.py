@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from companion.cli import main
 
 
+@pytest.mark.slow
 def test_fly_sim_url_flies_the_whole_mission(tmp_path, capsys):
     code = main(["fly", "--vehicle", "sim:paper-1", "--json", "--no-video", "--out", str(tmp_path / "f")])
     report = json.loads(capsys.readouterr().out)

@@ -15,17 +15,6 @@ from companion.config import PAPER_CAMERA
 from sitl import synthetic as S
 
 
-def _all_commands_importable() -> bool:
-    from companion.cli import COMMANDS
-
-    try:
-        for name in COMMANDS:
-            importlib.import_module(f"companion.commands.{name}")
-    except ImportError:
-        return False
-    return True
-
-
 def _run_module(name: str, argv: list[str], capsys) -> tuple[int, str, str]:
     """Run one sub-command module the way companion.cli wires it (works whatever the other commands)."""
     mod = importlib.import_module(f"companion.commands.{name}")
@@ -117,8 +106,6 @@ def test_bench_json_small(capsys):
     assert set(res["meets_targets"]) == {"part1_ms", "part1_cluttered_ms", "part2_ms", "part2_speedup"}
 
 
-@pytest.mark.skipif(not _all_commands_importable(), reason="another sub-command module of companion.cli is "
-                                                           "not there yet, so the full CLI cannot start")
 def test_through_the_installed_command(images):
     path, _ = images["found"]
     r = subprocess.run([sys.executable, "-m", "companion", "detect", path, images["broken"], "--json"],

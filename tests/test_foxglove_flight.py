@@ -13,6 +13,7 @@ import struct
 import pytest
 
 pytest.importorskip("foxglove")
+pytestmark = pytest.mark.slow  # one closed-loop flight for the whole module
 pytest.importorskip("mcap")
 websockets = pytest.importorskip("websockets")
 

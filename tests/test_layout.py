@@ -1,4 +1,4 @@
-"""The import rules of DESIGN.md: companion uses vehicles; sitl never imports the controller or mission.
+"""The import rules: companion uses vehicles; sitl never imports the controller or mission.
 
 Only the leaf modules companion.config, companion.errors, companion.geometry, companion.tomlio and
 companion.validators are shared vocabulary that vehicles and sitl may import; of companion, only the
@@ -106,3 +106,52 @@ def test_vehicle_urls_import_backends_lazily():
         elif isinstance(node, ast.ImportFrom) and node.module:
             top.add(node.module)
     assert not {n for n in top if n.startswith(("vehicles.sim", "vehicles.tello", "vehicles.mavlink", "sitl"))}
+
+
+#: The rooms of sitl, lowest first: a room imports only rooms below it (emulators and tools, not listed,
+#: may use any of them).
+SITL_ROOMS = ["scenarios", "textures", "render", "aero", "dynamics", "layout", "truth", "model", "camera",
+              "world", "runner"]
+
+
+def test_sitl_rooms_import_downwards_only():
+    rank = {name: i for i, name in enumerate(SITL_ROOMS)}
+    for path in modules("sitl"):
+        rel = path.relative_to(ROOT / "sitl").with_suffix("")
+        room = rel.parts[0]
+        if room not in rank:
+            continue
+        for name in imports_of(path):
+            parts = name.split(".")
+            if parts[0] != "sitl" or len(parts) < 2 or parts[1] == room:
+                continue
+            assert parts[1] in rank and rank[parts[1]] < rank[room], \
+                f"sitl/{'/'.join(rel.parts)} imports {name}: sitl's rooms import downwards only ({SITL_ROOMS})"
+
+
+def test_only_the_world_and_its_runner_step_the_world():
+    """Vehicles and emulators drive the world through sitl.runner.WorldRunner, never World.step itself."""
+    stepping = {"step", "run_for", "run_until", "run_until_time"}
+    for package in ("vehicles", "sitl"):
+        for path in modules(package):
+            if path.name in ("world.py", "runner.py", "bench.py"):
+                continue
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) \
+                        and node.func.attr in stepping:
+                    target = ast.unparse(node.func.value)
+                    assert "world" not in target.lower(), f"{path.relative_to(ROOT)} calls {target}.{node.func.attr}"
+
+
+#: Modules over the limit, with the issue that is splitting them (the limit is a team standard).
+OVER_LIMIT_KNOWN = {"companion/control/passage.py": "issue 10 (mission) grows and splits it"}
+
+
+def test_no_module_over_600_lines():
+    for package in ("companion", "vehicles", "sitl"):
+        for path in modules(package):
+            rel = str(path.relative_to(ROOT))
+            n = len(path.read_text().splitlines())
+            if rel in OVER_LIMIT_KNOWN:
+                continue
+            assert n <= 600, f"{rel} has {n} lines: split it into modules named for what they hold"

@@ -13,11 +13,11 @@ import collections
 
 import pytest
 
-pytest.importorskip("mujoco")
+from companion.vision.detector import WindowDetector
+from sitl.scenarios import builtin, random_scenarios
+from tests.sitl_frames import pose_frames, score
 
-from companion.vision.detector import WindowDetector  # noqa: E402
-from sitl.scenarios import builtin, random_scenarios  # noqa: E402
-from tests.sitl_frames import pose_frames, score  # noqa: E402
+pytestmark = pytest.mark.slow  # renders a SITL image set
 
 #: random_scenarios(50, 1) indices: the former failures first, then a spread of others
 RANDOM_IDX = (3, 13, 28, 41, 42, 5, 8, 14, 20, 27, 39, 46)

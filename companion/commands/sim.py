@@ -221,6 +221,16 @@ def _print_flight_line(i: int, n: int, f: dict[str, Any]) -> None:
           + ("" if f["success"] else f"  ({f['reason']})"), flush=True)
 
 
+#: What a flight folder may hold, in the order the summary names it.
+_OUTPUTS = (("log.jsonl", "log"), ("plots.png", "plots"), ("video.mp4", "video"), ("flight.mcap", "MCAP"))
+
+
+def _written(out: str) -> str:
+    """'log, plots and video' (whatever the flight folder really holds)."""
+    names = [label for name, label in _OUTPUTS if (Path(out) / name).is_file()] or ["summary"]
+    return names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+
+
 def _print_summary(report: dict[str, Any], single: bool) -> None:
     if single:
         f = report
@@ -237,7 +247,7 @@ def _print_summary(report: dict[str, Any], single: bool) -> None:
         print(f"  phases: {times}")
         if f.get("latency_ms_p99") is not None:
             print(f"  frame-to-command latency p50 {f['latency_ms_p50']:.1f} ms, p99 {f['latency_ms_p99']:.1f} ms")
-        print(f"  log, plots and video: {f['out']}")
+        print(f"  {_written(f['out'])}: {f['out']}")
     else:
         print(f"{report['trials']} flights: success rate {report['success_rate']:.2f}, "
               f"{report['collisions']} collisions, median duration {report['median_duration_s']:.1f} s, "
