@@ -99,11 +99,23 @@ def run(args: argparse.Namespace) -> int:
     if "live_port" in options and not args.json:
         print(f"live view: ws://{args.live_host}:{args.live} (Foxglove: Open connection > Foxglove WebSocket)",
               file=sys.stderr, flush=True)
+    from tqdm import tqdm
+
+    # sweeps: a progress bar on stderr (terminals only) under the per-flight lines
+    bar = tqdm(total=len(jobs), unit="flight", desc="sweep", file=sys.stderr, leave=False,
+               disable=True if args.json or single else None)
+
+    def done(i: int) -> None:
+        bar.update(1)
+        if not args.json and not single:
+            bar.clear()
+            _print_flight_line(i, len(jobs), flights[-1])
+            bar.refresh()
+
     if args.jobs == 1 or single:
         for i, job in enumerate(jobs):
             flights.append(asyncio.run(fly_scenario(*job[:5], on_tick=progress, **job[5])))
-            if not args.json and not single:
-                _print_flight_line(i, len(jobs), flights[-1])
+            done(i)
     else:
         import concurrent.futures
 
@@ -111,8 +123,8 @@ def run(args: argparse.Namespace) -> int:
             futures = [pool.submit(_fly_in_process, job) for job in jobs]
             for i, fut in enumerate(futures):
                 flights.append(fut.result())
-                if not args.json:
-                    _print_flight_line(i, len(jobs), flights[-1])
+                done(i)
+    bar.close()
     if single:
         report: dict[str, Any] = flights[0]
     else:
