@@ -21,7 +21,7 @@ import math
 import time
 from dataclasses import dataclass
 
-from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.mavlink.flavours import STREAMABLE, Flavour
 from sitl.mavlink.link import MavLink
@@ -35,6 +35,8 @@ ACCEPTED, DENIED, UNSUPPORTED, FAILED = (mavlink.MAV_RESULT_ACCEPTED, mavlink.MA
 _KILL_MAGIC = 21196
 #: Position setpoints: P gain (1/s) and speed limit of the position loop (m/s); yaw setpoints: P gain.
 KP_POS, VMAX_POS, KP_YAW = 1.2, 0.5, 2.0
+#: Height of the lift-off an offboard climb setpoint starts on the ground (m); the setpoint takes over.
+OFFBOARD_TAKEOFF_M = 0.3
 _IGNORE_POS = 0b111
 _IGNORE_VEL = 0b111000
 _IGNORE_YAW = 1024
@@ -265,6 +267,7 @@ class ScriptedAutopilot:
     def _message_interval(self, m) -> int:
         msg_id, us = int(m.param1), float(m.param2)
         if msg_id not in STREAMABLE:
+            log.info("SET_MESSAGE_INTERVAL for message %d denied (not streamed here)", msg_id)
             return DENIED  # ArduPilot answers "No ap_message for mavlink id" this way
         if us < 0:
             self.intervals_s.pop(msg_id, None)
@@ -306,6 +309,12 @@ class ScriptedAutopilot:
             return  # silently ignored outside GUIDED
         self.last_setpoint_s = now
         sp = Setpoint(now, frame, pos, vel, yaw, yaw_rate)
+        if f.offboard_takeoff and self.mode == f.offboard_mode and self.armed and \
+                self.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND and vel is not None and vel[2] < -0.1:
+            # PX4 takes off in OFFBOARD when the setpoint climbs (MAVSDK's offboard examples do this)
+            self._motion_id = self.runner.takeoff(OFFBOARD_TAKEOFF_M)
+            self.landed_state = mavlink.MAV_LANDED_STATE_TAKEOFF
+            self._event("take-off by an offboard climb setpoint")
         if self.mode == f.offboard_mode and self.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR:
             self.setpoint = sp
         elif f.name == "px4":

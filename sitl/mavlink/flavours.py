@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 #: PX4 (main_mode, sub_mode) per mode name (px4_custom_mode.h).
 PX4_MODES: dict[str, tuple[int, int]] = {
@@ -43,6 +43,7 @@ STREAMABLE: dict[int, str] = {
     mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: "DISTANCE_SENSOR",
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: "HOME_POSITION",
     mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: "GPS_RAW_INT",
+    mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: "EKF_STATUS_REPORT",  # ArduPilot's; MAVSDK's health reads it
 }
 
 
@@ -59,6 +60,7 @@ class Flavour:
     leaves_offboard_on_loss: bool
     offboard_needs_stream: bool         # PX4 refuses OFFBOARD without a recent setpoint stream
     takeoff_needs_offboard_mode: bool   # ArduCopter takes off only in GUIDED
+    offboard_takeoff: bool              # PX4 lifts off in OFFBOARD when the setpoint climbs
     default_rates_hz: dict[int, float] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)
 
@@ -95,6 +97,7 @@ PX4 = Flavour(
     name="px4", autopilot=mavlink.MAV_AUTOPILOT_PX4, boot_mode="POSCTL", hold_mode="AUTO_LOITER",
     offboard_mode="OFFBOARD", takeoff_mode="AUTO_TAKEOFF", land_mode="AUTO_LAND", offboard_loss_s=1.0,
     leaves_offboard_on_loss=True, offboard_needs_stream=True, takeoff_needs_offboard_mode=False,
+    offboard_takeoff=True,
     default_rates_hz=dict(_FAST),
     params={"MIS_TAKEOFF_ALT": 2.5, "COM_OF_LOSS_T": 1.0, "COM_DISARM_LAND": 2.0},
 )
@@ -103,6 +106,7 @@ ARDUPILOT = Flavour(
     name="ardupilot", autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, boot_mode="STABILIZE",
     hold_mode="LOITER", offboard_mode="GUIDED", takeoff_mode="GUIDED", land_mode="LAND", offboard_loss_s=3.0,
     leaves_offboard_on_loss=False, offboard_needs_stream=False, takeoff_needs_offboard_mode=True,
+    offboard_takeoff=False,
     default_rates_hz={}, params={"GUID_TIMEOUT": 3.0, "DISARM_DELAY": 2.0},
 )
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from pymavlink.dialects.v20 import common as mavlink
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 #: Home of the simulated field (PX4 SITL's default), degrees and metres AMSL.
 HOME_LAT_DEG, HOME_LON_DEG, HOME_ALT_M = 47.397742, 8.545594, 488.0
@@ -108,6 +108,12 @@ class MessageBuilder:
         lat, lon = _latlon(n, e)
         return self.mav.gps_raw_int_encode(s.boot_ms * 1000, mavlink.GPS_FIX_TYPE_3D_FIX, lat, lon,
                                            int(round((HOME_ALT_M - d) * 1000)), 80, 120, 0, 65535, 14)
+
+    def _ekf_status_report(self, s):
+        flags = (mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_VELOCITY_VERT
+                 | mavlink.EKF_POS_HORIZ_REL | mavlink.EKF_POS_HORIZ_ABS | mavlink.EKF_POS_VERT_ABS
+                 | mavlink.EKF_PRED_POS_HORIZ_REL | mavlink.EKF_PRED_POS_HORIZ_ABS)
+        return self.mav.ekf_status_report_encode(flags, 0.05, 0.05, 0.05, 0.05, 0.0)
 
     def autopilot_version(self, flavour_name: str):
         version = (1 << 24) | (15 << 16) | (0 << 8) | 255 if flavour_name == "px4" else (4 << 24) | (5 << 16) | 255
