@@ -25,6 +25,7 @@ COMMANDS = {
     "reference": "Make a Part 2 reference (exit image and corners) from a photo or a recorded frame, checked.",
     "config": "Show the effective config, or check a config file naming every bad key.",
     "plot": "Redraw a flight's plots (errors and depth against time) from its log.",
+    "doctor": "Check this machine before flying: dependencies, camera (size, fps), vehicle link (rates).",
 }
 
 

@@ -48,7 +48,8 @@ async def test_arm_takeoff_fly_move_turn_land(flight):
     # body-velocity setpoints at a camera-like 30 Hz for 2 s: forward and a yaw rate
     t0 = ap.now()
     start = v.telemetry().position_ned_m
-    for _ in range(60):
+    t_start = v.clock()
+    while v.clock() - t_start < 2.0:
         await v.send_velocity(BodyVelocity(0.4, 0.0, 0.0, math.radians(10)))
         await asyncio.sleep(1 / 30)
     stats = ap.setpoint_stats(t0 + 0.2, ap.now())

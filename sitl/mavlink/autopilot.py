@@ -37,6 +37,8 @@ _KILL_MAGIC = 21196
 KP_POS, VMAX_POS, KP_YAW = 1.2, 0.5, 2.0
 #: Height of the lift-off an offboard climb setpoint starts on the ground (m); the setpoint takes over.
 OFFBOARD_TAKEOFF_M = 0.3
+#: A gap between two ticks longer than this is the emulator stalled (machine load), not the companion.
+STALL_S = 0.2
 _IGNORE_POS = 0b111
 _IGNORE_VEL = 0b111000
 _IGNORE_YAW = 1024
@@ -107,6 +109,8 @@ class ScriptedAutopilot:
         self._t0 = time.monotonic()
         self.command_counts: collections.Counter[int] = collections.Counter()
         self._after: list = []
+        self._last_tick_s = 0.0
+        self.stalls: list[tuple[float, float]] = []   # (time, seconds) the autopilot itself was stalled
 
     # -- clock ------------------------------------------------------------------------------------------
     def now(self) -> float:
@@ -345,6 +349,13 @@ class ScriptedAutopilot:
     def tick(self, now: float) -> None:
         """Apply the setpoint and the flavour's rules, send what is due (the runner steps the world)."""
         w, f = self.runner, self.flavour
+        # A real autopilot never stalls; this one can (a loaded machine).  Time it was stalled is not
+        # time the companion was silent: shift the proof of life by the stall.
+        gap = now - self._last_tick_s
+        self._last_tick_s = now
+        if gap > STALL_S and math.isfinite(self.last_setpoint_s):
+            self.last_setpoint_s += gap
+            self.stalls.append((round(now, 3), round(gap, 3)))
         # failsafes
         if self.mode == f.offboard_mode and self.flying and self.landed_state == mavlink.MAV_LANDED_STATE_IN_AIR:
             silent = now - self.last_setpoint_s
@@ -457,7 +468,7 @@ class ScriptedAutopilot:
             else round(vs.min_clearance_m, 4), "entered": t.entered, "passed_through": t.passed_through,
             "lag_s": round(vs.lag_s, 3),
             "setpoints": self.setpoint_stats(), "rejected_setpoints": self.rejected_setpoints,
-            "events": self.events[-50:], "link": vars(self.link.stats),
+            "events": self.events[-50:], "link": vars(self.link.stats), "stalls": self.stalls[-20:],
             "commands": {str(k): v for k, v in sorted(self.command_counts.items())},
         }
 

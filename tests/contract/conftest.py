@@ -17,7 +17,7 @@ import pytest
 from sitl.world import TruePose
 from vehicles.base import Vehicle
 
-BACKENDS = ["sim", "tello"]
+BACKENDS = ["sim", "tello", "mavlink-px4", "mavlink-ardupilot"]
 
 
 @dataclass
@@ -39,5 +39,14 @@ async def backend(request):
 
         async with emulated_tello("paper-1") as (emu, v):
             yield Backend(v, lambda: emu.runner.state().pose, "tello")
+    elif request.param.startswith("mavlink-"):
+        from sitl.mavlink import AutopilotServer
+        from tests.mavlink_helpers import free_udp_port
+        from vehicles.urls import open_vehicle
+
+        port = free_udp_port()
+        async with AutopilotServer(request.param.partition("-")[2], "paper-1", target=("127.0.0.1", port)) as ap:
+            async with open_vehicle(f"udpin://127.0.0.1:{port}", camera="sim:paper-1") as v:
+                yield Backend(v, ap.autopilot.pose, request.param)
     else:  # pragma: no cover
         raise AssertionError(request.param)

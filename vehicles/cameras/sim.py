@@ -55,6 +55,7 @@ class SimCamera(CameraSource):
 
         self._world = World(self.scenario, render=True)
         self._origin = tuple(float(v) for v in self._world.pose().position_ned_m)
+        self._world.render_clean()  # the GL context and textures now, not in the first exposure
 
     async def open(self, vehicle: Any) -> None:
         if self._closed:
@@ -94,7 +95,8 @@ class SimCamera(CameraSource):
                     log.error("sim camera render failed: %s", exc)
                     continue
                 self.frames_rendered += 1
-                pending.append((t + cam.latency_s, Frame(image=img, time_s=t, seq=seq)))
+                if self._vehicle.clock() - t < cam.latency_s + 3 * period:  # else too late: dropped
+                    pending.append((t + cam.latency_s, Frame(image=img, time_s=t, seq=seq)))
             seq += 1
             now = self._vehicle.clock()
             while pending and pending[0][0] <= now:

@@ -179,9 +179,26 @@ class MavlinkVehicle(Vehicle):
         self._watchdog_stop.clear()
         self._watchdog = threading.Thread(target=self._watchdog_run, name="mavlink-watchdog", daemon=True)
         self._watchdog.start()
+        await self._first_telemetry()
         if self.camera_source is not None:
             await self.camera_source.open(self)
         log.info("connected to %s autopilot on %s", self.profile.name, self.url)
+
+    async def _first_telemetry(self, timeout_s: float = 5.0) -> None:
+        """Return once position and attitude have arrived (and the battery, if it comes within 2.5 s)."""
+        t0 = time.monotonic()
+        need = ("position_velocity_ned", "attitude_euler")
+        while not all(k in self.state.counts for k in need) or \
+                (self.state.battery_pct is None and time.monotonic() - t0 < 2.5):
+            if time.monotonic() - t0 > timeout_s:
+                missing = [k for k in need if k not in self.state.counts]
+                if missing:
+                    await self.close()
+                    raise VehicleTimeout(f"{self.url}: heartbeats but no {', '.join(missing)} within "
+                                         f"{timeout_s:.0f} s: check the autopilot streams these (ArduPilot: "
+                                         f"SRx_POSITION/SRx_EXTRA1) and that it has a position estimate")
+                break
+            await asyncio.sleep(0.05)
 
     async def _request_rates(self) -> None:
         failed = []
