@@ -70,3 +70,15 @@ def test_yaw_and_old_frames():
     v = conf.update(_cam(ENTRANCE, pos, yaw), 5.0, pos, 0.0, 0.0, yaw)  # a long gap: the track restarts
     assert v.frames == 1 and not v.confirmed
     assert not conf.update([0.0, 0.0, -1.0], 5.1, pos, 0, 0, 0).confirmed  # behind the camera: refused
+
+
+def test_confirmation_holds_while_the_aligned_vehicle_hovers():
+    conf = EntranceConfirmer()
+    v = _fly(conf, noise=0.005)
+    assert v[-1].confirmed
+    pos = np.array([0.85, 0.0, -1.0])
+    for k in range(30):  # 3 s of hovering in place: the window holds no motion any more
+        v = conf.update(_cam(ENTRANCE, pos), 0.8 + 0.1 * k, pos, 0.0, 0.0, 0.0)
+    assert v.baseline_m < 0.15 and v.confirmed
+    far = conf.update(_cam(ENTRANCE + [0, 0.5, 0], pos), 3.9, pos, 0.0, 0.0, 0.0)
+    assert not far.confirmed  # something else, away from the track

@@ -61,9 +61,11 @@ class EntranceConfirmer:
         self.max_slope = float(max_slope)
         self._r_bc = body_from_camera(camera_tilt_rad)
         self._track: deque[tuple[float, np.ndarray, np.ndarray, float]] = deque()
+        self._latched = False
 
     def reset(self) -> None:
         self._track.clear()
+        self._latched = False
 
     @staticmethod
     def world_from_body(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
@@ -78,7 +80,10 @@ class EntranceConfirmer:
         if not (np.all(np.isfinite(c)) and np.all(np.isfinite(p)) and c[2] > 0):
             return Verdict(False, False, 0, float("inf"), 0.0)
         world = p + self.world_from_body(roll_rad, pitch_rad, yaw_rad) @ (self._r_bc @ c)
-        while self._track and (time_s - self._track[0][0] > self.window_s or time_s < self._track[0][0]):
+        if self._track and (time_s - self._track[-1][0] > self.window_s or time_s < self._track[-1][0]):
+            self._track.clear()  # a gap (or time going back): start over
+            self._latched = False
+        while self._track and time_s - self._track[0][0] > self.window_s:
             self._track.popleft()
         self._track.append((float(time_s), world, p, float(c[2])))
         pts = np.array([w for _t, w, _p, _d in self._track])
@@ -104,6 +109,14 @@ class EntranceConfirmer:
             and slope <= self.max_slope
         contradicted = n >= self.min_frames and moved and slope > self.contradiction_factor * self.max_slope \
             and spread > self.tolerance_m
+        # once confirmed, it stays so while the detections stay where they were (an aligned vehicle hovers:
+        # no motion, but nothing to doubt either)
+        if confirmed:
+            self._latched = True
+        elif self._latched and spread <= tol and not contradicted:
+            confirmed = True
+        else:
+            self._latched = False
         if contradicted:  # start over from the newest: a jump to another object, or a look-alike
             self._track = deque([self._track[-1]])
         return Verdict(bool(confirmed), bool(contradicted), n, spread if math.isfinite(spread) else float("inf"),
