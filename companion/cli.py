@@ -12,7 +12,7 @@ import logging
 import sys
 from typing import Sequence
 
-from companion.errors import PassageError
+from companion.errors import Interrupted, PassageError
 
 #: Sub-command name -> module under companion.commands (imported only when the command runs).
 COMMANDS = {
@@ -44,19 +44,41 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Exit codes: 0 success, 1 a flight or an item failed, 2 bad input (usage, config, arguments),
+#: 70 an unexpected internal error (a bug; ``-vv`` shows its traceback), 128 + N stopped by signal N.
+EXIT_FAILED, EXIT_USAGE, EXIT_INTERNAL = 1, 2, 70
+
+
+def _one_line(text: object) -> str:
+    return " ".join(str(text).split())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    name = f"companion {args.command}"
     try:
         return int(args._run(args) or 0)
+    except Interrupted as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        return exc.exit_code
     except PassageError as exc:
-        print(f"companion {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        print(f"{name}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
-        print(f"companion {args.command}: interrupted", file=sys.stderr)
+        print(f"{name}: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:  # a file or device the command was pointed at
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"{name}: error:{where} {_one_line(exc.strerror or exc)}", file=sys.stderr)
+        return EXIT_FAILED
+    except Exception as exc:  # a bug: one line here, the traceback with -vv
+        logging.getLogger("companion").debug("unexpected error", exc_info=True)
+        print(f"{name}: internal error: {type(exc).__name__}: {_one_line(exc)} (a bug: run with -vv for "
+              f"the traceback and report it)", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -24,3 +24,17 @@ class VisionInputError(PassageError, ValueError):
 
 class PassageTimeout(PassageError, TimeoutError):
     """Something the project waited for did not happen in time."""
+
+
+class Interrupted(PassageError):
+    """The process was asked to stop (SIGINT, SIGTERM) and has brought the vehicle down.
+
+    ``exit_code`` is the shell's convention for a process ended by that signal: 128 + the signal number
+    (130 for SIGINT, 143 for SIGTERM).
+    """
+
+    def __init__(self, signal_name: str, signal_number: int, message: str | None = None):
+        self.signal_name = signal_name
+        self.signal_number = signal_number
+        self.exit_code = 128 + signal_number
+        super().__init__(message or f"stopped by {signal_name}: the vehicle was held and landed")

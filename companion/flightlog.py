@@ -1,12 +1,17 @@
 """Flight outputs: one folder per flight with the tick log, the paper's plots and an annotated video.
 
 * ``log.jsonl``: one JSON object per control tick (phase, observation, errors, command, telemetry,
-  timings), written as the flight goes, so a crash keeps what happened before it;
+  timings), written as the flight goes: each row is flushed to the operating system when it is written
+  (a crash or a kill of the process loses nothing) and the file is fsynced at every phase change and at
+  the end (a power cut loses at most the current phase);
 * ``plots.png``: Y error, Z error, yaw error and depth against time with the phases marked (the paper's
   Fig. 11-14), drawn with matplotlib;
 * ``video.mp4``: the camera frames with the detection, the reference point and the phase drawn on them,
-  encoded H.264 with PyAV;
-* ``summary.json``: the flight's summary (the same object ``companion sim --json`` prints).
+  encoded H.264 with PyAV as a fragmented MP4 (a fragment per key frame, every :data:`VIDEO_GOP` frames,
+  flushed as it is written), so that a video cut short by a crash still decodes up to its last fragment;
+* ``summary.json``: the flight's summary (the same object ``companion sim --json`` prints), written on
+  every end of a flight, success, failure, cancellation or crash, by :func:`write_summary` alone
+  (atomically: a reader sees the old file or the new one, never half of one).
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +36,23 @@ PHASE_COLOURS = {
 }
 
 
+#: Video frames per key frame (and per MP4 fragment): what a crash can cost of the video.
+VIDEO_GOP = 15
+
+
+def write_summary(out_dir: str | Path, summary: dict[str, Any]) -> Path:
+    """Write ``summary.json`` in ``out_dir`` atomically (temporary file, fsync, rename); the one writer."""
+    out = Path(out_dir)
+    path = out / "summary.json"
+    tmp = out / ".summary.json.tmp"
+    with tmp.open("w", encoding="utf-8") as fh:
+        fh.write(json.dumps(summary, indent=2) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    return path
+
+
 class FlightRecorder:
     """Writes one flight's folder.  Use as a context manager or call :meth:`close`."""
 
@@ -39,6 +62,8 @@ class FlightRecorder:
         self.camera = camera
         self._log = (self.out / "log.jsonl").open("w", encoding="utf-8")
         self._rows: list[dict[str, Any]] = []
+        self._phase: str | None = None
+        self.summary: dict[str, Any] | None = None
         self._video = None
         self._stream = None
         self._fps = fps
@@ -51,9 +76,11 @@ class FlightRecorder:
         except ImportError:  # pragma: no cover - av is a base dependency
             log.warning("PyAV is not installed: no video")
             return
-        self._video = av.open(str(self.out / "video.mp4"), "w")
+        self._video = av.open(str(self.out / "video.mp4"), "w", options={
+            "movflags": "frag_keyframe+empty_moov+default_base_moof", "flush_packets": "1"})
         codec = "libx264" if "libx264" in av.codecs_available else "mpeg4"
         options = {"preset": "ultrafast", "crf": "26", "tune": "zerolatency"} if codec == "libx264" else {}
+        options["g"] = str(VIDEO_GOP)
         self._stream = self._video.add_stream(codec, rate=int(round(self._fps)), options=options)
         self._stream.width = self.camera.width - self.camera.width % 2
         self._stream.height = self.camera.height - self.camera.height % 2
@@ -61,9 +88,27 @@ class FlightRecorder:
         self._stream.codec_context.thread_count = 1
 
     def record(self, row: dict[str, Any]) -> None:
-        """Append one tick to the log."""
+        """Append one tick to the log: flushed at once, fsynced when the phase changes."""
         self._rows.append(row)
-        self._log.write(json.dumps(row, separators=(",", ":")) + "\n")
+        if self._log.closed:
+            return
+        try:
+            self._log.write(json.dumps(row, separators=(",", ":")) + "\n")
+            self._log.flush()
+            phase = row.get("phase")
+            if phase != self._phase:
+                self._phase = phase
+                self.sync()
+        except OSError as exc:  # a full disk must not end the flight: keep flying, keep the rows in memory
+            log.error("cannot write %s (%s): the rest of this flight's log is lost", self.out / "log.jsonl", exc)
+            with _suppress_logged("could not close the log"):
+                self._log.close()
+
+    def sync(self) -> None:
+        """Push the log to the disk (fsync)."""
+        if not self._log.closed:
+            self._log.flush()
+            os.fsync(self._log.fileno())
 
     def frame(self, image: np.ndarray, obs: WindowObservation | None, text: str) -> None:
         """Annotate and encode one camera frame."""
@@ -72,6 +117,11 @@ class FlightRecorder:
         import av
         import cv2
 
+        shape = getattr(image, "shape", ())
+        if (len(shape) != 3 or shape[2] != 3 or getattr(image, "dtype", None) != np.uint8
+                or shape[0] < self._stream.height or shape[1] < self._stream.width):
+            log.debug("frame of shape %s not written to the video", shape)
+            return
         img = image.copy()
         ref = (int(round(self.camera.cx)), int(round(self.camera.cy)))
         if obs is not None:
@@ -87,31 +137,69 @@ class FlightRecorder:
             cv2.putText(img, line, (6, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3, cv2.LINE_AA)
             cv2.putText(img, line, (6, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA)
         img = img[: self._stream.height, : self._stream.width]
-        for packet in self._stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="bgr24")):
-            self._video.mux(packet)
+        try:
+            for packet in self._stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(img),
+                                                                         format="bgr24")):
+                self._video.mux(packet)
+        except Exception as exc:  # the video must not end the flight; what was written stays decodable
+            log.error("video encoding failed (%s): no more video for this flight", exc)
+            self._stream = None
+            with _suppress_logged("could not close the video"):
+                self._video.close()
 
     def close(self, summary: dict[str, Any] | None = None) -> None:
-        """Flush the video, draw the plots and write the summary."""
+        """Write the summary, close the log and the video, draw the plots.  Safe to call twice.
+
+        The summary goes first (the step that must not be lost); each later step is tried even if the
+        one before failed.
+        """
+        if summary is not None:
+            try:
+                write_summary(self.out, summary)
+                self.summary = summary
+            except OSError:
+                log.exception("could not write %s", self.out / "summary.json")
         if self._log.closed:
             return
+        try:
+            self.sync()
+        except OSError:
+            log.exception("could not sync %s", self.out / "log.jsonl")
         self._log.close()
         if self._stream is not None:
-            for packet in self._stream.encode():
-                self._video.mux(packet)
-            self._video.close()
-            self._stream = None
-        try:
+            try:
+                for packet in self._stream.encode():
+                    self._video.mux(packet)
+            except Exception:  # the fragments already written stay decodable
+                log.exception("could not finish the video")
+            finally:
+                self._stream = None
+                with _suppress_logged("could not close the video"):
+                    self._video.close()
+        with _suppress_logged("could not draw the flight plots"):  # a plot must never hide the result
             plot_flight(self._rows, self.out / "plots.png")
-        except Exception:  # a plot must never hide the flight's result
-            log.exception("could not draw the flight plots")
-        if summary is not None:
-            (self.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
 
     def __enter__(self) -> "FlightRecorder":
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class _suppress_logged:
+    """``with _suppress_logged(msg):`` logs an exception with ``msg`` and goes on."""
+
+    def __init__(self, message: str):
+        self.message = message
+
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is not None and issubclass(exc_type, Exception):
+            log.error("%s: %s", self.message, exc)
+            return True
+        return False
 
 
 def read_log(path: str | Path) -> list[dict[str, Any]]:

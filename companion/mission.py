@@ -8,8 +8,14 @@
 * vision runs in a worker thread, off the event loop, so telemetry and command I/O keep flowing;
 * timestamps end to end: each tick logs the frame's exposure time, its age when it arrived, the
   vision time and the frame-to-command latency (wall clock, excluding the camera's own latency);
-* any exception, cancellation (Ctrl-C) or vehicle error ends in hold and then land: never a vehicle
-  left with its last velocity.
+* any exception, cancellation (Ctrl-C, SIGTERM through :mod:`companion.signals`) or vehicle error ends in
+  hold and then land: never a vehicle left with its last velocity;
+* the flight record (:mod:`companion.flightlog`) survives every end: an action cut short is logged as
+  ``interrupted``, the safe stop's hold and landing are logged before they start, and ``summary.json`` is
+  written on success, failure, cancellation and crash alike, with ``ended`` and ``reason``;
+* the geometry flown with is explicit: the vehicle's camera when it knows it, and the vehicle's entrance
+  and box when it knows its world (``geometry="vehicle"``, the default) or the config's
+  (``geometry="config"``); the choice is logged and written to the summary (``geometry``).
 
 The Part 2 reference comes from ``reference=`` (an image of the exit and its corners) or, when there is
 none, is captured in flight: once turned to face the exit with the whole opening in view, the frame in
@@ -30,6 +36,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from companion import signals
 from companion.config import CameraModel, MissionConfig, Window
 from companion.control.passage import (
     Decision,
@@ -44,7 +51,7 @@ from companion.control.passage import (
     Turn,
     Velocity,
 )
-from companion.errors import PassageError, VisionInputError
+from companion.errors import ConfigError, PassageError, VisionInputError
 from companion.flightlog import FlightRecorder
 from companion.vision.observation import WindowObservation
 from vehicles.base import Frame, Telemetry, Vehicle, VehicleError
@@ -195,16 +202,53 @@ def _telemetry_json(tel: Telemetry) -> dict[str, Any]:
     }
 
 
+def _flown_geometry(vehicle: Vehicle, config: MissionConfig, source: str) -> tuple[MissionConfig, dict[str, Any]]:
+    """The config the mission flies with and a record of where its camera, entrance and box came from."""
+    if source not in ("vehicle", "config"):
+        raise ConfigError(f"geometry must be 'vehicle' or 'config', got {source!r}")
+    camera = vehicle.camera or config.camera
+    info: dict[str, Any] = {"camera": "vehicle" if vehicle.camera is not None else "config"}
+    if camera != config.camera:
+        log.info("flying with the camera of %s (fx %.1f, %dx%d), not the config's", vehicle.name, camera.fx,
+                 camera.width, camera.height)
+        config = replace(config, camera=camera)
+    known = vehicle.passage_geometry
+    differs = known is not None and (known.window != config.window or known.box != config.box)
+    if known is not None and source == "vehicle":
+        info["passage"] = "vehicle"
+        if differs:
+            log.warning("flying with the entrance (%.3f x %.3f m) and box of %s's world, not the config's "
+                        "(%.3f x %.3f m); pass geometry='config' to fly the config's", known.window.width_m,
+                        known.window.height_m, vehicle.name, config.window.width_m, config.window.height_m)
+            config = replace(config, window=known.window, box=known.box)
+    else:
+        info["passage"] = "config"
+        if differs:
+            log.warning("flying with the config's entrance (%.3f x %.3f m) and box although %s's world has "
+                        "%.3f x %.3f m (geometry='config')", config.window.width_m, config.window.height_m,
+                        vehicle.name, known.window.width_m, known.window.height_m)
+    info.update(window_m=[config.window.width_m, config.window.height_m],
+                box_m=[config.box.width_m, config.box.height_m, config.box.depth_m],
+                vehicle_world_differs=bool(differs))
+    log.info("geometry: camera from the %s, entrance and box from the %s", info["camera"], info["passage"])
+    return config, info
+
+
+def _cancel_reason(exc: BaseException) -> str:
+    if isinstance(exc, asyncio.CancelledError):
+        return exc.args[0] if exc.args and isinstance(exc.args[0], str) else "cancelled"
+    return f"{type(exc).__name__}: {exc}"
+
+
 class _Mission:
     """One flight's state; :func:`fly` is the public entry point."""
 
     def __init__(self, vehicle: Vehicle, config: MissionConfig, reference: ExitReference | None,
                  out_dir: Path | None, video: bool, max_frame_age_s: float,
                  on_tick: Callable[[dict[str, Any]], None] | None, mcap: bool | None = None,
-                 live_port: int | None = None, live_host: str = "127.0.0.1"):
-        camera = vehicle.camera or config.camera
-        if camera != config.camera:
-            config = replace(config, camera=camera)
+                 live_port: int | None = None, live_host: str = "127.0.0.1", geometry: str = "vehicle"):
+        config, self.geometry = _flown_geometry(vehicle, config, geometry)
+        camera = config.camera
         self.vehicle = vehicle
         self.config = config
         self.controller = PassageController(config)
@@ -224,6 +268,8 @@ class _Mission:
         self._stale_since: float | None = None
         self.started_s = 0.0
         self._vision_mode = "none"
+        self.ended: str | None = None  # "cancelled", "error" or "crashed" when an exception ended the flight
+        self._in_flight: tuple | None = None  # the tick whose action is being executed, for the log
 
     async def run(self) -> FlightResult:
         frames = self.vehicle.frames().__aiter__()
@@ -232,10 +278,14 @@ class _Mission:
             while not self.controller.finished:
                 await self._tick(frames)
         except (Exception, asyncio.CancelledError) as exc:
-            reason = "cancelled" if isinstance(exc, asyncio.CancelledError) else f"{type(exc).__name__}: {exc}"
-            log.error("mission stopped by %s: holding and landing", reason)
+            reason = _cancel_reason(exc)
+            handled = isinstance(exc, (PassageError, OSError))
+            self.ended = "cancelled" if isinstance(exc, asyncio.CancelledError) else "error" if handled \
+                else "crashed"
+            log.error("mission stopped (%s): holding and landing", reason)
+            self._record_interrupted()
             await asyncio.shield(self._safe_stop(reason))
-            if isinstance(exc, asyncio.CancelledError) or not isinstance(exc, (PassageError, OSError)):
+            if not handled:
                 raise
         finally:
             self.executor.shutdown(wait=False, cancel_futures=True)
@@ -244,14 +294,38 @@ class _Mission:
         return self._result()
 
     async def _safe_stop(self, reason: str) -> None:
-        """Hold, then land; each step tried even if the one before failed."""
+        """Hold, then land; each step tried even if the one before failed, and logged before it starts."""
         self.controller.abort(reason, self.vehicle.clock())
-        for step in (self.vehicle.hold, self.vehicle.land):
+        for phase, step in ((Phase.HOLD, self.vehicle.hold), (Phase.LAND, self.vehicle.land)):
+            self._record_safe_stop(phase, reason)
             try:
                 await step()
             except Exception as exc:  # keep going: landing matters more than the error
                 log.error("%s failed during the safe stop: %s", step.__name__, exc)
         self.controller.stopped()
+
+    def _record_interrupted(self) -> None:
+        """Log the tick whose action (a move, a turn ...) an exception cut short."""
+        pending, self._in_flight = self._in_flight, None
+        if pending is not None:
+            with contextlib.suppress(Exception):
+                self._record(*pending, interrupted=True)
+
+    def _record_safe_stop(self, phase: Phase, reason: str) -> None:
+        try:
+            now = self.vehicle.clock()
+            row: dict[str, Any] = {"t_s": round(now - self.started_s, 4), "phase": phase.value,
+                                   "action": {"type": phase.value.title(), "safe_stop": reason}}
+            with contextlib.suppress(Exception):
+                row["tel"] = _telemetry_json(self.vehicle.telemetry())
+            if self.recorder is not None:
+                self.recorder.record(row)
+            if self.foxglove is not None:
+                self.foxglove.record(row)
+            if self.on_tick is not None:
+                self.on_tick(row)
+        except Exception as exc:  # the record must never keep the vehicle from landing
+            log.error("could not log the safe stop: %s", exc)
 
     async def _tick(self, frames) -> None:
         ctl = self.controller
@@ -293,7 +367,9 @@ class _Mission:
             obs = self.perception.confirm(obs, frame.time_s, tel)
         decision = ctl.step(obs, tel, now, frame_time_s=frame.time_s if vision_ms is not None else None)
         info = ctl.info  # what the decision was made on, before an action moves the phase on
+        self._in_flight = (frame, obs, tel, now, info, decision, vision_ms, None)
         latency_ms = await self._execute(decision, t_frame_wall if frame is not None else None)
+        self._in_flight = None
         self._record(frame, obs, tel, now, info, decision, vision_ms, latency_ms)
 
     def _count_skips(self, frame: Frame) -> None:
@@ -332,7 +408,8 @@ class _Mission:
         return None
 
     def _record(self, frame: Frame | None, obs: WindowObservation | None, tel: Telemetry, now: float,
-                info: TickInfo, decision: Decision, vision_ms: float | None, latency_ms: float | None) -> None:
+                info: TickInfo, decision: Decision, vision_ms: float | None, latency_ms: float | None,
+                interrupted: bool = False) -> None:
         self.ticks += 1
         row: dict[str, Any] = {
             "t_s": round(now - self.started_s, 4), "phase": info.phase.value,
@@ -352,6 +429,8 @@ class _Mission:
             row["action"] = {"type": type(decision).__name__, **{k: round(v, 4) if isinstance(v, float) else v
                                                                  for k, v in vars(decision).items()},
                              "took_s": round(self.vehicle.clock() - now, 3)}
+        if interrupted:
+            row["interrupted"] = True
         row["tel"] = _telemetry_json(tel)
         row["vision_ms"] = _round(vision_ms, 3)
         row["latency_ms"] = _round(latency_ms, 3)
@@ -376,10 +455,15 @@ class _Mission:
             self.on_tick(row)
 
     def close_logs(self, summary: dict[str, Any] | None = None) -> None:
-        if self.foxglove is not None:
-            self.foxglove.close()
+        """Close the outputs, the flight folder's record first; a failing one does not stop the others."""
         if self.recorder is not None:
             self.recorder.close(summary)
+        if self.foxglove is not None:
+            try:
+                self.foxglove.close()
+            except Exception as exc:
+                log.error("could not close the MCAP log / live view: %s", exc)
+            self.foxglove = None
 
     def _result(self) -> FlightResult:
         ctl = self.controller
@@ -406,8 +490,30 @@ class _Mission:
             out=str(self.recorder.out) if self.recorder is not None else None,
             extra={"bad_frames": self.bad_frames, "exit_by": outcome.exit_by,
                    "frame_rate_hz": round(1.0 / ctl.rates.period_s, 2),
-                   "frame_latency_ms": round(1000.0 * ctl.rates.latency_s, 1)},
+                   "frame_latency_ms": round(1000.0 * ctl.rates.latency_s, 1), "geometry": self.geometry,
+                   "ended": self.ended or ("completed" if outcome.success else "failed")},
         )
+
+    def finish(self, summarize: Callable[[dict[str, Any]], dict[str, Any]] | None) -> None:
+        """Write the flight record: summary (on every end), log, video, plots and the MCAP log."""
+        if self.recorder is None:
+            self.close_logs()
+            return
+        summary: dict[str, Any] | None = None
+        try:
+            summary = self._result().to_json()
+            stop = signals.stop_request()
+            if stop is not None:
+                summary["signal"] = {**stop.to_json(), "t_s": None if stop.vehicle_time_s is None
+                                     else round(stop.vehicle_time_s - self.started_s, 4)}
+            if summarize is not None:
+                try:
+                    summary = summarize(summary)
+                except Exception:
+                    log.exception("the summary hook failed: writing the mission's own summary")
+        except Exception:  # never lose the log and the video over the summary
+            log.exception("could not build the flight summary")
+        self.close_logs(summary)
 
 
 def _foxglove_sink(out_dir: Path | None, camera: CameraModel, mcap: bool | None, live_port: int | None,
@@ -424,24 +530,32 @@ def _foxglove_sink(out_dir: Path | None, camera: CameraModel, mcap: bool | None,
 async def fly(vehicle: Vehicle, config: MissionConfig | None = None, *, reference: ExitReference | None = None,
               out_dir: str | Path | None = None, video: bool = True, max_frame_age_s: float = 0.5,
               on_tick: Callable[[dict[str, Any]], None] | None = None, mcap: bool | None = None,
-              live_port: int | None = None, live_host: str = "127.0.0.1") -> FlightResult:
+              live_port: int | None = None, live_host: str = "127.0.0.1", geometry: str = "vehicle",
+              summarize: Callable[[dict[str, Any]], dict[str, Any]] | None = None) -> FlightResult:
     """Fly the passage mission on a connected ``vehicle`` and return how it ended.
 
     ``out_dir`` gets the flight log, plots and video (see :mod:`companion.flightlog`); ``on_tick`` is
     called with each tick's log row (for progress display).  ``mcap`` writes ``out_dir/flight.mcap``
     (default: when foxglove-sdk is installed); ``live_port`` serves the same channels over the Foxglove
-    WebSocket protocol on ``live_host`` (see :mod:`companion.foxglove_sink`).  Vehicle errors and failsafes end the flight
-    in a landing and are reported in the result; cancellation lands and re-raises.
+    WebSocket protocol on ``live_host`` (see :mod:`companion.foxglove_sink`).  Vehicle errors and
+    failsafes end the flight in a landing and are reported in the result; cancellation (and a signal,
+    under :func:`companion.signals.run`) and unexpected errors land, write the record and re-raise.
+
+    ``geometry``: ``"vehicle"`` flies with the entrance and box of the vehicle's own world when it knows
+    one (:attr:`vehicles.base.Vehicle.passage_geometry`, the simulator), ``"config"`` with the config's;
+    the camera is the vehicle's whenever it knows it.  ``summarize`` turns the mission's summary into the
+    one written to ``summary.json`` (a simulator adds its ground truth); it runs on every end.
     """
     mission = _Mission(vehicle, config or MissionConfig(), reference,
                        Path(out_dir) if out_dir is not None else None, video, max_frame_age_s, on_tick,
-                       mcap, live_port, live_host)
-    try:
-        result = await mission.run()
-    except BaseException:
-        mission.close_logs()
-        raise
-    mission.close_logs(result.to_json())
+                       mcap, live_port, live_host, geometry)
+    with signals.flying(vehicle):
+        try:
+            result = await mission.run()
+        except BaseException:
+            mission.finish(summarize)
+            raise
+    mission.finish(summarize)
     return result
 
 

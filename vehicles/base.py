@@ -29,7 +29,7 @@ from typing import AsyncIterator
 
 import numpy as np
 
-from companion.config import CameraModel
+from companion.config import Box, CameraModel, Window
 from companion.errors import PassageError, PassageTimeout
 
 
@@ -90,6 +90,14 @@ HOVER = BodyVelocity()
 
 
 @dataclass(frozen=True)
+class PassageGeometry:
+    """The passage as a vehicle knows it from its own world (a simulator does): the entrance and the box."""
+
+    window: Window
+    box: Box
+
+
+@dataclass(frozen=True)
 class Telemetry:
     """The latest state a vehicle reports, on the vehicle clock.
 
@@ -123,6 +131,10 @@ class Vehicle(abc.ABC):
 
     #: Seconds without a velocity setpoint after which the backend holds on its own.
     setpoint_timeout_s: float = 0.5
+    #: Whether cutting the motors (:meth:`emergency_stop`) is a safe answer to an operator who signals
+    #: twice (see :mod:`companion.signals`): True only where a fall hurts nobody (a simulator).  A real
+    #: backend leaves it False unless it knows better; the landing then goes on.
+    emergency_stop_safe: bool = False
 
     @property
     @abc.abstractmethod
@@ -132,6 +144,15 @@ class Vehicle(abc.ABC):
     @property
     def camera(self) -> CameraModel | None:
         """The camera model if the backend knows it (the simulator does), else None (use the config)."""
+        return None
+
+    @property
+    def passage_geometry(self) -> PassageGeometry | None:
+        """The entrance and box of the vehicle's world if the backend knows them (the simulator does).
+
+        ``fly()`` flies with it by default and says so when it differs from the config's (see
+        :func:`companion.mission.fly`, ``geometry=``).
+        """
         return None
 
     # -- life cycle ---------------------------------------------------------------------------------

@@ -75,6 +75,7 @@ from vehicles.base import (
     CommandRejected,
     Frame,
     NotFlying,
+    PassageGeometry,
     Telemetry,
     Vehicle,
     VehicleConnectionError,
@@ -134,9 +135,16 @@ class SimVehicle(Vehicle):
     def name(self) -> str:
         return f"sim {self.scenario.name}"
 
+    #: A simulated vehicle that falls hurts nobody: a second signal may cut its motors.
+    emergency_stop_safe = True
+
     @property
     def camera(self) -> CameraModel:
         return self.scenario.camera.model
+
+    @property
+    def passage_geometry(self) -> PassageGeometry:
+        return PassageGeometry(window=self.scenario.box.window, box=self.scenario.box.box)
 
     @property
     def world(self) -> World:

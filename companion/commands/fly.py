@@ -5,13 +5,13 @@
 
 URL: ``sim[:SCENARIO]``, ``tello[://HOST[:PORT]]`` or any scheme of :data:`vehicles.urls.SCHEMES`.
 The same mission, progress, outputs and JSON summary as ``companion sim`` (the code is shared with it);
-on a vehicle without ground truth ``collisions`` and ``min_clearance_m`` are null.
+on a vehicle without ground truth ``collisions`` and ``min_clearance_m`` are null.  SIGINT and SIGTERM
+hold and land the vehicle and exit with 130 / 143 (:mod:`companion.signals`, shared with ``companion sim``).
 """
 
 from __future__ import annotations
 
 import argparse
-import asyncio
 import json
 import time
 from pathlib import Path
@@ -37,7 +37,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from companion.commands.sim import _print_summary, _progress_printer, flight_options
+    from companion import signals
+    from companion.commands.sim import _print_summary, _progress_printer, flight_options, prepare_out
     from companion.settings import load_settings
     from vehicles.urls import open_vehicle, split_url
 
@@ -47,14 +48,14 @@ def run(args: argparse.Namespace) -> int:
     args.camera = args.camera or settings.vehicle.camera or None
     vehicle = open_vehicle(args.vehicle, camera=args.camera, config=config)
     scheme = split_url(args.vehicle)[0]
-    out = args.out or Path("flights") / f"{time.strftime('%Y%m%d-%H%M%S')}-{scheme}"
+    out = prepare_out(args.out or Path("flights") / f"{time.strftime('%Y%m%d-%H%M%S')}-{scheme}")
     progress = None if args.json else _progress_printer()
     options = flight_options(args, settings.output)
     if "live_port" in options and not args.json:
         print(f"live view: ws://{args.live_host}:{args.live} (Foxglove: Open connection > Foxglove WebSocket)",
               file=sys.stderr, flush=True)
     video = not args.no_video and settings.output.video
-    report = asyncio.run(_fly(vehicle, config, out, video, progress, options))
+    report = signals.run(_fly(vehicle, config, out, video, progress, options))
     if args.json:
         print(json.dumps(report))
     else:

@@ -10,6 +10,11 @@ Several flights (``--scenario paper``, ``--trials``) print one object with ``tri
 and ``flights``.  A flight succeeds when the mission says so, the vehicle truly went in and back out,
 and it touched nothing.  Each flight's folder also gets ``flight.mcap`` (open it in Foxglove) when
 foxglove-sdk is installed; ``--live`` serves the flight as it happens to Foxglove over WebSocket.
+
+SIGINT (Ctrl-C) and SIGTERM hold and land the vehicle, write the flight's record and exit with 130 / 143
+(:mod:`companion.signals`); a sweep passes the signal on to its worker processes and stops.  A flight that
+fails with an error is reported as a failed flight and the sweep goes on.  Arguments are checked before
+any world is built.
 """
 
 from __future__ import annotations
@@ -75,25 +80,56 @@ def flight_options(args: argparse.Namespace, output=None) -> dict[str, Any]:
     return opts
 
 
+def check_arguments(args: argparse.Namespace) -> None:
+    """Refuse impossible arguments before anything heavy starts (one line each, naming the flag)."""
+    from companion.errors import ConfigError
+
+    if args.jobs < 1:
+        raise ConfigError(f"--jobs must be >= 1, got {args.jobs}")
+    if args.trials < 1:
+        raise ConfigError(f"--trials must be >= 1, got {args.trials}")
+    if not 0 <= args.seed < 2**63:
+        raise ConfigError(f"--seed must be a whole number in 0 .. 2**63-1, got {args.seed}")
+
+
+def prepare_out(path: Path, flag: str = "--out") -> Path:
+    """Create the flight folder now, so that a bad ``--out`` fails before the world is built."""
+    from companion.errors import ConfigError
+
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except FileExistsError:
+        raise ConfigError(f"{flag} {path}: a file of that name is in the way; give a folder path") from None
+    except NotADirectoryError:
+        raise ConfigError(f"{flag} {path}: a part of the path is a file, not a folder; give a folder path") from None
+    except OSError as exc:
+        raise ConfigError(f"{flag} {path}: cannot create or write the folder ({exc.strerror}); "
+                          f"give a writable folder") from None
+    return path
+
+
 def run(args: argparse.Namespace) -> int:
+    from companion import signals
     from companion.errors import ConfigError
     from companion.settings import load_settings
     from sitl.scenarios import resolve
 
-    if args.jobs < 1:
-        raise ConfigError(f"--jobs must be >= 1, got {args.jobs}")
+    check_arguments(args)
     settings = load_settings(args.config)  # one file: mission tables, [vehicle], [output]
     config = settings.mission
+    options = flight_options(args, settings.output)
     scenarios = resolve(args.scenario, trials=args.trials, seed=args.seed)
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    base = args.out or Path("flights") / f"{stamp}-{Path(args.scenario).stem}"
     single = len(scenarios) == 1
+    if "live_port" in options and not single:
+        raise ConfigError("--live serves one flight: fly a single scenario with it (no --trials, not 'paper')")
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    base = prepare_out(args.out or Path("flights") / f"{stamp}-{Path(args.scenario).stem}")
     outs = [base if single else base / f"{i:03d}-{s.name.replace('#', '-')}" for i, s in enumerate(scenarios)]
     video = not args.no_video and settings.output.video
     progress = None if args.json or not single else _progress_printer()
-    options = flight_options(args, settings.output)
-    if "live_port" in options and not single:
-        raise ConfigError("--live serves one flight: fly a single scenario with it (no --trials, not 'paper')")
     jobs = [(s, o, config, video, args.realtime, options) for s, o in zip(scenarios, outs)]
     flights: list[dict[str, Any]] = []
     if "live_port" in options and not args.json:
@@ -112,40 +148,123 @@ def run(args: argparse.Namespace) -> int:
             _print_flight_line(i, len(jobs), flights[-1])
             bar.refresh()
 
-    if args.jobs == 1 or single:
-        for i, job in enumerate(jobs):
-            flights.append(asyncio.run(fly_scenario(*job[:5], on_tick=progress, **job[5])))
-            done(i)
-    else:
-        import concurrent.futures
-
-        with concurrent.futures.ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            futures = [pool.submit(_fly_in_process, job) for job in jobs]
-            for i, fut in enumerate(futures):
-                flights.append(fut.result())
-                done(i)
-    bar.close()
-    if single:
-        report: dict[str, Any] = flights[0]
-    else:
-        ok = [f for f in flights if f["success"]]
-        report = {
-            "trials": len(flights),
-            "success_rate": round(len(ok) / len(flights), 4),
-            "collisions": sum(f["collisions"] for f in flights),
-            "collisions_in_successful": sum(f["collisions"] for f in ok),
-            "median_duration_s": round(statistics.median(f["duration_s"] for f in flights), 3),
-            "min_clearance_m": round(min(f["min_clearance_m"] for f in flights), 4),
-            "out": str(base),
-            "flights": flights,
-        }
-        base.mkdir(parents=True, exist_ok=True)
-        (base / "summary.json").write_text(json.dumps(report, indent=2) + "\n")
+    pool = not single and args.jobs > 1
+    main = _fly_pool(jobs, args.jobs, flights, done) if pool else _fly_each(jobs, flights, progress, done)
+    try:
+        signals.run(main, forward_to_workers=pool)
+    except BaseException:
+        if not single and flights:  # a stopped sweep still reports the flights it finished
+            _write_report(flights, base, interrupted=True)
+        raise
+    finally:
+        bar.close()
+    report: dict[str, Any] = flights[0] if single else _write_report(flights, base)
     if args.json:
         print(json.dumps(report))
     else:
         _print_summary(report, single)
     return 0 if (report["success"] if single else report["success_rate"] == 1.0) else 1
+
+
+def _write_report(flights: list[dict[str, Any]], base: Path, interrupted: bool = False) -> dict[str, Any]:
+    from companion.flightlog import write_summary
+
+    ok = [f for f in flights if f["success"]]
+    report = {
+        "trials": len(flights),
+        "success_rate": round(len(ok) / len(flights), 4),
+        "collisions": sum(f.get("collisions", 0) for f in flights),
+        "collisions_in_successful": sum(f.get("collisions", 0) for f in ok),
+        "median_duration_s": round(statistics.median(f.get("duration_s", 0.0) for f in flights), 3),
+        "min_clearance_m": round(min(f.get("min_clearance_m", 0.0) for f in flights), 4),
+        "out": str(base),
+        "flights": flights,
+    }
+    if interrupted:
+        report["interrupted"] = True
+    write_summary(base, report)
+    return report
+
+
+async def _fly_each(jobs: list[tuple], flights: list[dict[str, Any]], progress, done) -> None:
+    for i, job in enumerate(jobs):
+        flights.append(await _fly_reported(job, on_tick=progress))
+        done(i)
+
+
+async def _fly_pool(jobs: list[tuple], workers: int, flights: list[dict[str, Any]], done) -> None:
+    import concurrent.futures
+    import functools
+
+    from companion.errors import Interrupted
+
+    loop = asyncio.get_running_loop()
+    pool = concurrent.futures.ProcessPoolExecutor(max_workers=workers)
+    try:
+        futures = [loop.run_in_executor(pool, _fly_in_process, job) for job in jobs]
+        for i, fut in enumerate(futures):
+            flight = await fut
+            if "interrupted" in flight:  # the worker was signalled: it landed; stop the sweep
+                raise Interrupted(flight["interrupted"], flight["signal_number"])
+            flights.append(flight)
+            done(i)
+    finally:  # flights under way land and finish their records; the ones not started are dropped
+        await loop.run_in_executor(None, functools.partial(pool.shutdown, wait=True, cancel_futures=True))
+
+
+async def _fly_reported(job: tuple, on_tick=None) -> dict[str, Any]:
+    """One flight of a sweep: its summary, or a failed flight's line if it ended in an error."""
+    from companion.errors import Interrupted
+
+    scenario, out = job[0], job[1]
+    try:
+        return await fly_scenario(*job[:5], on_tick=on_tick, **job[5])
+    except (Interrupted, asyncio.CancelledError):
+        raise
+    except Exception as exc:  # report the bad flight and go on with the others
+        import logging
+
+        logging.getLogger(__name__).error("flight %s failed: %s: %s", scenario.name, type(exc).__name__, exc,
+                                          exc_info=logging.getLogger().isEnabledFor(logging.DEBUG))
+        return {"scenario": scenario.name, "success": False, "phase": None, "ended": "crashed",
+                "reason": f"{type(exc).__name__}: {exc}", "duration_s": 0.0, "collisions": 0,
+                "min_clearance_m": 0.0, "out": str(out)}
+
+
+def score(summary: dict[str, Any], vehicle) -> dict[str, Any]:
+    """The mission's summary with what the vehicle's ground truth says, where it has one (the simulator).
+
+    Success then needs the mission's word, a real pass through and no contact; ``landed`` and
+    ``final_height_m`` say where the vehicle ended.  A vehicle without truth reports the mission's word
+    and ``collisions: null`` (nothing here can see).
+    """
+    out = dict(summary)
+    scenario = getattr(vehicle, "scenario", None)
+    truth = getattr(vehicle, "truth", None)
+    out.update(scenario=scenario.name if scenario is not None else None, vehicle=vehicle.name)
+    stats = getattr(vehicle, "stats", None)
+    if callable(stats):  # link counters of real backends (lost replies, malformed state, video errors)
+        out["vehicle_stats"] = stats()
+    if truth is None:
+        out.update(collisions=None, collision_surfaces=None, min_clearance_m=None, passed_through=None)
+        return out
+    reason = summary.get("reason")
+    if summary.get("success") and truth.collided:
+        reason = f"collided with {truth.collisions[0].surface} at t={truth.collisions[0].time_s:.2f} s"
+    elif summary.get("success") and not truth.passed_through:
+        reason = "the mission believed it passed, but the vehicle did not go in and back out"
+    out.update(
+        success=bool(summary.get("success")) and truth.passed_through and not truth.collided,
+        reason=reason,
+        collisions=len(truth.collisions),
+        collision_surfaces=sorted({c.surface for c in truth.collisions}),
+        min_clearance_m=round(float(truth.min_clearance_m), 4),
+        passed_through=truth.passed_through,
+    )
+    if hasattr(vehicle, "true_pose"):
+        out.update(landed=not vehicle.flying,
+                   final_height_m=round(-float(vehicle.true_pose().position_ned_m[2]), 3))
+    return out
 
 
 async def fly_scenario(scenario, out: Path, config, video: bool = True, realtime: bool = False,
@@ -171,47 +290,30 @@ async def fly_vehicle(vehicle, config, out: Path, video: bool = True, on_tick=No
     """Fly the mission on a connected ``vehicle``; the flight's JSON summary (also in ``out/summary.json``).
 
     A simulated vehicle (one with a ``scenario`` and a ``truth``) flies with the scenario's geometry and
-    is scored on the ground truth: success needs the mission's word, a real pass through and no
-    contact.  Other vehicles report the mission's word and ``collisions: null`` (nothing here can see).
+    is scored on the ground truth (:func:`score`).  ``summary.json`` is written by the mission's recorder
+    on every end, also when the flight is cancelled or crashes, with the same scoring.
     """
     from companion.mission import fly
 
     scenario = getattr(vehicle, "scenario", None)
     if scenario is not None:
         config = scenario_config(config, scenario)
-    result = await fly(vehicle, config, out_dir=out, video=video, on_tick=on_tick, **fly_options)
-    summary = result.to_json()
-    truth = getattr(vehicle, "truth", None)
-    summary.update(scenario=scenario.name if scenario is not None else None, vehicle=vehicle.name)
-    stats = getattr(vehicle, "stats", None)
-    if callable(stats):  # link counters of real backends (lost replies, malformed state, video errors)
-        summary["vehicle_stats"] = stats()
-    if truth is None:
-        summary.update(collisions=None, collision_surfaces=None, min_clearance_m=None, passed_through=None)
-    else:
-        success = result.success and truth.passed_through and not truth.collided
-        reason = result.reason
-        if result.success and truth.collided:
-            reason = f"collided with {truth.collisions[0].surface} at t={truth.collisions[0].time_s:.2f} s"
-        elif result.success and not truth.passed_through:
-            reason = "the mission believed it passed, but the vehicle did not go in and back out"
-        summary.update(
-            success=success,
-            reason=reason,
-            collisions=len(truth.collisions),
-            collision_surfaces=sorted({c.surface for c in truth.collisions}),
-            min_clearance_m=round(float(truth.min_clearance_m), 4),
-            passed_through=truth.passed_through,
-        )
-    (Path(out) / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return summary
+    result = await fly(vehicle, config, out_dir=out, video=video, on_tick=on_tick,
+                       summarize=lambda summary: score(summary, vehicle), **fly_options)
+    return score(result.to_json(), vehicle)
 
 
 def _fly_in_process(job: tuple) -> dict[str, Any]:
     import cv2
 
+    from companion import signals
+    from companion.errors import Interrupted
+
     cv2.setNumThreads(1)
-    return asyncio.run(fly_scenario(*job[:5], **job[5]))
+    try:
+        return signals.run(_fly_reported(job))
+    except Interrupted as exc:  # (its own __init__ does not pickle: tell the parent in plain data)
+        return {"interrupted": exc.signal_name, "signal_number": exc.signal_number}
 
 
 def _progress_printer():
@@ -228,7 +330,7 @@ def _progress_printer():
 
 def _print_flight_line(i: int, n: int, f: dict[str, Any]) -> None:
     status = "ok  " if f["success"] else "FAIL"
-    print(f"[{i + 1:3d}/{n}] {status} {f['scenario']:<14} {f['duration_s']:6.1f} s  phase {f['phase']:<10} "
+    print(f"[{i + 1:3d}/{n}] {status} {f['scenario']:<14} {f['duration_s']:6.1f} s  phase {str(f['phase']):<10} "
           f"collisions {f['collisions']}  min clearance {f['min_clearance_m'] * 100:5.1f} cm"
           + ("" if f["success"] else f"  ({f['reason']})"), flush=True)
 

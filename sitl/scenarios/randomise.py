@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from companion.errors import ConfigError
+from companion.validators import check_seed
 from companion.geometry import body_from_camera, rot_z
 from sitl.scenarios.schema import (
     AeroConfig,
@@ -76,6 +77,7 @@ def random_scenarios(n: int, seed: int = 0) -> list[Scenario]:
     """
     if not isinstance(n, int) or n < 0:
         raise ConfigError(f"the number of random scenarios must be a whole number >= 0, got {n!r}")
+    check_seed("the random seed", seed)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5C3A]))
     reg = RANDOM_START_REGION
     out: list[Scenario] = []
