@@ -144,7 +144,7 @@ class SimVehicle(Vehicle):
 
     @property
     def passage_geometry(self) -> PassageGeometry:
-        return PassageGeometry(window=self.scenario.box.window, box=self.scenario.box.box)
+        return PassageGeometry(window=self.scenario.window, box=self.scenario.box.shape)
 
     @property
     def world(self) -> World:
