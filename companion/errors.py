@@ -14,12 +14,20 @@ class PassageError(Exception):
     """Root of every error raised by this project."""
 
 
-class ConfigError(PassageError, ValueError):
+class InvalidArgument(PassageError, ValueError):
+    """A value handed to the project (an argument, a setpoint) is of the wrong type or out of range."""
+
+
+class ConfigError(InvalidArgument):
     """A configuration or scenario value is missing, unknown, of the wrong type or impossible."""
 
 
-class VisionInputError(PassageError, ValueError):
+class VisionInputError(InvalidArgument):
     """An image handed to the vision code is not a usable BGR frame."""
+
+
+class StateError(PassageError, RuntimeError):
+    """A call made in a state that does not allow it (an action still pending, a closed world)."""
 
 
 class PassageTimeout(PassageError, TimeoutError):

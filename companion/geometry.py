@@ -25,7 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion.errors import InvalidArgument
 from companion.validators import check_positive, require
+
 
 @dataclass(frozen=True)
 class CameraModel:
@@ -90,7 +92,7 @@ class CameraModel:
         """Project N x 3 camera-frame points (metres, z > 0) to N x 2 pixels (no distortion)."""
         p = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
         if np.any(p[:, 2] <= 0):
-            raise ValueError("points behind the camera (z <= 0) cannot be projected")
+            raise InvalidArgument("points behind the camera (z <= 0) cannot be projected")
         u = self.fx * p[:, 0] / p[:, 2] + self.cx
         v = self.fy * p[:, 1] / p[:, 2] + self.cy
         return np.stack([u, v], axis=1)
@@ -115,7 +117,7 @@ def pixel_to_camera(u_px: float, v_px: float, depth_m: float, camera: CameraMode
     The offsets are taken from the principal point: x_c = D (u - c_x) / f_x, y_c = D (v - c_y) / f_y.
     """
     if not depth_m > 0:
-        raise ValueError(f"depth must be > 0 m, got {depth_m!r}")
+        raise InvalidArgument(f"depth must be > 0 m, got {depth_m!r}")
     return np.array([depth_m * (u_px - camera.cx) / camera.fx,
                      depth_m * (v_px - camera.cy) / camera.fy,
                      depth_m])
@@ -124,7 +126,7 @@ def pixel_to_camera(u_px: float, v_px: float, depth_m: float, camera: CameraMode
 def depth_from_width(width_px: float, width_m: float, fx: float) -> float:
     """Distance along the optical axis of an object of known width (Eq. 7): D = f_x W_r / W_i."""
     if not width_px > 0:
-        raise ValueError(f"apparent width must be > 0 px, got {width_px!r}")
+        raise InvalidArgument(f"apparent width must be > 0 px, got {width_px!r}")
     return fx * width_m / width_px
 
 

@@ -202,7 +202,7 @@ def _telemetry_json(tel: Telemetry) -> dict[str, Any]:
     }
 
 
-def _flown_geometry(vehicle: Vehicle, config: MissionConfig, source: str) -> tuple[MissionConfig, dict[str, Any]]:
+def flown_geometry(vehicle: Vehicle, config: MissionConfig, source: str) -> tuple[MissionConfig, dict[str, Any]]:
     """The config the mission flies with and a record of where its camera, entrance and box came from."""
     if source not in ("vehicle", "config"):
         raise ConfigError(f"geometry must be 'vehicle' or 'config', got {source!r}")
@@ -247,7 +247,7 @@ class _Mission:
                  out_dir: Path | None, video: bool, max_frame_age_s: float,
                  on_tick: Callable[[dict[str, Any]], None] | None, mcap: bool | None = None,
                  live_port: int | None = None, live_host: str = "127.0.0.1", geometry: str = "vehicle"):
-        config, self.geometry = _flown_geometry(vehicle, config, geometry)
+        config, self.geometry = flown_geometry(vehicle, config, geometry)
         camera = config.camera
         self.vehicle = vehicle
         self.config = config
@@ -559,4 +559,4 @@ async def fly(vehicle: Vehicle, config: MissionConfig | None = None, *, referenc
     return result
 
 
-__all__ = ["ExitReference", "FlightResult", "Perception", "fly"]
+__all__ = ["ExitReference", "FlightResult", "Perception", "flown_geometry", "fly"]

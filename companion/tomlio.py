@@ -110,8 +110,17 @@ def read_toml(path: str | Path) -> dict[str, Any]:
             return tomllib.load(fh)
     except FileNotFoundError:
         raise ConfigError(f"config file {p} does not exist") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{p} is a folder, not a TOML file: give the path of a .toml file") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p} is not UTF-8 text (byte {exc.start}): TOML files are UTF-8; save it as UTF-8"
+                          ) from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p} is not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{p} nests tables or arrays too deeply to be a config file") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read {p}: {exc.strerror or exc}") from None
 
 
 def dumps_toml(data: Mapping[str, Any]) -> str:

@@ -30,7 +30,7 @@ from typing import AsyncIterator
 import numpy as np
 
 from companion.config import Box, CameraModel, Window
-from companion.errors import PassageError, PassageTimeout
+from companion.errors import InvalidArgument, PassageError, PassageTimeout
 
 
 class VehicleError(PassageError):
@@ -68,8 +68,8 @@ class BodyVelocity:
     def __post_init__(self) -> None:
         for name in ("forward_m_s", "right_m_s", "down_m_s", "yaw_rate_rad_s"):
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"BodyVelocity.{name} must be a finite number, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise InvalidArgument(f"BodyVelocity.{name} must be a finite number (m/s, rad/s), got {value!r}")
 
     def as_tuple(self) -> tuple[float, float, float, float]:
         return (self.forward_m_s, self.right_m_s, self.down_m_s, self.yaw_rate_rad_s)

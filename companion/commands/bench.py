@@ -27,6 +27,8 @@ import argparse
 import json
 import time
 
+from companion.errors import ConfigError
+
 #: The issue's targets (median ms per frame at 480 x 360, one core).
 TARGETS = {"part1_ms": 1.5, "part2_ms": 10.0, "part2_speedup": 5.0}
 
@@ -69,7 +71,7 @@ def measure(frames: int = 40, repeats: int = 3, seed: int = 0) -> dict:
     from companion.vision.homography import HomographyLocator, plain_locate
 
     if frames < 2 or repeats < 1:
-        raise ValueError("need --frames >= 2 and --repeats >= 1")
+        raise ConfigError(f"need --frames >= 2 and --repeats >= 1, got --frames {frames} --repeats {repeats}")
     threads_before = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
@@ -166,6 +168,9 @@ def measure(frames: int = 40, repeats: int = 3, seed: int = 0) -> dict:
 
 
 def run(args) -> int:
+    if args.frames < 2 or args.repeats < 1:
+        raise ConfigError(f"need --frames >= 2 and --repeats >= 1, got --frames {args.frames} "
+                          f"--repeats {args.repeats}")
     res = measure(frames=args.frames, repeats=args.repeats, seed=args.seed)
     if args.json:
         print(json.dumps(res))

@@ -43,31 +43,63 @@ def _camera_and_window(args):
     return camera, window
 
 
+#: Image sides the detector takes, in pixels (the camera model's range).
+MIN_SIDE_PX, MAX_SIDE_PX = 8, 10000
+
+
+def read_image(path: str):
+    """``(image, None)`` or ``(None, why)``: the BGR image at ``path`` or, in one line, why it is unusable."""
+    import cv2
+
+    if os.path.isdir(path):
+        return None, "is a folder, not an image file"
+    if not os.path.exists(path):
+        return None, "no such file"
+    try:
+        img = cv2.imread(path, cv2.IMREAD_COLOR)
+    except cv2.error as exc:
+        if "CV_IO_MAX_IMAGE_PIXELS" in str(exc):
+            return None, "its header claims more pixels than OpenCV will decode (over 2**30): oversized or corrupt"
+        return None, f"cannot decode the image ({' '.join(str(exc).split())[-160:]})"
+    if img is None:
+        return None, "cannot read the image file (not an image, unreadable, or a format OpenCV cannot decode)"
+    h, w = img.shape[:2]
+    if not (MIN_SIDE_PX <= w <= MAX_SIDE_PX and MIN_SIDE_PX <= h <= MAX_SIDE_PX):
+        return None, (f"the image is {w} x {h} pixels; the detector takes {MIN_SIDE_PX} .. {MAX_SIDE_PX} "
+                      "pixels per side")
+    return img, None
+
+
 def run(args) -> int:
     import cv2
 
     from companion.vision.detector import WindowDetector
 
+    from companion.errors import PassageError
+
     camera, window = _camera_and_window(args)
     detectors: dict[tuple[int, int], WindowDetector] = {}
     failed = 0
     for path in args.images:
-        is_file = os.path.isfile(path)
-        img = cv2.imread(path, cv2.IMREAD_COLOR) if is_file else None
-        if img is None:
+        img, why = read_image(path)
+        obs = None
+        if img is not None:
+            h, w = img.shape[:2]
+            try:
+                det = detectors.get((w, h))
+                if det is None:
+                    cam = camera if (w, h) == camera.size else camera.scaled(w, h)
+                    det = detectors[(w, h)] = WindowDetector(cam, window, polarity=args.polarity)
+                obs = det.detect(img)
+            except (PassageError, cv2.error) as exc:
+                why = f"cannot run the detector on this {w} x {h} image: {' '.join(str(exc).split())}"
+        if why is not None:
             failed += 1
-            why = "cannot read the image file" if is_file else "no such file"
             if args.json:
                 print(json.dumps({"image": path, "found": False, "error": why}))
             else:
                 print(f"{path}: error: {why}", file=sys.stderr)
             continue
-        h, w = img.shape[:2]
-        det = detectors.get((w, h))
-        if det is None:
-            cam = camera if (w, h) == camera.size else camera.scaled(w, h)
-            det = detectors[(w, h)] = WindowDetector(cam, window, polarity=args.polarity)
-        obs = det.detect(img)
         if args.json:
             out: dict[str, object] = {"image": path, "found": obs is not None}
             if obs is not None:

@@ -51,6 +51,7 @@ from companion.control.entry import EntryPath, level_delta
 from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, Schedule, schedule
 from companion.control.pid import Pid
 from companion.control.search import HeightWindow, SearchPattern, search_plan
+from companion.errors import StateError
 from companion.geometry import target_errors
 from companion.vision.observation import WindowObservation
 from vehicles.base import HOVER, BodyVelocity, Telemetry
@@ -236,7 +237,7 @@ class PassageController:
         """Decide what to do at ``time_s`` given the newest observation (None: entrance not seen) made on
         a frame exposed at ``frame_time_s`` (for the rate and latency schedule)."""
         if self.pending is not None:
-            raise RuntimeError(f"step() called while {self.pending} is pending: report it first")
+            raise StateError(f"step() called while {self.pending} is pending: report it first")
         if self.mission_started_s is None:
             self.mission_started_s = time_s
             self._enter(Phase.TAKEOFF, time_s)
@@ -273,7 +274,7 @@ class PassageController:
         """The pending action finished."""
         action, self.pending = self.pending, None
         if action is None:
-            raise RuntimeError("action_done() without a pending action")
+            raise StateError("action_done() without a pending action")
         if isinstance(action, (Land, Hold)):
             return
         end = Phase.LAND if self.config.end_action == "land" else Phase.HOLD

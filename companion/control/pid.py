@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass, field
 
 from companion.config import PidGains
+from companion.errors import InvalidArgument
 
 
 @dataclass
@@ -34,7 +35,7 @@ class Pid:
 
     def __post_init__(self) -> None:
         if not self.output_limit > 0:
-            raise ValueError(f"output_limit must be > 0, got {self.output_limit!r}")
+            raise InvalidArgument(f"output_limit must be > 0, got {self.output_limit!r}")
         if self.integral_limit is None:
             self.integral_limit = 0.5 * self.output_limit
 
@@ -52,7 +53,7 @@ class Pid:
     def update(self, measurement: float, time_s: float, setpoint: float = 0.0) -> float:
         """The command for ``measurement`` at ``time_s``, limited to +-``output_limit``."""
         if not (math.isfinite(measurement) and math.isfinite(time_s) and math.isfinite(setpoint)):
-            raise ValueError("PID inputs must be finite numbers")
+            raise InvalidArgument("PID inputs must be finite numbers")
         g = self.gains
         error = measurement - setpoint
         dt = None if self._last_time_s is None else time_s - self._last_time_s

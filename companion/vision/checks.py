@@ -57,6 +57,36 @@ def check_bgr(image: object, camera: CameraModel | None = None, *, what: str = "
     return image
 
 
+#: The smallest opening a reference can describe: sides of at least this many pixels.
+MIN_QUAD_SIDE_PX = 4.0
+#: ... and at least this area (square pixels).
+MIN_QUAD_AREA_PX2 = 64.0
+
+
+def check_quad(corners: np.ndarray, width: int, height: int, *, what: str = "corners") -> None:
+    """Refuse ordered corners (TL, TR, BR, BL) that cannot be an opening seen in a ``width`` x ``height``
+    image: not a convex quad, sides under :data:`MIN_QUAD_SIDE_PX`, area under :data:`MIN_QUAD_AREA_PX2`,
+    or a corner farther outside the image than the image's own size."""
+    c = np.asarray(corners, dtype=np.float64).reshape(4, 2)
+    sides = np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)
+    x, y = c[:, 0], c[:, 1]
+    area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+    d = np.roll(c, -1, axis=0) - c  # edge vectors
+    cross = d[:, 0] * np.roll(d, -1, axis=0)[:, 1] - d[:, 1] * np.roll(d, -1, axis=0)[:, 0]
+    convex = all(z > 0 for z in cross) or all(z < 0 for z in cross)
+    if sides.min() < MIN_QUAD_SIDE_PX or area < MIN_QUAD_AREA_PX2:
+        raise VisionInputError(
+            f"{what} {np.round(c, 1).tolist()} describe a quad with sides down to {sides.min():.1f} px and an "
+            f"area of {area:.0f} px^2; the opening needs sides >= {MIN_QUAD_SIDE_PX:.0f} px and an area >= "
+            f"{MIN_QUAD_AREA_PX2:.0f} px^2 (are the corners all equal, collinear or in another image size?)")
+    if not convex:
+        raise VisionInputError(f"{what} {np.round(c, 1).tolist()} are not a convex quad: give the opening's "
+                               "four corners, TL, TR, BR, BL")
+    if x.min() < -width or x.max() > 2 * width or y.min() < -height or y.max() > 2 * height:
+        raise VisionInputError(f"{what} {np.round(c, 1).tolist()} lie far outside the {width} x {height} "
+                               "reference image: give the corners in that image's pixels")
+
+
 def check_corners(corners: object, *, what: str = "corners") -> np.ndarray:
     """Return ``corners`` as a finite 4 x 2 float64 array (TL, TR, BR, BL) or raise VisionInputError."""
     try:

@@ -55,6 +55,7 @@ from companion.vision import quad as Q
 from companion.vision.checks import check_bgr
 from companion.vision.face import face_evidence
 from companion.vision.observation import WindowObservation
+from companion.errors import InvalidArgument
 
 _POLARITIES = ("dark", "bright", "either")
 
@@ -98,11 +99,11 @@ class WindowDetector:
                  coarse_slack_px: float = 8.0, rect_slack_px: float = 1.5, max_fill: float = 0.5,
                  box: Box | None = Box(), face_check: bool | None = None, min_face_sides: int = 2) -> None:
         if polarity not in _POLARITIES:
-            raise ValueError(f"polarity must be one of {_POLARITIES}, got {polarity!r}")
+            raise InvalidArgument(f"polarity must be one of {_POLARITIES}, got {polarity!r}")
         if not 0.1 <= scale <= 1.0:
-            raise ValueError(f"scale must be in 0.1..1, got {scale!r}")
+            raise InvalidArgument(f"scale must be in 0.1..1, got {scale!r}")
         if not 0 < min_range_m < max_range_m:
-            raise ValueError("need 0 < min_range_m < max_range_m")
+            raise InvalidArgument("need 0 < min_range_m < max_range_m")
         self.camera, self.window = camera, window
         self.polarity = polarity
         self.scale = float(scale)
@@ -125,7 +126,7 @@ class WindowDetector:
         self.box = box
         self.face_check = (polarity == "dark") if face_check is None else bool(face_check)
         if self.face_check and box is None:
-            raise ValueError("face_check needs the box geometry (box=Box(...))")
+            raise InvalidArgument("face_check needs the box geometry (box=Box(...))")
         self.min_face_sides = int(min_face_sides)
         self._grayf: np.ndarray | None = None
         self._kernel = np.ones((3, 3), np.uint8)

@@ -47,9 +47,9 @@ import cv2
 import numpy as np
 
 from companion.config import PAPER_CAMERA, CameraModel, Window
-from companion.errors import VisionInputError
+from companion.errors import InvalidArgument, VisionInputError
 from companion.vision import quad as Q
-from companion.vision.checks import check_bgr, check_corners
+from companion.vision.checks import check_bgr, check_corners, check_quad
 from companion.vision.face import side_support
 from companion.vision.observation import WindowObservation
 
@@ -171,13 +171,14 @@ class HomographyLocator:
         ref = check_bgr(reference_bgr, camera, what="reference image")
         corners = check_corners(reference_corners_px, what="reference_corners_px")
         if not 0.1 <= scale <= 1.0:
-            raise ValueError(f"scale must be in 0.1..1, got {scale!r}")
+            raise InvalidArgument(f"scale must be in 0.1..1, got {scale!r}")
         if method not in _METHODS:
-            raise ValueError(f"method must be one of {sorted(_METHODS)}, got {method!r}")
+            raise InvalidArgument(f"method must be one of {sorted(_METHODS)}, got {method!r}")
         if matcher not in ("auto", "bf", "flann"):
-            raise ValueError(f"matcher must be 'auto', 'bf' or 'flann', got {matcher!r}")
+            raise InvalidArgument(f"matcher must be 'auto', 'bf' or 'flann', got {matcher!r}")
         self.camera, self.window = camera, window
         self.reference_corners = Q.order_corners(corners)  # TL, TR, BR, BL whatever order was given
+        check_quad(self.reference_corners, ref.shape[1], ref.shape[0], what="reference_corners_px")
         self.scale = float(scale)
         self.ratio = float(ratio)
         self.method = _METHODS[method]
