@@ -12,6 +12,7 @@ import logging
 import sys
 from typing import Sequence
 
+from companion import signals
 from companion.errors import Interrupted, PassageError
 
 #: Sub-command name -> module under companion.commands (imported only when the command runs).
@@ -54,6 +55,15 @@ def _one_line(text: object) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    with signals.early_stop():  # from the first line: a signal before the flight starts stops it cleanly
+        try:
+            return _main(argv)
+        except KeyboardInterrupt:  # Ctrl-C while the command line was still being read
+            print("companion: interrupted", file=sys.stderr)
+            return 130
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)

@@ -12,6 +12,10 @@
   :attr:`vehicles.base.Vehicle.emergency_stop_safe` gets :meth:`~vehicles.base.Vehicle.emergency_stop`
   (motors cut); any other keeps landing, and the log says which it was.
 * A later signal outside the window only says that the landing is under way and how to escalate.
+* Before :func:`run` takes over (imports, building a simulated world), :func:`early_stop` (the command line
+  installs it first thing) remembers a signal and ends the command at once: SIGINT as KeyboardInterrupt,
+  SIGTERM as ``SystemExit(143)``; should a library swallow that exception, :func:`run` still refuses to
+  start what would fly.
 
 :func:`flying` is how a flight makes its vehicle known to the guard of the current :func:`run` (a context
 variable, so it needs no plumbing through the commands); ``fly()`` does it, so every command that flies
@@ -160,6 +164,36 @@ class SignalGuard:
             await asyncio.wait(set(self._escalations), timeout=timeout_s)
 
 
+#: A signal that arrived under :func:`early_stop`, before :func:`run` took over.
+_early: StopRequest | None = None
+
+
+@contextlib.contextmanager
+def early_stop() -> Iterator[None]:
+    """While the block runs, SIGINT/SIGTERM are remembered and end the command (see the module docstring);
+    the previous handlers come back afterwards."""
+    global _early
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(number: int, _frame: Any) -> None:
+        global _early
+        sig = signal.Signals(number)
+        _early = StopRequest(sig.name, number, time.time(), None)
+        if sig is signal.SIGINT:
+            raise KeyboardInterrupt
+        raise SystemExit(128 + number)
+
+    previous = {sig: signal.signal(sig, handler) for sig in SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+        _early = None
+
+
 _current: contextvars.ContextVar[SignalGuard | None] = contextvars.ContextVar("companion_signal_guard",
                                                                               default=None)
 
@@ -199,6 +233,10 @@ def forward_to_children(sig: signal.Signals) -> None:
 
 
 async def _guarded(main: Coroutine[Any, Any, T], window_s: float, forward: bool) -> T:
+    if _early is not None:  # a signal came before anything could fly: fly nothing
+        main.close()
+        raise Interrupted(_early.signal_name, _early.signal_number,
+                          f"stopped by {_early.signal_name} before the flight started")
     guard = SignalGuard(window_s, forward)
     token = _current.set(guard)
     try:
@@ -235,5 +273,6 @@ def run(main: Coroutine[Any, Any, T], *, window_s: float = ESCALATE_WINDOW_S,
     return asyncio.run(_guarded(main, window_s, forward_to_workers))
 
 
-__all__ = ["DUPLICATE_S", "ESCALATE_WINDOW_S", "SIGNALS", "SignalGuard", "StopRequest", "current", "flying",
+__all__ = ["DUPLICATE_S", "ESCALATE_WINDOW_S", "SIGNALS", "SignalGuard", "StopRequest", "current", "early_stop",
+           "flying",
            "forward_to_children", "run", "stop_request"]

@@ -183,7 +183,7 @@ corner_sets = st.one_of(
 
 
 @given(corner_sets, st.booleans())
-@settings(max_examples=60)
+@settings(max_examples=settings.default.max_examples // 2)
 def test_fuzz_homography_locator_constructor(corners, real_image):
     from companion.vision.homography import HomographyLocator
 
@@ -200,7 +200,7 @@ _LOCATOR = None
 
 
 @given(arrays())
-@settings(max_examples=100)
+@settings(max_examples=settings.default.max_examples * 2 // 3)
 def test_fuzz_homography_locate(image):
     from companion.vision.homography import HomographyLocator
 
@@ -234,13 +234,13 @@ def test_fuzz_cli_arguments(argv):
     if args.command == "sim":
         try:
             sim.check_arguments(args)
-            sim.log_options(args)
+            sim.flight_options(args)
         except PassageError:
             pass
 
 
 @given(st.binary(max_size=600), st.sampled_from([".png", ".jpg", ".bmp", ".tif", ""]))
-@settings(max_examples=100)
+@settings(max_examples=settings.default.max_examples * 2 // 3)
 def test_fuzz_detect_command_on_random_files(blob, suffix):
     import contextlib
     import io

@@ -33,3 +33,41 @@ def test_twenty_signalled_flights_cover_every_phase(tmp_path):
         results.append(check(fly_and_signal(tmp_path, target, sig, rng, scenario=scenario, realtime=realtime)))
     assert {r["hit"] for r in results} == set(PHASES), [(r["target"], r["hit"]) for r in results]
     assert {r["signal"] for r in results} == {"SIGINT", "SIGTERM"}
+
+
+@pytest.mark.slow
+def test_sigterm_to_a_sweep_parent_lands_every_flight_under_way(tmp_path):
+    """``kill PARENT`` of ``companion sim --jobs 2``: the parent passes the signal to its workers, each
+    lands its flight and writes its record, the sweep reports what it has and exits with 143."""
+    import json
+    import os
+    import subprocess
+    import time
+
+    out = tmp_path / "sweep"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]),
+           "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    proc = subprocess.Popen([sys.executable, "-m", "companion", "sim", "--scenario", "paper", "--jobs", "2",
+                             "--no-video", "--out", str(out)], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t_end = time.monotonic() + 120
+        while time.monotonic() < t_end and proc.poll() is None:  # both workers flying
+            logs = list(out.glob("*/log.jsonl"))
+            if len(logs) >= 2 and all(p.stat().st_size > 2000 for p in logs):
+                break
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    assert proc.returncode == 143, err[-500:]
+    assert "Traceback" not in err
+    started = sorted(p.parent for p in out.glob("*/log.jsonl"))
+    assert len(started) >= 2
+    for folder in started:
+        s = json.loads((folder / "summary.json").read_text())
+        assert s["landed"] is True and s["ended"] in ("cancelled", "completed", "failed"), s
+    assert len(started) < 6  # the flights not started yet were dropped

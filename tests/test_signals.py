@@ -120,3 +120,40 @@ def test_no_signal_returns_the_result():
 
     assert signals.run(main()) == 42
     assert signals.current() is None
+
+
+def test_a_signal_before_the_flight_starts_means_no_flight():
+    import time
+
+    ran = []
+
+    async def main():
+        ran.append(1)
+
+    with signals.early_stop():
+        with pytest.raises(SystemExit) as info:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(2.0)  # the handler raises here
+        assert info.value.code == 143
+        with pytest.raises(Interrupted) as stop:
+            signals.run(main())
+    assert not ran and stop.value.exit_code == 143 and "before the flight started" in str(stop.value)
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # the previous handler is back
+
+
+def test_sigterm_while_the_command_starts_up_exits_143_without_a_traceback(tmp_path):
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    for delay_s in (0.3, 0.6, 1.0):
+        proc = subprocess.Popen([sys.executable, "-m", "companion", "sim", "--no-video", "--out",
+                                 str(tmp_path / f"f{delay_s}")], env=env, cwd=tmp_path,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(delay_s)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode in (143, -signal.SIGTERM), (delay_s, proc.returncode, err[-400:])
+        assert "Traceback" not in err, err
