@@ -174,6 +174,10 @@ class SimVehicle(Vehicle):
         if self._closed:
             raise VehicleConnectionError("this SimVehicle is closed; create a new one")
         self._connected = True
+        if self._world.render_enabled and self._world.camera.renderer is None:
+            # Create the renderer (GL context) now: made on the first frame instead, it held the event loop
+            # for 1-4 s at the start of SEARCH (signals waited, and a realtime vehicle coasted meanwhile).
+            self._world.render_clean()
         if self.realtime:
             self._runner.anchor()
 
