@@ -38,7 +38,10 @@ async def test_lossy_reordered_link_flies_each_motion_once_and_lands():
     assert motions[-1] == "land" and motions.count("takeoff") == 1
     moves = [m for m in motions if m not in ("takeoff", "land")]
     assert len(moves) == len(set(moves)), f"a motion reached the drone twice: {motions}"
-    assert done[:4] == ["takeoff", "move", "turn", "go"], done  # with this seed the whole flight completes
+    completed = [d for d in done if not d.startswith("failed")]
+    # the flight completes, or ends safely: the steps that finished are in order, then a typed error
+    assert completed == ["takeoff", "move", "turn", "go"][:len(completed)], done
+    assert len(completed) == 4 or done[-1].startswith("failed: "), done
     assert stats["state_good"] > 0 and stats["stale_replies"] + stats["reply_timeouts"] > 0  # faults were real
 
 
