@@ -144,7 +144,7 @@ def test_only_the_world_and_its_runner_step_the_world():
 
 
 #: Modules over the limit, with the issue that is splitting them (the limit is a team standard).
-OVER_LIMIT_KNOWN = {"companion/control/passage.py": "issue 10 (mission) grows and splits it"}
+OVER_LIMIT_KNOWN: dict[str, str] = {}  # path -> why it may be over the limit for now (none today)
 
 
 def test_no_module_over_600_lines():

@@ -1,0 +1,127 @@
+"""What the passage phase machine asks for and reports: its phases, the actions and velocity setpoints it
+decides on, its tuning beyond the paper's numbers, and the per-tick record for the flight log.
+
+Values only (frozen dataclasses, SI units); :mod:`companion.control.passage` decides, the mission loop
+(:mod:`companion.mission`) carries the actions out on a :class:`vehicles.Vehicle`.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+from vehicles.base import BodyVelocity
+
+class Phase(str, enum.Enum):
+    TAKEOFF = "TAKEOFF"
+    SEARCH = "SEARCH"
+    ALIGN = "ALIGN"
+    ENTER = "ENTER"
+    TURN = "TURN"
+    ALIGN_EXIT = "ALIGN_EXIT"
+    EXIT = "EXIT"
+    RETRACE = "RETRACE"
+    LAND = "LAND"
+    HOLD = "HOLD"
+
+
+#: Phases in which the vehicle is (or may be) inside the box: a failure there lands.
+INSIDE = frozenset({Phase.ENTER, Phase.TURN, Phase.ALIGN_EXIT, Phase.EXIT, Phase.RETRACE})
+
+
+# -- what the controller asks for ------------------------------------------------------------------
+@dataclass(frozen=True)
+class Velocity:
+    """Stream this body-velocity setpoint now."""
+
+    command: BodyVelocity
+
+
+@dataclass(frozen=True)
+class Takeoff:
+    height_m: float | None = None
+
+
+@dataclass(frozen=True)
+class Move:
+    """Odometry move in the current level frame (forward, right, down), metres."""
+
+    forward_m: float
+    right_m: float
+    down_m: float
+    speed_m_s: float
+
+
+@dataclass(frozen=True)
+class Turn:
+    """Turn in place by ``yaw_rad`` (positive clockwise from above)."""
+
+    yaw_rad: float
+    rate_rad_s: float
+
+
+@dataclass(frozen=True)
+class Land:
+    pass
+
+
+@dataclass(frozen=True)
+class Hold:
+    pass
+
+
+Action = Takeoff | Move | Turn | Land | Hold
+Decision = Velocity | Action
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Tuning of the phase machine beyond the paper's thresholds and gains (SI units)."""
+
+    depth_gain_per_s: float = 1.0
+    min_approach_m_s: float = 0.05
+    slow_when_off_by_m: float = 0.5
+    search_hold_s: float = 0.5
+    search_yaw_rate_rad_s: float = math.radians(30.0)
+    search_vertical_m_s: float = 0.2
+    search_dwell_s: float = 0.3
+    floor_margin_m: float = 0.3
+    search_below_start_m: float = 0.3
+    search_above_start_m: float = 0.8
+    lost_back_off_after_s: float = 1.5
+    back_off_m: float = 0.4
+    max_reacquire: int = 4
+    enter_speed_m_s: float = 0.4
+    through_band_m_s: float = 0.12
+    enter_blind_depth_m: float = 0.8
+    enter_stop_off_m: float = 0.04
+    exit_clearance_m: float = 0.5
+    turn_rate_rad_s: float = math.radians(90.0)
+    orbit_feedforward: float = 1.0
+    gain_boost: float = 2.0
+    min_integral_ratio_per_s: float = 0.15
+    inside_search_after_s: float = 1.5
+    inside_search_yaw_rad: float = math.radians(12.0)
+    odometry_drift_m_s: float = 0.004
+    odometry_yaw_error: float = 0.02
+
+
+@dataclass(frozen=True)
+class Outcome:
+    success: bool
+    reason: str
+    exit_by: str | None = None
+
+
+@dataclass(frozen=True)
+class TickInfo:
+    """What the controller computed in one step, for the flight log."""
+
+    phase: Phase
+    y_error_m: float | None = None
+    z_error_m: float | None = None
+    yaw_error_px: float | None = None
+    depth_m: float | None = None
+    aligned: bool = False
+    lost_s: float = 0.0
