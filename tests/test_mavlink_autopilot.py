@@ -8,6 +8,8 @@ import time
 
 import pytest
 
+from companion.errors import ConfigError
+from sitl.faults import FaultSpec
 from sitl.mavlink import AutopilotServer, Faults, load_key
 from sitl.mavlink.flavours import ARDUPILOT, PX4
 from tests.mavlink_helpers import Client, free_udp_port, mavlink
@@ -165,7 +167,7 @@ async def test_signing_rejects_unsigned_and_accepts_signed_commands():
 async def test_fault_injection_drops_and_delays():
     port = free_udp_port()
     client = Client(port)
-    faults = Faults(loss_out=0.5, delay_s=0.2, seed=3)
+    faults = Faults(outgoing=FaultSpec(loss=0.5, delay_s=0.2), seed=3)
     async with AutopilotServer("px4", "paper-1", target=("127.0.0.1", port), faults=faults) as server:
         t0 = time.monotonic()
         await client.recv("ATTITUDE", 3.0)
@@ -176,8 +178,25 @@ async def test_fault_injection_drops_and_delays():
     client.close()
 
 
+async def test_incoming_faults_drop_corrupt_and_duplicate_but_commands_get_through():
+    port = free_udp_port()
+    client = Client(port)
+    faults = Faults(incoming=FaultSpec(loss=0.3, corrupt=0.3, duplicate=0.3), seed=5)
+    async with AutopilotServer("px4", "paper-1", target=("127.0.0.1", port), faults=faults) as server:
+        await client.heartbeat(3.0)
+        for _ in range(60):
+            client.conn.mav.heartbeat_send(6, 8, 0, 0, 0)
+        await asyncio.sleep(0.3)
+        st = server.link.stats
+        assert 8 <= st.dropped_in <= 30          # 30 % of 60 lost
+        assert st.bad_frames >= 5                 # corrupted frames counted, never raised
+        # an ARM command still gets through the lossy link (the client re-sends as MAVSDK does)
+        assert await client.ack(400, 1.0, timeout_s=5.0) == 0
+    client.close()
+
+
 def test_bad_fault_and_key_values_are_refused():
-    with pytest.raises(ValueError):
-        Faults(loss_out=1.5)
+    with pytest.raises(ConfigError, match="loss must be in 0..1"):
+        Faults.symmetric(loss=1.5)
     with pytest.raises(ValueError):
         load_key("abc")

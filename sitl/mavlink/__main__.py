@@ -13,6 +13,7 @@ import logging
 import signal
 import sys
 
+from sitl.faults import FaultSpec
 from sitl.mavlink import FLAVOURS, AutopilotServer, Faults, load_key
 
 
@@ -34,16 +35,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-key", help="require MAVLink 2 signing: key file (32 bytes) or 64 hex digits")
     p.add_argument("--loss", type=float, default=0.0, help="drop this share of frames each way (0..1)")
     p.add_argument("--delay", type=float, default=0.0, help="delay outgoing frames by this many seconds")
+    p.add_argument("--fault", action="append", default=[], metavar="DIR=SPEC",
+                   help="faults one way, DIR out or in, SPEC as sitl.faults.FaultSpec.parse "
+                        "(e.g. out=loss=0.2,jitter_s=0.05,reorder=0.1); overrides --loss/--delay that way")
+    p.add_argument("--seed", type=int, default=0, help="seed of the fault injection")
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: run until killed)")
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
+
+
+def _faults(args: argparse.Namespace) -> Faults:
+    ways = {"out": FaultSpec(loss=args.loss, delay_s=args.delay), "in": FaultSpec(loss=args.loss)}
+    for item in args.fault:
+        way, sep, spec = item.partition("=")
+        if not sep or way not in ways:
+            raise SystemExit(f"--fault {item!r}: write out=KEY=VALUE,... or in=KEY=VALUE,...")
+        ways[way] = FaultSpec.parse(spec)
+    return Faults(outgoing=ways["out"], incoming=ways["in"], seed=args.seed)
 
 
 async def _main(args: argparse.Namespace) -> int:
     target = args.target if args.target or args.listen else ("127.0.0.1", 14540)
     server = AutopilotServer(args.autopilot, args.scenario, target=target, listen=args.listen,
                              signing_key=load_key(args.signing_key) if args.signing_key else None,
-                             faults=Faults(loss_out=args.loss, loss_in=args.loss, delay_s=args.delay))
+                             faults=_faults(args))
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):

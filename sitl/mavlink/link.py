@@ -4,20 +4,22 @@ The link either sends to a fixed peer (``target=(host, port)``: MAVSDK listens o
 listens (``listen=(host, port)``: MAVSDK sends from ``udpout://``) and answers the last address heard
 from.  Incoming datagrams are parsed with pymavlink's robust parser; a datagram that does not decode is
 counted and dropped, never raised.  With a signing key every outgoing frame is signed and unsigned or
-badly signed incoming frames are rejected (counted in :attr:`MavLink.stats`).  :class:`Faults` drops a
-share of the frames each way and delays outgoing ones, from its own seeded random stream.
+badly signed incoming frames are rejected (counted in :attr:`MavLink.stats`).  :class:`Faults` holds one
+:class:`sitl.faults.FaultSpec` per direction (the Tello emulator's faults: loss, delay, jitter, duplicates,
+reordering, corruption), each applied by its own seeded :class:`sitl.faults.FaultPlan`.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
-import random
 import time
 from dataclasses import dataclass
 from typing import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl.faults import FaultPlan, FaultSpec
 
 log = logging.getLogger(__name__)
 
@@ -27,23 +29,17 @@ _SIGNING_EPOCH_S = 1420070400
 
 @dataclass(frozen=True)
 class Faults:
-    """Link faults for tests: loss probabilities each way and a fixed plus random outgoing delay."""
+    """Link faults for tests: one :class:`FaultSpec` for the frames the autopilot sends, one for those it
+    receives, and the seed of their random streams (``Faults.symmetric(loss=0.3)`` for both ways)."""
 
-    loss_out: float = 0.0
-    loss_in: float = 0.0
-    delay_s: float = 0.0
-    jitter_s: float = 0.0
+    outgoing: FaultSpec = FaultSpec()
+    incoming: FaultSpec = FaultSpec()
     seed: int = 0
 
-    def __post_init__(self) -> None:
-        for name in ("loss_out", "loss_in"):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 1.0:
-                raise ValueError(f"Faults.{name} must be in [0, 1], got {v!r}")
-        for name in ("delay_s", "jitter_s"):
-            v = getattr(self, name)
-            if not 0.0 <= v <= 5.0:
-                raise ValueError(f"Faults.{name} must be in [0, 5] s, got {v!r}")
+    @staticmethod
+    def symmetric(seed: int = 0, **spec: float) -> "Faults":
+        both = FaultSpec(**spec)
+        return Faults(outgoing=both, incoming=both, seed=seed)
 
 
 @dataclass
@@ -79,7 +75,8 @@ class MavLink(asyncio.DatagramProtocol):
         self.listen = listen
         self.peer: tuple[str, int] | None = target
         self.faults = faults or Faults()
-        self._rng = random.Random(self.faults.seed)
+        self._out_plan = FaultPlan(self.faults.outgoing, seed=self.faults.seed)
+        self._in_plan = FaultPlan(self.faults.incoming, seed=self.faults.seed + 1)
         self.stats = LinkStats()
         self.mav = mavlink.MAVLink(_Writer(self), srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
@@ -124,9 +121,16 @@ class MavLink(asyncio.DatagramProtocol):
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         if self.listen is not None:
             self.peer = addr
-        if self.faults.loss_in and self._rng.random() < self.faults.loss_in:
+        plan = self._in_plan.plan(data)
+        if not plan:
             self.stats.dropped_in += 1
-            return
+        for delay_s, datagram in plan:
+            if delay_s > 0 and self._loop is not None:
+                self._loop.call_later(delay_s, self._parse, datagram)
+            else:
+                self._parse(datagram)
+
+    def _parse(self, data: bytes) -> None:
         try:
             msgs = self._rx.parse_buffer(data) or []
         except Exception as exc:  # the robust parser should not raise; a broken datagram must not stop us
@@ -156,15 +160,14 @@ class MavLink(asyncio.DatagramProtocol):
     def _emit(self, buf: bytes) -> None:
         if self.transport is None or self.peer is None:
             return
-        f = self.faults
-        if f.loss_out and self._rng.random() < f.loss_out:
+        plan = self._out_plan.plan(buf)
+        if not plan:
             self.stats.dropped_out += 1
-            return
-        delay = f.delay_s + (self._rng.uniform(0.0, f.jitter_s) if f.jitter_s else 0.0)
-        if delay > 0 and self._loop is not None:
-            self._loop.call_later(delay, self._sendto, buf, self.peer)
-        else:
-            self._sendto(buf, self.peer)
+        for delay_s, datagram in plan:
+            if delay_s > 0 and self._loop is not None:
+                self._loop.call_later(delay_s, self._sendto, datagram, self.peer)
+            else:
+                self._sendto(datagram, self.peer)
 
     def _sendto(self, buf: bytes, peer: tuple[str, int]) -> None:
         if self.transport is not None:
