@@ -186,11 +186,11 @@ class Gains:
 class Limits:
     """Speed limits of the commands the controller sends, and the constant forward speed C (Eq. 11)."""
 
-    forward_speed_m_s: float = 0.4
+    forward_speed_m_s: float = 0.5
     max_lateral_m_s: float = 0.4
     max_vertical_m_s: float = 0.4
     max_yaw_rate_rad_s: float = math.radians(40.0)
-    move_speed_m_s: float = 0.4
+    move_speed_m_s: float = 0.5
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

@@ -119,11 +119,15 @@ class Odometry:
         self.velocity_body = [0.0, 0.0, 0.0]  # estimated FRD-level velocity (forward, right, down)
         self.yaw = 0.0
         self._yaw0 = 0.0
+        self._yaw_turned = 0.0
+        self._yaw_last = 0.0
         self._buf = None
         self._i = 0
 
     def reset(self, yaw_true: float) -> None:
         self._yaw0 = yaw_true
+        self._yaw_turned = 0.0
+        self._yaw_last = yaw_true
         self.position = [0.0, 0.0, 0.0]
         self.yaw = 0.0
         self.yaw_error = 0.0
@@ -156,7 +160,12 @@ class Odometry:
         else:  # perfect, or on the ground with the motors off (no drift accumulates)
             mf, mr, md = vf, vr, vz
         self.velocity_body = [mf, mr, md]
-        self.yaw = wrap(yaw_true - self._yaw0 + self.yaw_error)
+        if c.enabled and c.yaw_scale_error != 0.0:  # a gyro scale error: every turn reads too far or short
+            self._yaw_turned += wrap(yaw_true - self._yaw_last)
+            self._yaw_last = yaw_true
+            self.yaw = wrap((1.0 + c.yaw_scale_error) * self._yaw_turned + self.yaw_error)
+        else:
+            self.yaw = wrap(yaw_true - self._yaw0 + self.yaw_error)
         ce, se = math.cos(self.yaw), math.sin(self.yaw)
         p = self.position
         p[0] += (ce * mf - se * mr) * dt

@@ -56,7 +56,7 @@ def test_align_far_away_flies_at_c_and_corrects_towards_the_target():
     assert c.phase is Phase.ALIGN
     cmd = d.command
     # 1.4 m from the band middle: the constant speed C, slowed a little for the 10 cm offset.
-    assert cmd.forward_m_s == pytest.approx(0.4 * (1 - 0.1 / 0.5), rel=0.02)
+    assert cmd.forward_m_s == pytest.approx(0.5 * (1 - 0.1 / 0.5), rel=0.02)
     # Eq. 12, P term with the scheduled gain (2 x the paper's at 30 fps, 120 ms), plus the orbit
     # feed-forward that keeps the entrance in place while yawing.
     k_y = 0.68 * c.schedule.gain_scale_y
@@ -69,10 +69,10 @@ def test_align_far_away_flies_at_c_and_corrects_towards_the_target():
 
 def test_align_closer_than_the_band_backs_off_in_proportion():
     c = started(Phase.SEARCH)
-    assert c.step(observation(1.2), TEL, 2.2).command.forward_m_s == pytest.approx(-0.4)
+    assert c.step(observation(1.2), TEL, 2.2).command.forward_m_s == pytest.approx(-0.5, abs=0.01)  # -C
     c2 = started(Phase.SEARCH)
     c2.step(observation(1.52, right_m=0.05), TEL, 2.2)
-    assert c2.step(observation(1.52, right_m=0.05), TEL, 2.23).command.forward_m_s == pytest.approx(-0.08, abs=0.01)
+    assert c2.step(observation(1.52, right_m=0.05), TEL, 2.23).command.forward_m_s == pytest.approx(-1.5 * 0.08, abs=0.01)
     assert c2.phase is Phase.ALIGN  # 5 cm off: not aligned
 
 
@@ -109,8 +109,8 @@ def test_enter_servo_then_blind_move_to_the_middle_of_the_box():
     assert d.command.forward_m_s == 0.0 and d.command.right_m_s > 0.03
     # Close: the rest is an odometry move through the entrance centre to the middle of the box's depth.
     for k in range(5):
-        d = c.step(observation(0.9, right_m=0.0), TEL, 4.0 + k / 30, frame_time_s=3.88 + k / 30)
-    move = c.step(observation(0.75), TEL, 4.3, frame_time_s=4.18)
+        d = c.step(observation(0.75, right_m=0.0), TEL, 4.0 + k / 30, frame_time_s=3.88 + k / 30)
+    move = c.step(observation(0.62), TEL, 4.3, frame_time_s=4.18)
     assert isinstance(move, Move) and c.vision == "none"
     turn_at = c._turn_point_m()
     assert turn_at == pytest.approx(0.5 * (0.01 + 1.19), abs=1e-6)  # walls 1 cm, radius 12 cm: 0.60 m
@@ -245,12 +245,16 @@ def inside_telemetry(t: float, c: PassageController, along_m: float, off_m: floa
 
 def test_exit_not_seen_holds_searches_in_place_then_retraces_the_entry_path():
     c = walk_to_align_exit()
-    tel = inside_telemetry(14.1, c, 0.6, off_m=0.05)
-    assert c.step(None, tel, 14.1).command == HOVER                      # hold position first
-    assert c.step(None, tel, 14.8).command == HOVER
-    swing = [c.step(None, tel, 14.1 + s).command.yaw_rate_rad_s for s in (1.7, 2.2, 2.7, 3.5, 4.0, 4.5)]
-    assert max(swing) > 0.05 and min(swing) < -0.05                      # search in place: a yaw swing
-    assert all(c.info.phase is Phase.ALIGN_EXIT for _ in [0])
+    tel = inside_telemetry(14.1, c, 0.6, off_m=0.05)   # 5 cm to the left of the line, facing the exit
+    assert c.step(None, tel, 14.1).command == HOVER                      # stop first
+    hold = c.step(None, tel, 14.8).command                               # then hold on the entry line
+    assert hold.right_m_s == pytest.approx(0.05, abs=1e-3) and abs(hold.forward_m_s) < 1e-3
+    assert hold.yaw_rate_rad_s == 0.0
+    swing = [c.step(None, tel, 14.1 + s).command for s in (1.7, 2.2, 2.7, 3.5, 4.0, 4.5)]
+    rates = [cmd.yaw_rate_rad_s for cmd in swing]
+    assert max(rates) > 0.05 and min(rates) < -0.05                      # search in place: a yaw swing
+    assert all(cmd.right_m_s == pytest.approx(0.05, abs=1e-3) for cmd in swing)  # still holding the line
+    assert c.phase is Phase.ALIGN_EXIT
     leg1 = c.step(None, tel, 14.1 + CFG.timeouts.lost_abort_after_s + 0.01)
     assert c.phase is Phase.RETRACE and isinstance(leg1, Move)
     # First back onto the entry line (5 cm to the left while facing the exit: 5 cm right in the level frame).

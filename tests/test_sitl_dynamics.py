@@ -250,3 +250,21 @@ def test_physics_is_deterministic_under_a_seed():
     assert np.array_equal(a[0], b[0]) and a[1] == b[1] and a[2] == b[2] and a[3] == b[3]
     c = run(dataclasses.replace(sc, seed=sc.seed + 1))
     assert not np.array_equal(a[0], c[0])
+
+
+def test_odometry_yaw_scale_error_makes_a_half_turn_on_odometry_short_or_long():
+    import numpy as np
+
+    from sitl.dynamics import Odometry, wrap
+    from sitl.scenarios import OdometryConfig
+
+    cfg = OdometryConfig(scale_error_std=0.0, velocity_bias_std_m_s=0.0, velocity_bias_walk_m_s_per_sqrt_s=0.0,
+                         yaw_drift_rate_std_rad_s=0.0, yaw_walk_rad_per_sqrt_s=0.0, yaw_scale_error=0.02)
+    o = Odometry(cfg, np.random.default_rng(0))
+    o.reset(0.3)
+    yaw = 0.3
+    while abs(o.yaw) < math.pi - 0.002:  # turn until the odometry says half a turn
+        yaw = wrap(yaw + 0.001)
+        o.update((0.0, 0.0, 0.0), yaw, 0.004)
+    turned = wrap(yaw - 0.3) % (2 * math.pi)
+    assert turned == pytest.approx(math.pi / 1.02, abs=0.003)

@@ -1,13 +1,15 @@
 """``companion sim``: the whole passage flight in the embedded SITL world (the main job).
 
     companion sim [--scenario NAME|FILE.toml] [--trials N] [--seed S] [--json] [--out DIR]
-                  [--config FILE.toml] [--jobs J] [--no-video] [--realtime]
+                  [--config FILE.toml] [--jobs J | --ray [ADDRESS]] [--no-video] [--realtime]
                   [--reference DIR] [--no-mcap] [--live [PORT]] [--live-host HOST]
 
 One flight prints progress (phase changes) to stderr and a summary; ``--json`` prints one JSON object
 with ``success``, ``phase``, ``collisions``, ``min_clearance_m``, ``duration_s`` and ``out`` (and more).
 Several flights (``--scenario paper``, ``--trials``) print one object with ``trials``, ``success_rate``
-and ``flights``.  A flight succeeds when the mission says so, the vehicle truly went in and back out,
+and ``flights``, and writes ``report.json`` and ``report.png`` (success by condition, failure reasons,
+time per phase) beside ``summary.json``; ``--ray`` flies them on a local Ray, ``--ray ADDRESS`` on a
+cluster (``ray`` is an optional extra).  A flight succeeds when the mission says so, the vehicle truly went in and back out,
 and it touched nothing.  Each flight's folder also gets ``flight.mcap`` (open it in Foxglove) when
 foxglove-sdk is installed; ``--live`` serves the flight as it happens to Foxglove over WebSocket.
 
@@ -32,7 +34,7 @@ from typing import Any
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper-1",
-                   help="paper-1 .. paper-6, paper (all six), random, default, or a scenario TOML file "
+                   help="paper-1 .. paper-6, paper (all six), random, hard, default, or a scenario TOML file "
                         "(default: paper-1)")
     p.add_argument("--trials", type=int, default=1, help="number of flights (random scenarios: N draws)")
     p.add_argument("--seed", type=int, default=0, help="seed for --scenario random / repeated trials")
@@ -41,6 +43,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="folder for the flight log, plots and video (default: flights/<time>-<scenario>)")
     p.add_argument("--config", type=Path, default=None, help="mission config TOML (thresholds, gains, ...)")
     p.add_argument("--jobs", type=int, default=1, help="flights flown in parallel processes (default 1)")
+    p.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                   help="fly the trials on Ray: a local one, or the cluster at ADDRESS (pip install ray)")
     p.add_argument("--no-video", action="store_true", help="do not write the annotated video")
     p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock")
     add_flight_options(p)
@@ -137,28 +141,39 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr, flush=True)
     from tqdm import tqdm
 
+    from companion.commands.sweep import conditions, fly_on_ray
+
     # sweeps: a progress bar on stderr (terminals only) under the per-flight lines
     bar = tqdm(total=len(jobs), unit="flight", desc="sweep", file=sys.stderr, leave=False,
                disable=True if args.json or single else None)
 
     def done(i: int) -> None:
+        if not single:
+            flights[-1]["conditions"] = conditions(scenarios[i])
         bar.update(1)
         if not args.json and not single:
             bar.clear()
             _print_flight_line(i, len(jobs), flights[-1])
             bar.refresh()
 
-    pool = not single and args.jobs > 1
-    main = _fly_pool(jobs, args.jobs, flights, done) if pool else _fly_each(jobs, flights, progress, done)
+    pool = not single and args.jobs > 1 and args.ray is None
+    if not single and args.ray is not None:
+        main = fly_on_ray(_fly_in_process, jobs, args.ray, flights, done)
+    elif pool:
+        main = _fly_pool(jobs, args.jobs, flights, done)
+    else:
+        main = _fly_each(jobs, flights, progress, done)
+    runner = "ray" if args.ray is not None else f"pool x{args.jobs}"
+    t0 = time.perf_counter()
     try:
         signals.run(main, forward_to_workers=pool)
     except BaseException:
         if not single and flights:  # a stopped sweep still reports the flights it finished
-            _write_report(flights, base, interrupted=True)
+            _write_report(flights, base, runner, time.perf_counter() - t0, interrupted=True)
         raise
     finally:
         bar.close()
-    report: dict[str, Any] = flights[0] if single else _write_report(flights, base)
+    report: dict[str, Any] = flights[0] if single else _write_report(flights, base, runner, time.perf_counter() - t0)
     if args.json:
         print(json.dumps(report))
     else:
@@ -166,7 +181,9 @@ def run(args: argparse.Namespace) -> int:
     return 0 if (report["success"] if single else report["success_rate"] == 1.0) else 1
 
 
-def _write_report(flights: list[dict[str, Any]], base: Path, interrupted: bool = False) -> dict[str, Any]:
+def _write_report(flights: list[dict[str, Any]], base: Path, runner: str, wall_s: float,
+                  interrupted: bool = False) -> dict[str, Any]:
+    from companion.commands.sweep import write_report
     from companion.flightlog import write_summary
 
     ok = [f for f in flights if f["success"]]
@@ -177,12 +194,15 @@ def _write_report(flights: list[dict[str, Any]], base: Path, interrupted: bool =
         "collisions_in_successful": sum(f.get("collisions", 0) for f in ok),
         "median_duration_s": round(statistics.median(f.get("duration_s", 0.0) for f in flights), 3),
         "min_clearance_m": round(min(f.get("min_clearance_m", 0.0) for f in flights), 4),
+        "runner": runner,
+        "wall_s": round(wall_s, 1),
         "out": str(base),
         "flights": flights,
     }
     if interrupted:
         report["interrupted"] = True
     write_summary(base, report)
+    write_report(report, base)
     return report
 
 

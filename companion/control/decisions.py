@@ -79,7 +79,7 @@ Decision = Velocity | Action
 class ControllerSettings:
     """Tuning of the phase machine beyond the paper's thresholds and gains (SI units)."""
 
-    depth_gain_per_s: float = 1.0
+    depth_gain_per_s: float = 1.5
     min_approach_m_s: float = 0.05
     slow_when_off_by_m: float = 0.5
     search_hold_s: float = 0.5
@@ -92,17 +92,19 @@ class ControllerSettings:
     lost_back_off_after_s: float = 1.5
     back_off_m: float = 0.4
     max_reacquire: int = 4
-    enter_speed_m_s: float = 0.4
-    through_band_m_s: float = 0.12
-    enter_blind_depth_m: float = 0.8
+    enter_speed_m_s: float = 0.5
+    through_band_m_s: float = 0.2
+    enter_blind_depth_m: float = 0.65
     enter_stop_off_m: float = 0.04
     exit_clearance_m: float = 0.5
     turn_rate_rad_s: float = math.radians(90.0)
     orbit_feedforward: float = 1.0
     gain_boost: float = 2.0
-    min_integral_ratio_per_s: float = 0.15
+    min_integral_ratio_per_s: float = 0.3
     inside_search_after_s: float = 1.5
-    inside_search_yaw_rad: float = math.radians(12.0)
+    inside_search_yaw_rad: float = math.radians(20.0)
+    inside_hold_gain_per_s: float = 1.0
+    inside_hold_max_m_s: float = 0.15
     odometry_drift_m_s: float = 0.004
     odometry_yaw_error: float = 0.02
 

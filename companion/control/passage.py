@@ -306,7 +306,7 @@ class PassageController:
         return min(self.config.thresholds.exit_depth_m, 0.5 * (lo + hi))
 
     def _enter_box(self, obs, tel, t) -> Decision:
-        s = self.settings
+        s, th = self.settings, self.config.thresholds
         if not self._blind and obs is not None and obs.depth_m > s.enter_blind_depth_m:
             seen = self._observe(obs, tel, t)
             if seen is None:
@@ -316,15 +316,35 @@ class PassageController:
             off = max(abs(f.y_m), abs(f.z_m))  # pushed off the line: slow down, stop, correct
             vx = s.enter_speed_m_s * min(1.0, max(0.0, 2.0 - 2.0 * off / s.enter_stop_off_m))
             self.info = TickInfo(Phase.ENTER, e.right_m, e.down_m, obs.yaw_error_px, obs.depth_m)
-            cmd = BodyVelocity(vx, self.pid_y.update(e.right_m, t), self.pid_z.update(e.down_m, t), 0.0)
+            # Keep squaring up while closing in (the trapezoid grows more sensitive as D shrinks), orbiting
+            # the entrance centre so that the line of sight stays put: the vehicle arrives on the box's axis.
+            wz = self.pid_yaw.update(obs.yaw_error_px, t)
+            vy = self.pid_y.update(e.right_m, t) - s.orbit_feedforward * wz * obs.depth_m
+            cmd = BodyVelocity(vx, vy, self.pid_z.update(e.down_m, t), wz)
             return Velocity(self._limit(cmd))
         if not self._blind and obs is None and self._lost(t) < self.schedule.lost_grace_s:
             return Velocity(self._coast(0.0, tel))  # a frame or two without the entrance: keep the line
         self._blind = True
+        f_psi = self.filter.value.psi_px
+        if f_psi is not None and abs(f_psi) < th.psi_t_px:
+            # squared up: the heading is the entrance normal, the better line into the box
+            self.entry.axis_rad = tel.yaw_rad
         target = self.entry.point(self._turn_point_m())
         f, r, d = level_delta(target, tel.position_ned_m, tel.yaw_rad)
         self.info = TickInfo(Phase.ENTER)
         return Move(f, r, d, self.config.limits.move_speed_m_s)
+
+    def _hold_inside(self, tel: Telemetry, yaw_rate_rad_s: float = 0.0) -> BodyVelocity:
+        """Hold position on the entry line (odometry), never drifting toward a wall while the exit is unseen."""
+        if self.entry.centre is None or self.entry.axis_rad is None:
+            return BodyVelocity(yaw_rate_rad_s=yaw_rate_rad_s)
+        along, _, _ = self.entry.along_and_off(tel.position_ned_m)
+        hi = self.config.box.depth_m - self.config.box.wall_thickness_m - self.config.airframe.radius_m - 0.1
+        target = self.entry.point(min(max(along, 0.3), hi))
+        f, r, d = level_delta(target, tel.position_ned_m, tel.yaw_rad)
+        k, vmax = self.settings.inside_hold_gain_per_s, self.settings.inside_hold_max_m_s
+        clip = lambda v: max(-vmax, min(vmax, k * v))  # noqa: E731
+        return BodyVelocity(clip(f), clip(r), clip(d), yaw_rate_rad_s)
 
     def _turn(self, obs, tel, t) -> Decision:
         self._exit_heading = tel.yaw_rad + math.pi
@@ -340,8 +360,10 @@ class PassageController:
                 phase = (lost - s.inside_search_after_s) * s.search_yaw_rate_rad_s / s.inside_search_yaw_rad
                 want = (self._exit_heading or tel.yaw_rad) + s.inside_search_yaw_rad * math.sin(phase)
                 err = math.remainder(want - tel.yaw_rad, 2.0 * math.pi)
-                return Velocity(BodyVelocity(yaw_rate_rad_s=max(-s.search_yaw_rate_rad_s,
-                                                                min(s.search_yaw_rate_rad_s, 2.0 * err))))
+                return Velocity(self._hold_inside(tel, max(-s.search_yaw_rate_rad_s,
+                                                           min(s.search_yaw_rate_rad_s, 2.0 * err))))
+            if lost >= self.config.timeouts.lost_hold_after_s:
+                return Velocity(self._hold_inside(tel))
             return Velocity(self._coast(lost, tel, inside=True))
         seen = self._observe(obs, tel, t)
         if seen is None:
@@ -433,6 +455,7 @@ class PassageController:
         self.filter.reset()
         self.search = None
         self._lost_since = None
+        self._last_command = HOVER  # never replay a command of another phase
         for pid in (self.pid_y, self.pid_z, self.pid_yaw):
             pid.reset()
 

@@ -6,6 +6,7 @@ numpy, the standard library and companion's shared leaves (config, geometry, tom
 """
 
 from sitl.scenarios.catalogue import PAPER_STARTS, builtin, builtin_names, resolve
+from sitl.scenarios.hard import HARD_RANGES, hard_scenarios
 from sitl.scenarios.randomise import RANDOM_START_REGION, entrance_in_view, random_scenarios
 from sitl.scenarios.schema import (
     AeroConfig,
@@ -30,6 +31,7 @@ from sitl.scenarios.schema import (
 __all__ = [
     "AeroConfig",
     "BoxPlacement",
+    "HARD_RANGES",
     "CameraConfig",
     "LightingConfig",
     "OdometryConfig",
@@ -45,6 +47,7 @@ __all__ = [
     "builtin",
     "builtin_names",
     "dumps",
+    "hard_scenarios",
     "entrance_in_view",
     "load",
     "loads",

@@ -5,7 +5,8 @@
 * ``paper-5`` / ``paper-6``: (1.25, 0, -0.4) with yaw -20 deg / +20 deg (NED yaw, clockwise-positive);
 * ``paper``: all six; ``default``: ``paper-1``;
 * every packaged ``sitl/scenarios/NAME.toml`` by its stem;
-* :func:`resolve` also takes ``random`` (:func:`sitl.scenarios.randomise.random_scenarios`) and TOML paths.
+* :func:`resolve` also takes ``random`` (:func:`sitl.scenarios.randomise.random_scenarios`), ``hard``
+  (:func:`sitl.scenarios.hard.hard_scenarios`) and TOML paths.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import math
 from pathlib import Path
 
 from companion.errors import ConfigError
+from sitl.scenarios.hard import hard_scenarios
 from sitl.scenarios.randomise import random_scenarios
 from sitl.scenarios.schema import LightingConfig, Scenario, StartPose, TextureConfig, load
 
@@ -66,7 +68,7 @@ def builtin(name: str) -> list[Scenario]:
 
 
 def resolve(name_or_path: str | Path, trials: int = 1, seed: int = 0) -> list[Scenario]:
-    """Scenarios for the CLI: ``random`` (``trials`` random ones from ``seed``), a built-in name, a packaged
+    """Scenarios for the CLI: ``random`` or ``hard`` (``trials`` draws from ``seed``), a built-in name, a packaged
     name or a TOML path.  For a fixed scenario with ``trials > 1`` the copies differ only in ``seed`` (gusts,
     noise, odometry drift, turbulence, frame drops), set to ``seed + k`` ... and named ``NAME#k``.
     """
@@ -75,6 +77,8 @@ def resolve(name_or_path: str | Path, trials: int = 1, seed: int = 0) -> list[Sc
     text = str(name_or_path)
     if text == "random":
         return random_scenarios(trials, seed)
+    if text == "hard":
+        return hard_scenarios(trials, seed)
     path = Path(text)
     if text.endswith(".toml") or path.is_file():
         base = [load(path)]

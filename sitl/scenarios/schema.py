@@ -357,6 +357,8 @@ class OdometryConfig:
     ``velocity_bias_walk_m_s_per_sqrt_s``, the same for the vertical axis with the ``vertical_`` values, and a
     yaw error that grows at a fixed rate drawn from N(0, yaw_drift_rate_std_rad_s) plus a random walk.
     ``enabled = false`` makes odometry perfect.  ``height_noise_std_m`` is the downward range sensor's noise.
+    ``yaw_scale_error`` is a fixed gyro scale error: the odometry reads a true turn of a as a (1 + error),
+    so a half turn flown on odometry is pi / (1 + error) in truth.
     """
 
     enabled: bool = True
@@ -368,10 +370,13 @@ class OdometryConfig:
     yaw_drift_rate_std_rad_s: float = math.radians(0.05)
     yaw_walk_rad_per_sqrt_s: float = math.radians(0.05)
     height_noise_std_m: float = 0.003
+    yaw_scale_error: float = 0.0
 
     def __post_init__(self) -> None:
+        check_finite("odometry.yaw_scale_error", self.yaw_scale_error)
+        require(abs(self.yaw_scale_error) <= 0.2, "odometry.yaw_scale_error must be within +-0.2")
         for f in dataclasses.fields(self):
-            if f.name != "enabled":
+            if f.name not in ("enabled", "yaw_scale_error"):
                 check_nonnegative(f"odometry.{f.name}", getattr(self, f.name))
         require(self.scale_error_std <= 0.2, "odometry.scale_error_std must be <= 0.2")
 

@@ -1,0 +1,69 @@
+"""Sweeps: the hard scenario family, the sweep report and the runners (process pool, Ray)."""
+
+import asyncio
+import json
+import math
+
+import pytest
+
+from companion.commands.sweep import conditions, fly_on_ray, summarise, write_report
+from sitl.scenarios import HARD_RANGES, dumps, entrance_in_view, loads, resolve
+
+
+def test_hard_family_spans_its_ranges_reproducibly():
+    a = resolve("hard", trials=60, seed=11)
+    assert [s.name for s in a[:2]] == ["hard-11-0", "hard-11-1"]
+    assert dumps(a[5]) == dumps(resolve("hard", trials=60, seed=11)[5])   # same seed, same worlds
+    assert loads(dumps(a[5])) == a[5]                                       # a TOML file reproduces one
+    fps = [s.camera.fps for s in a]
+    lat = [s.camera.latency_s for s in a]
+    assert 5.0 <= min(fps) < 8.0 and 27.0 < max(fps) <= 30.0
+    assert 0.05 <= min(lat) < 0.08 and 0.22 < max(lat) <= 0.25
+    assert max(abs(s.box.yaw_rad) for s in a) <= HARD_RANGES["box_abs_yaw_rad"] + 1e-9
+    assert max(abs(s.box.yaw_rad) for s in a) > math.radians(15)
+    assert all(0.6 <= s.box.entrance_height_m <= 1.6 for s in a)
+    assert max(abs(s.odometry.yaw_scale_error) for s in a) > 0.015
+    assert all(s.wind.gust_std_m_s >= 0.1 for s in a)
+    c = [conditions(s) for s in a]
+    assert all(1.79 <= x["start_distance_m"] <= 3.51 for x in c)
+    assert max(x["start_side_m"] for x in c) > 1.5
+    # Some starts have the entrance at the edge of the view or out of it: the search has work to do.
+    assert 0 < sum(not entrance_in_view(s) for s in a) < len(a) / 2
+
+
+def _flight(name, ok, phase="LAND", reason="passed", fps=30.0, exit_by="exit"):
+    return {"scenario": name, "success": ok, "phase": phase, "reason": reason, "exit_by": exit_by,
+            "passed_through": ok, "collisions": 0, "duration_s": 20.0, "min_clearance_m": 0.05,
+            "phase_durations_s": {"ALIGN": 5.0 if ok else 60.0, "ENTER": 6.0},
+            "conditions": {"fps": fps, "latency_ms": 120.0, "gust_m_s": 0.1, "light": 1.0, "interior": 0.5,
+                           "start_distance_m": 2.2, "start_side_m": 0.3}}
+
+
+def test_report_gives_success_by_condition_reasons_and_phase_times(tmp_path):
+    flights = [_flight(f"f{i}", True, fps=6.0 if i < 4 else 25.0) for i in range(8)]
+    flights += [_flight("bad1", False, "ALIGN", "ALIGN took longer than its timeout", fps=6.0),
+                _flight("bad2", False, "ALIGN_EXIT", "exit not seen; unsafe: landing inside", fps=25.0)]
+    s = summarise(flights)
+    assert s["success_by_condition"]["fps"]["0-8"] == {"flights": 5, "success_rate": 0.8}
+    assert s["success_by_condition"]["fps"]["20-31"] == {"flights": 5, "success_rate": 0.8}
+    assert s["failure_reasons"] == {"ALIGN: ALIGN took longer than its timeout": 1,
+                                    "ALIGN_EXIT: exit not seen; unsafe: landing inside": 1}
+    assert s["phase_time_s"]["ALIGN"]["median"] == 5.0 and s["phase_time_s"]["ALIGN"]["max"] == 60.0
+    assert s["ended_inside"] == ["bad2"]
+    report = {"trials": 10, "success_rate": 0.8, "collisions": 0, "median_duration_s": 20.0, "flights": flights}
+    write_report(report, tmp_path)
+    data = json.loads((tmp_path / "report.json").read_text())
+    assert data["trials"] == 10 and "flights" not in data and data["exits"] == {"exit": 10}
+    assert (tmp_path / "report.png").stat().st_size > 10_000
+
+
+def _square(job):
+    return {"job": job, "value": job * job}
+
+
+@pytest.mark.slow
+def test_ray_runner_keeps_the_job_order():
+    pytest.importorskip("ray")
+    flights, seen = [], []
+    asyncio.run(fly_on_ray(_square, list(range(5)), "", flights, seen.append))
+    assert [f["value"] for f in flights] == [0, 1, 4, 9, 16] and seen == list(range(5))
