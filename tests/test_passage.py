@@ -102,22 +102,27 @@ def test_enter_servo_then_blind_move_to_the_middle_of_the_box():
     c = started(Phase.ALIGN)
     feed(c, observation(1.6, right_m=0.01, down_m=-0.01), 2.2, 3.5)
     assert c.phase is Phase.ENTER
+
+    def at(x, y=0.0):  # odometry as the vehicle closes in (the entrance centre stays at x = 1.6)
+        return telemetry(0.0, position_ned_m=(x, y, 0.0))
+
     # Pushed 6 cm off the line while closing in: stop going forward, correct sideways.
     d = None
     for k in range(10):
-        d = c.step(observation(1.3, right_m=0.06), TEL, 3.5 + k / 30, frame_time_s=3.38 + k / 30)
+        d = c.step(observation(1.3, right_m=0.06), at(0.3, -0.05), 3.5 + k / 30, frame_time_s=3.38 + k / 30)
     assert d.command.forward_m_s == 0.0 and d.command.right_m_s > 0.03
     # Close: the rest is an odometry move through the entrance centre to the middle of the box's depth.
     for k in range(5):
-        d = c.step(observation(0.75, right_m=0.0), TEL, 4.0 + k / 30, frame_time_s=3.88 + k / 30)
-    move = c.step(observation(0.62), TEL, 4.3, frame_time_s=4.18)
+        d = c.step(observation(0.75, right_m=0.0), at(0.85), 4.0 + k / 30, frame_time_s=3.88 + k / 30)
+    move = c.step(observation(0.62), at(0.98), 4.3, frame_time_s=4.18)
     assert isinstance(move, Move) and c.vision == "none"
     turn_at = c._turn_point_m()
     assert turn_at == pytest.approx(0.5 * (0.01 + 1.19), abs=1e-6)  # walls 1 cm, radius 12 cm: 0.60 m
-    # From the origin (scripted odometry does not move) to centre + 0.6 m along the line of entry.
+    # From where it stands to centre + 0.6 m along the line of entry (the squared-up heading).
     centre = c.entry.centre
-    assert move.forward_m == pytest.approx(centre[0] + turn_at * math.cos(c.entry.axis_rad), abs=1e-6)
-    assert abs(move.right_m) < 0.05
+    assert centre[0] == pytest.approx(1.6, abs=0.02) and abs(centre[1]) < 0.03
+    assert move.forward_m == pytest.approx(centre[0] + turn_at - 0.98, abs=1e-6)
+    assert abs(move.right_m) < 0.03
     with pytest.raises(RuntimeError):
         c.step(None, TEL, 4.4)  # the move is pending
 
@@ -312,3 +317,18 @@ def test_failed_action_lands():
     assert isinstance(c.step(None, TEL, 5.1), Land)
     c.action_failed(6.0, RuntimeError("motor"))
     assert c.finished and not c.outcome.success
+
+
+def test_a_distractor_seen_again_and_again_elsewhere_never_replaces_the_entrance():
+    c = started(Phase.SEARCH)
+    c.step(observation(3.0, right_m=0.02), TEL, 2.2)
+    d, t = feed(c, lambda t: observation(3.0, right_m=0.02), 2.23, 3.0)   # the entrance, ahead
+    assert c.phase is Phase.ALIGN and c.entry.sightings >= 15
+    # A poster 1.4 m to the left at 3.5 m, detected on every frame from now on: never followed.
+    for k in range(60):
+        d = c.step(observation(3.5, right_m=-1.4), TEL, t + k / 30, frame_time_s=t + k / 30 - 0.12)
+        assert isinstance(d, Velocity) and d.command.right_m_s > -0.05
+    assert c.outliers >= 60
+    # The entrance again: accepted at once.
+    d = c.step(observation(3.0, right_m=0.02), TEL, t + 2.1, frame_time_s=t + 2.0)
+    assert c.info.depth_m == pytest.approx(3.0, rel=0.02)

@@ -106,6 +106,8 @@ class ControllerSettings:
     inside_hold_gain_per_s: float = 1.0
     inside_hold_max_m_s: float = 0.15
     odometry_drift_m_s: float = 0.004
+    entrance_fix_sightings: int = 15
+    entrance_gate_m: float = 0.3
     odometry_yaw_error: float = 0.02
 
 

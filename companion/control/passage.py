@@ -241,7 +241,7 @@ class PassageController:
         now = (tel.roll_rad, tel.pitch_rad)
         roll, pitch = now if self._frame_time_s is None else self.attitude.at(self._frame_time_s, now)
         e = target_errors(obs.center_px, obs.depth_m, self.config.camera, roll, pitch)
-        if not self.filter.plausible(e.right_m, e.down_m, obs.depth_m, t):
+        if not self.filter.plausible(e.right_m, e.down_m, obs.depth_m, t) or not self._where_it_was(e, tel):
             self.outliers += 1
             return None
         f = self.filter.update(e.right_m, e.down_m, obs.yaw_error_px, obs.depth_m, t, sched.filter_tau_s)
@@ -256,6 +256,19 @@ class PassageController:
         self._last_side = 1 if u > 0 else -1
         self._lost_since = None
         return e, f, sched
+
+    def _where_it_was(self, e, tel: Telemetry) -> bool:
+        """The entrance does not move: once its place in the odometry frame is known from enough
+        sightings, a detection far from it (a poster on a wall) is not the entrance, however often it is
+        seen.  The allowance grows with the odometry's possible drift since the last sighting."""
+        c = self.entry.centre
+        if c is None or self.entry.sightings < self.settings.entrance_fix_sightings:
+            return True
+        dx, dy = math.cos(tel.yaw_rad) * e.forward_m - math.sin(tel.yaw_rad) * e.right_m, \
+            math.sin(tel.yaw_rad) * e.forward_m + math.cos(tel.yaw_rad) * e.right_m
+        p = tel.position_ned_m
+        miss = math.dist((p[0] + dx, p[1] + dy, p[2] + e.down_m), c)
+        return miss < self.settings.entrance_gate_m + 0.25 * e.forward_m
 
     def _align(self, obs, tel, t) -> Decision:
         th, s = self.config.thresholds, self.settings
