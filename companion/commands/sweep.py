@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import asyncio
 import collections
-import functools
 import json
 import logging
 import math
@@ -72,10 +71,9 @@ async def fly_on_ray(fly: Callable[[tuple], dict[str, Any]], jobs: Sequence[tupl
         raise ConfigError("--ray needs Ray: pip install 'narrow-passage-companion[ray]' (or pip install ray)") from None
     loop = asyncio.get_running_loop()
     started = not ray.is_initialized()
-    if started:
-        await loop.run_in_executor(None, functools.partial(
-            ray.init, address=address or None, include_dashboard=False, log_to_driver=False,
-            logging_level=logging.WARNING))
+    if started:  # on this (the main) thread: Ray installs its signal handlers here
+        ray.init(address=address or None, include_dashboard=False, log_to_driver=False,
+                 logging_level=logging.WARNING)
     refs: list[Any] = []
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(fly)
@@ -90,7 +88,7 @@ async def fly_on_ray(fly: Callable[[tuple], dict[str, Any]], jobs: Sequence[tupl
         for ref in refs[len(flights):]:
             ray.cancel(ref)
         if started:
-            await loop.run_in_executor(None, ray.shutdown)
+            ray.shutdown()
 
 
 def _bin_label(edges: tuple[float, ...], v: float) -> str:
