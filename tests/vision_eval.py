@@ -9,7 +9,8 @@ with ``part1`` frames (whole entrance in view, 1.0-2.6 m, +-15 deg), ``empty`` f
 * Part 1 found: centre <= 5 px and depth <= 5 % of the truth; wrong: an answer outside that;
 * false positives: any answer on an ``empty`` frame;
 * Part 2 found: centre <= 8 px and depth <= 10 %; wrong: an answer outside that (SIFT on every frame,
-  ``track=False``, each frame on its own);
+  ``track=False``, each frame on its own), without and with a prior from the vehicle's motion
+  (``*_prior``: the true pose with odometry's error, see :func:`eval_part2`);
 * median ms per frame on one core (``cv2.setNumThreads(1)``), Part 2 also the mean.
 
 ``--split heldout`` (default) uses seeds from :data:`companion.vision.broad.HELDOUT_BASE`, never used in
@@ -78,14 +79,28 @@ def eval_part1(frames) -> dict:
     return {k: _tally(*v) for k, v in res.items()}
 
 
-def eval_part2(frames, plain: bool = True) -> dict:
+def eval_part2(frames, plain: bool = True, prior: bool = True, prior_seed: int = 0) -> dict:
     """``locator``: the homography locator alone (SIFT every frame); ``ours``: Part 2 as the mission runs
     it, the locator and, when it has no answer, the bright opening (``WindowDetector(polarity="bright")``,
-    whole opening in view only); ``plain``: the paper's plain way."""
-    res = {"ours": ([], []), "locator": ([], []), "plain": ([], [])}
+    whole opening in view only); ``plain``: the paper's plain way.  With ``prior``, ``locator_prior`` and
+    ``ours_prior`` too: the same with a prediction of the opening from the vehicle's motion, the true pose
+    with the error odometry makes (:func:`companion.vision.track.simulated_prior`: 3 cm and 1.5 deg per
+    axis, declared as 4 cm and 3 deg); a world whose reference is too plain for a locator is then located
+    on the edges alone."""
+    from companion.vision.track import refine_on_edges, simulated_prior
+
+    keys = ("ours", "locator", "plain") + (("locator_prior", "ours_prior") if prior else ())
+    res = {k: ([], []) for k in keys}
     bright = WindowDetector(PAPER_CAMERA, Window(), polarity="bright")
+    rng = np.random.default_rng([prior_seed, 0x9A1])
     loc = None
     group = None
+
+    def put(key, f, obs, ms):
+        res[key][1].append(ms)
+        res[key][0].append(_judge("part2", f, None if obs is None else obs.center_px,
+                                  None if obs is None else obs.depth_m))
+
     for f in frames:
         if f.group != group:
             group = f.group
@@ -98,14 +113,23 @@ def eval_part2(frames, plain: bool = True) -> dict:
         t0 = time.perf_counter()
         obs = loc.locate(f.image) if loc is not None else None
         t_loc = (time.perf_counter() - t0) * 1e3
-        res["locator"][1].append(t_loc)
-        res["locator"][0].append(_judge("part2", f, None if obs is None else obs.center_px,
-                                        None if obs is None else obs.depth_m))
+        put("locator", f, obs, t_loc)
         if obs is None:
             obs = bright.detect(f.image)
-        res["ours"][1].append((time.perf_counter() - t0) * 1e3)
-        res["ours"][0].append(_judge("part2", f, None if obs is None else obs.center_px,
-                                     None if obs is None else obs.depth_m))
+        put("ours", f, obs, (time.perf_counter() - t0) * 1e3)
+        if prior:
+            pr = simulated_prior(f.corners_px, PAPER_CAMERA, Window(), rng)
+            t0 = time.perf_counter()
+            if loc is not None:
+                obs = loc.locate(f.image, prior=pr)
+            else:
+                fit, _why = refine_on_edges(cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY), pr, PAPER_CAMERA, Window())
+                obs = None if fit is None else Q.make_observation(fit.corners_px, PAPER_CAMERA, Window(),
+                                                                  source="edges", confidence=1.0)
+            put("locator_prior", f, obs, (time.perf_counter() - t0) * 1e3)
+            if obs is None:
+                obs = bright.detect(f.image)
+            put("ours_prior", f, obs, (time.perf_counter() - t0) * 1e3)
         if plain:
             t0 = time.perf_counter()
             c = plain_locate(ref_gray, ref_c, cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY))
@@ -154,13 +178,13 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"vision eval, split {args.split}, up to {args.n} frames per set, 1 thread")
     for name, r in report.items():
-        for who in ("ours", "locator", "plain"):
+        for who in ("ours", "locator", "ours_prior", "locator_prior", "plain"):
             if who not in r:
                 continue
             d = r[who]
             keys = ("fp",) if name.endswith("empty") else ("found", "wrong")
             rate = " ".join(f"{k} {d[k]}/{d['frames']} ({100 * d[k + '_rate']:.1f} %)" for k in keys)
-            print(f"  {name:18s} {who:7s} {rate}  median {d.get('median_ms', float('nan')):.2f} ms"
+            print(f"  {name:18s} {who:13s} {rate}  median {d.get('median_ms', float('nan')):.2f} ms"
                   f"  mean {d.get('mean_ms', float('nan')):.2f} ms")
         if "partial_frames" in r:
             print(f"  {'':18s} partial frames {r['partial_frames']}")

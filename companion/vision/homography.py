@@ -52,6 +52,7 @@ from companion.vision import quad as Q
 from companion.vision.checks import check_bgr, check_corners, check_quad
 from companion.vision.face import side_support
 from companion.vision.observation import WindowObservation
+from companion.vision.track import OpeningPrior, refine_on_edges, wall_points
 
 _METHODS = {"magsac": cv2.USAC_MAGSAC, "ransac": cv2.RANSAC, "usac": cv2.USAC_DEFAULT}
 
@@ -271,16 +272,23 @@ class HomographyLocator:
         self.last_check: HomographyCheck | None = None
 
     # ------------------------------------------------------------------------------------------
-    def locate(self, bgr: np.ndarray) -> WindowObservation | None:
-        """The exit in ``bgr`` (H x W x 3 uint8, the camera's size), or None when it cannot be trusted."""
+    def locate(self, bgr: np.ndarray, prior: OpeningPrior | None = None) -> WindowObservation | None:
+        """The exit in ``bgr`` (H x W x 3 uint8, the camera's size), or None when it cannot be trusted.
+
+        ``prior``: where the opening should be (from the vehicle's motion, :mod:`companion.vision.track`);
+        when the homography fails, the opening is refined on its edges from it (with the frame's few
+        matches) and answered only when that is validated (``source="edges"``)."""
         img = check_bgr(bgr, self.camera)
         gray = _to_gray(img)
         self._gray = gray.astype(np.float32) if self.edge_check or self.min_inliers_strong < self.min_inliers else None
+        self._matches = None
         result = None
         if self.track and self._trk_cur is not None and self._since_key < self.keyframe_interval:
             result = self._from_tracks(gray)
         if result is None:
             result = self._from_sift(gray)
+        if result is None and prior is not None:
+            return self._from_edges(gray, prior)
         if result is None:
             self._last_quad, self._trk_cur, self._trk_ref, self._prev_gray = None, None, None, None
             return None
@@ -297,6 +305,23 @@ class HomographyLocator:
             corners, self.camera, self.window, source="homography", confidence=conf, inliers=chk.inliers,
             extra={"inlier_ratio": chk.inlier_ratio, "median_error_px": chk.median_error_px,
                    "h_det": chk.det, "h_condition": chk.condition, "tracked": 1.0 if mode == "track" else 0.0})
+
+    def _from_edges(self, gray: np.ndarray, prior: OpeningPrior) -> WindowObservation | None:
+        self._last_quad, self._trk_cur, self._trk_ref, self._prev_gray = None, None, None, None
+        p3 = pp = None
+        if self._matches is not None:
+            p3, pp = wall_points(self.reference_corners, self._matches[0], self.window), self._matches[1]
+        fit, why = refine_on_edges(self._gray if self._gray is not None else gray, prior, self.camera, self.window,
+                                   points3=p3, points_px=pp)
+        if fit is None:
+            self.last_check = HomographyCheck(False, why)
+            return None
+        self._last_quad = fit.corners_px
+        conf = math.exp(-0.5 * (fit.rms_px / 1.2) ** 2) * math.exp(-0.5 * (fit.center_sigma_px / 2.5) ** 2)
+        return Q.make_observation(
+            fit.corners_px, self.camera, self.window, source="edges", confidence=conf,
+            extra={"edge_sides": float(sum(fit.sides)), "edge_rms_px": fit.rms_px, "matches": float(fit.matches),
+                   "center_sigma_px": fit.center_sigma_px, "prior_sigmas": fit.prior_sigmas, "tracked": 0.0})
 
     # ------------------------------------------------------------------------------------------
     def _finish(self, src: np.ndarray, dst: np.ndarray, threshold: float, mode: str):
@@ -390,12 +415,16 @@ class HomographyLocator:
             return None
         pairs = self._matcher.knnMatch(desc.astype(np.float32), k=2)
         good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < self.ratio * p[1].distance]
+        if good:
+            pts = _kp_full(kps, self.scale, off)
+            self._matches = (self.ref_points[[m.trainIdx for m in good]], pts[[m.queryIdx for m in good]])
         if len(good) < self.min_inliers_strong:
             self.last_check = HomographyCheck(False, f"{len(good)} matches pass the ratio test")
             return None
         pts = _kp_full(kps, self.scale, off)
         src = self.ref_points[[m.trainIdx for m in good]]
         dst = pts[[m.queryIdx for m in good]]
+        self._matches = (src, dst)
         return self._finish(src, dst, self.reproj_threshold_px, "sift")
 
 

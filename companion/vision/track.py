@@ -1,0 +1,384 @@
+"""Part 2 from the vehicle's own motion: the opening predicted from odometry, refined on its edges.
+
+After ENTER and the half turn the vehicle knows, from Part 1 and its odometry, where the opening is to a
+few centimetres and degrees.  :class:`OpeningPrior` holds that prediction: the opening's pose in the
+camera frame (OpenCV: x right, y down, z forward; the opening's own frame x right, y down as the camera
+sees it, z through it) and its 1-sigma uncertainty.  :func:`prior_from_odometry` makes one from the
+opening's place in the odometry frame (world NED) and the vehicle's pose.
+
+:func:`refine_on_edges` is model-based tracking (RAPiD-style): each side of the predicted opening is
+searched for along its normals (first as a whole: the offset at which the mean gradient across all of its
+profiles peaks, weighted by the prior; then profile by profile near that offset), a line is fitted to the
+edge points of each side found, and the opening's 6-DoF pose is fitted to those points (point-to-line
+distances, Huber-weighted) with the prior as a regulariser, so that sides out of view are held by the
+prediction and sides in view by the image.  An answer is given only when it is validated:
+
+* at least one near-horizontal and one near-vertical side found, each a straight edge along most of its
+  visible length (RMS distance to its line <= ``max_side_rms_px``), all of one polarity;
+* the fit's residuals small, the correction from the prior plausible (Mahalanobis per parameter
+  <= ``max_prior_sigmas``), and the centre and depth well constrained by the measurements (their
+  posterior 1-sigma <= ``max_center_sigma_px`` and ``max_depth_sigma``);
+* with all four sides found, their free lines meet in a quad that is the image of the W x H rectangle
+  (:func:`~companion.vision.quad.rectangle_error` <= 0.1) within a few pixels of the fitted one.
+
+Everything here is a pure function of (image, camera, window, prior): no state, no clock.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from companion.config import CameraModel, Window
+from companion.errors import InvalidArgument
+from companion.vision import quad as Q
+
+#: Body FRD -> camera (OpenCV): cam x = body y (right), cam y = body z (down), cam z = body x (forward).
+R_CAM_BODY = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class OpeningPrior:
+    """The opening's predicted pose in the camera frame and its 1-sigma uncertainty.
+
+    ``rvec`` / ``tvec_m``: opening frame -> camera frame (as ``cv2.solvePnP`` gives them for the corners
+    TL, TR, BR, BL of :meth:`companion.config.Window.corners_m`); ``sigma_t_m`` per axis of the
+    translation, ``sigma_r_rad`` per axis of the rotation.
+    """
+
+    rvec: tuple[float, float, float]
+    tvec_m: tuple[float, float, float]
+    sigma_t_m: float = 0.04
+    sigma_r_rad: float = math.radians(3.0)
+
+    def __post_init__(self) -> None:
+        vals = [*self.rvec, *self.tvec_m, self.sigma_t_m, self.sigma_r_rad]
+        if len(self.rvec) != 3 or len(self.tvec_m) != 3 or not all(math.isfinite(v) for v in vals):
+            raise InvalidArgument(f"an opening prior needs finite 3-vectors rvec, tvec_m, got {self.rvec}, {self.tvec_m}")
+        if not (self.sigma_t_m > 0 and self.sigma_r_rad > 0):
+            raise InvalidArgument("the prior's sigma_t_m and sigma_r_rad must be > 0")
+        if self.tvec_m[2] <= 0.05:
+            raise InvalidArgument(f"the predicted opening must be in front of the camera (z = {self.tvec_m[2]:.3f} m)")
+
+    @property
+    def params(self) -> np.ndarray:
+        return np.array([*self.rvec, *self.tvec_m], np.float64)
+
+    def corners_px(self, camera: CameraModel, window: Window) -> np.ndarray:
+        """The predicted corners TL, TR, BR, BL in the image (4 x 2; may lie outside it)."""
+        return _project(self.params, _corners3(window), camera)
+
+    @staticmethod
+    def from_corners(corners_px: np.ndarray, camera: CameraModel, window: Window, *,
+                     sigma_t_m: float = 0.04, sigma_r_rad: float = math.radians(3.0)) -> "OpeningPrior":
+        """The pose of the opening seen at ``corners_px`` (e.g. the last located frame's) as a prior."""
+        pose = Q.solve_pose(np.asarray(corners_px, np.float64).reshape(4, 2), camera, window)
+        if pose is None:
+            raise InvalidArgument("no pose fits these corners")
+        return OpeningPrior(tuple(pose.rvec), tuple(pose.center_cam_m), sigma_t_m, sigma_r_rad)
+
+
+def rotation_ned_from_body(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """Body FRD -> world NED (ZYX Euler angles)."""
+    cr, sr, cp, sp, cy, sy = (math.cos(roll_rad), math.sin(roll_rad), math.cos(pitch_rad), math.sin(pitch_rad),
+                              math.cos(yaw_rad), math.sin(yaw_rad))
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def prior_from_odometry(center_ned_m, through_yaw_rad: float, position_ned_m, roll_rad: float, pitch_rad: float,
+                        yaw_rad: float, *, sigma_t_m: float = 0.04,
+                        sigma_r_rad: float = math.radians(3.0)) -> OpeningPrior:
+    """The opening as the camera should see it, from the odometry frame (world NED).
+
+    ``center_ned_m``: the opening's centre; ``through_yaw_rad``: the heading of a vehicle that looks
+    straight through it from this side (for the exit: the heading that flies out); the vehicle's position
+    and attitude as the odometry has them; the camera is taken at the body origin looking along body x.
+    """
+    c, s = math.cos(through_yaw_rad), math.sin(through_yaw_rad)
+    r_nw = np.array([[-s, 0.0, c], [c, 0.0, s], [0.0, 1.0, 0.0]])  # columns: window x (right), y (down), z
+    r_cn = R_CAM_BODY @ rotation_ned_from_body(roll_rad, pitch_rad, yaw_rad).T
+    r_cw = r_cn @ r_nw
+    t = r_cn @ (np.asarray(center_ned_m, np.float64).reshape(3) - np.asarray(position_ned_m, np.float64).reshape(3))
+    rvec, _ = cv2.Rodrigues(r_cw)
+    return OpeningPrior(tuple(float(v) for v in rvec.reshape(3)), tuple(float(v) for v in t), sigma_t_m, sigma_r_rad)
+
+
+def _corners3(window: Window) -> np.ndarray:
+    c = np.zeros((4, 3), np.float64)
+    c[:, :2] = window.corners_m()
+    return c
+
+
+def _project(x: np.ndarray, pts3: np.ndarray, camera: CameraModel) -> np.ndarray:
+    p, _ = cv2.projectPoints(pts3.reshape(-1, 1, 3), x[:3], x[3:], camera.K, camera.dist_coeffs)
+    return p.reshape(-1, 2)
+
+
+@dataclass(frozen=True)
+class EdgeFit:
+    """A validated opening from its edges: ``corners_px`` (TL, TR, BR, BL), the sides found (top, right,
+    bottom, left), the RMS edge residual, the posterior 1-sigma of the centre (px) and of the depth
+    (fraction), the correction from the prior in its sigmas (largest parameter)."""
+
+    corners_px: np.ndarray
+    sides: tuple[bool, bool, bool, bool]
+    rms_px: float
+    center_sigma_px: float
+    depth_sigma: float
+    prior_sigmas: float
+    points: int
+    matches: int = 0
+
+
+@dataclass(frozen=True)
+class _Side:
+    index: int
+    pts3: np.ndarray      # 3D sample points on the side (window frame)
+    edge_px: np.ndarray   # measured edge points (image)
+    rms_px: float
+    sign: int
+
+
+_T = np.linspace(0.06, 0.94, 28)
+
+
+def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera: CameraModel, search_px: float,
+               sigma_px: float, min_grad: float, max_side_rms_px: float, min_fraction: float) -> tuple[_Side | None, str]:
+    c3 = _corners3(window)
+    a3, b3 = c3[i], c3[(i + 1) % 4]
+    pts3 = a3[None, :] + _T[:, None] * (b3 - a3)[None, :]
+    p = _project(x0, pts3, camera)
+    ends = _project(x0, np.stack([a3, b3]), camera)
+    d = ends[1] - ends[0]
+    ln = float(np.hypot(*d))
+    if ln < 20 or not np.all(np.isfinite(p)):
+        return None, "too short"
+    d /= ln
+    n = np.array([d[1], -d[0]])  # outward for a clockwise quad (v down)
+    h, w = grayf.shape
+    r = int(math.ceil(search_px)) + 4
+    offs = np.arange(-r, r + 1, dtype=np.float64)
+    inside = np.ones(len(p), bool)
+    for e in (p + r * n, p - r * n):
+        inside &= (e[:, 0] >= 1) & (e[:, 0] <= w - 2) & (e[:, 1] >= 1) & (e[:, 1] <= h - 2)
+    if inside.sum() < 8 or inside.sum() * ln / len(p) < 25:
+        return None, "out of view"
+    p, pts3 = p[inside], pts3[inside]
+    mx = (p[:, 0, None] + offs[None, :] * n[0]).astype(np.float32)
+    my = (p[:, 1, None] + offs[None, :] * n[1]).astype(np.float32)
+    prof = cv2.remap(grayf, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    g = (prof[:, 2:] - prof[:, :-2]) * 0.5                     # signed gradient along the outward normal
+    o = offs[1:-1]
+    gm = g.mean(axis=0)
+    keep = np.abs(o) <= search_px
+    weight = np.exp(-0.5 * (o / max(sigma_px, 1.0)) ** 2) * keep
+    # agreement: per profile, is there an edge of the mean profile's sign within 2 px of each offset?
+    best = None
+    for sign in (-1, 1):  # -1: the inside (the opening) brighter than the wall around it
+        sg = sign * g
+        local = np.maximum.reduce([np.roll(sg, k, axis=1) for k in (-2, -1, 0, 1, 2)])
+        frac = (local >= np.maximum(min_grad, 0.3 * np.abs(gm))[None, :]).mean(axis=0)
+        score = np.maximum(sign * gm, 0.0) * frac * weight
+        k = int(np.argmax(score))
+        if score[k] > 0 and (best is None or score[k] > best[0]):
+            best = (float(score[k]), k, sign, float(frac[k]), float(sign * gm[k]))
+    if best is None:
+        return None, "no edge"
+    _s, k, sign, frac, peak = best
+    if peak < min_grad or frac < min_fraction:
+        return None, f"weak edge (gradient {peak:.1f}, {100 * frac:.0f} % of profiles)"
+    # per profile: the strongest gradient of that sign within 3 px of the side's offset, sub-pixel
+    lo, hi = max(1, k - 3), min(len(o) - 2, k + 3)
+    sg = sign * g[:, lo:hi + 1]
+    j = np.argmax(sg, axis=1)
+    val = sg[np.arange(len(sg)), j]
+    ok = val >= max(min_grad * 0.6, 0.3 * peak)
+    jj = np.clip(j + lo, 1, len(o) - 2)
+    gl, gc, gr = (sign * g[np.arange(len(g)), jj - 1], sign * g[np.arange(len(g)), jj], sign * g[np.arange(len(g)), jj + 1])
+    den = gl - 2 * gc + gr
+    sub = np.where(np.abs(den) > 1e-6, 0.5 * (gl - gr) / np.where(np.abs(den) > 1e-6, den, 1.0), 0.0)
+    off = o[jj] + np.clip(sub, -1, 1)
+    e = p + off[:, None] * n[None, :]
+    if ok.sum() < max(6, min_fraction * len(p)):
+        return None, f"edge on {ok.sum()} of {len(p)} profiles"
+    e, pts3 = e[ok], pts3[ok]
+    for _ in range(2):  # a line through the edge points, outliers dropped
+        vx, vy, x, y = cv2.fitLine(e.astype(np.float32), cv2.DIST_HUBER, 0, 0.01, 0.01).reshape(4)
+        dist = np.abs((e[:, 0] - x) * vy - (e[:, 1] - y) * vx)
+        good = dist <= max(1.5, 2.5 * float(np.median(dist)))
+        e, pts3 = e[good], pts3[good]
+        if len(e) < max(6, min_fraction * inside.sum()):
+            return None, "edge points not on a line"
+    vx, vy, x, y = cv2.fitLine(e.astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).reshape(4)
+    rms = float(np.sqrt(np.mean(((e[:, 0] - x) * vy - (e[:, 1] - y) * vx) ** 2)))
+    if rms > max_side_rms_px:
+        return None, f"edge not straight (RMS {rms:.2f} px)"
+    return _Side(i, pts3, e, rms, sign), ""
+
+
+def _residuals(x: np.ndarray, sides: list[_Side], camera: CameraModel, pts3: np.ndarray | None = None,
+               pts_px: np.ndarray | None = None, point_sigma_px: float = 1.5) -> np.ndarray:
+    out = []
+    for s in sides:
+        p = _project(x, s.pts3, camera)
+        d = p[-1] - p[0]
+        d = d / max(1e-9, float(np.hypot(*d)))
+        nrm = np.array([d[1], -d[0]])
+        out.append((s.edge_px - p) @ nrm)
+    if pts3 is not None and len(pts3):
+        out.append(((pts_px - _project(x, pts3, camera)) / point_sigma_px).reshape(-1))
+    return np.concatenate(out)
+
+
+def wall_points(reference_corners_px: np.ndarray, reference_px: np.ndarray, window: Window) -> np.ndarray:
+    """Reference-image points on the wall's plane -> the opening's frame (metres, z = 0), N x 3."""
+    h = np.linalg.inv(Q.plane_homography(reference_corners_px, window))
+    p = cv2.perspectiveTransform(np.asarray(reference_px, np.float64).reshape(-1, 1, 2), h).reshape(-1, 2)
+    return np.column_stack([p, np.zeros(len(p))])
+
+
+def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, window: Window, *,
+                    search_sigmas: float = 2.5, max_search_px: float = 60.0, min_grad: float = 2.5,
+                    max_side_rms_px: float = 1.2, min_fraction: float = 0.5, max_prior_sigmas: float = 4.0,
+                    max_center_sigma_px: float = 2.5, max_depth_sigma: float = 0.04,
+                    max_rms_px: float = 1.2, points3: np.ndarray | None = None,
+                    points_px: np.ndarray | None = None) -> tuple[EdgeFit | None, str]:
+    """The opening refined on the edges of ``gray`` (H x W, uint8 or float32) from ``prior``; (fit, '') or
+    (None, why not).
+
+    ``points3`` / ``points_px``: optional point matches (wall points in the opening's frame, see
+    :func:`wall_points`, and where they were matched in ``gray``), e.g. the few SIFT matches of a frame
+    too plain for a homography: those the prediction puts within the search range take part in the fit
+    (1.5 px, Huber) and pin what two sides leave free (the range)."""
+    grayf = gray.astype(np.float32) if gray.dtype != np.float32 else gray
+    grayf = cv2.GaussianBlur(grayf, (0, 0), 1.0)
+    x0 = prior.params
+    z = max(0.1, float(x0[5]))
+    sigma_px = camera.fx * (prior.sigma_t_m / z + prior.sigma_r_rad)
+    search = min(max_search_px, search_sigmas * sigma_px)
+    sides, why = [], []
+    for i in range(4):
+        s, reason = _find_side(grayf, x0, i, window, camera, search, sigma_px, min_grad, max_side_rms_px,
+                               min_fraction)
+        if s is None:
+            why.append(f"{('top', 'right', 'bottom', 'left')[i]}: {reason}")
+        else:
+            sides.append(s)
+    horizontal = any(s.index in (0, 2) for s in sides)
+    vertical = any(s.index in (1, 3) for s in sides)
+    if not (horizontal and vertical):
+        return None, "edges: need a horizontal and a vertical side (" + "; ".join(why) + ")"
+    if len({s.sign for s in sides}) > 1:
+        return None, "edges: sides of both polarities"
+    prior_sig = np.array([prior.sigma_r_rad] * 3 + [prior.sigma_t_m] * 3)
+    p3 = pp = None
+    if points3 is not None and points_px is not None and len(points3):
+        p3, pp = np.asarray(points3, np.float64).reshape(-1, 3), np.asarray(points_px, np.float64).reshape(-1, 2)
+        gate = np.hypot(*(_project(x0, p3, camera) - pp).T) <= search
+        p3, pp = p3[gate], pp[gate]
+    fit = _fit_pose(x0, prior_sig, sides, camera, p3, pp)
+    if fit is None:
+        return None, "edges: pose fit failed"
+    x, info, res = fit
+    n_edge = sum(len(s.edge_px) for s in sides)
+    if p3 is not None and len(p3):  # matches the fit does not explain are dropped, and the fit redone
+        keep = np.hypot(*res[n_edge:].reshape(-1, 2).T) <= 2.0
+        p3, pp = p3[keep], pp[keep]
+        fit = _fit_pose(x0, prior_sig, sides, camera, p3, pp)
+        if fit is None:
+            return None, "edges: pose fit failed"
+        x, info, res = fit
+    res = res[:n_edge]
+    rms = float(np.sqrt(np.mean(res ** 2)))
+    if rms > max_rms_px:
+        return None, f"edges: residual {rms:.2f} px"
+    dev = float(np.max(np.abs((x - x0) / prior_sig)))
+    if dev > max_prior_sigmas:
+        return None, f"edges: {dev:.1f} sigma from the prediction"
+    try:
+        cov = np.linalg.inv(info)
+    except np.linalg.LinAlgError:
+        return None, "edges: pose not constrained"
+    # posterior sigma of the centre's pixel and of the depth
+    jc = np.zeros((2, 6))
+    c0 = _project(x, np.zeros((1, 3)), camera)[0]
+    for k in range(6):
+        dx = np.zeros(6)
+        dx[k] = 1e-4
+        jc[:, k] = (_project(x + dx, np.zeros((1, 3)), camera)[0] - c0) / 1e-4
+    c_sig = float(np.sqrt(np.max(np.linalg.eigvalsh(jc @ cov @ jc.T))))
+    # depth: z of the centre in the camera frame = tvec z
+    d_sig = float(np.sqrt(cov[5, 5]) / max(0.1, x[5]))
+    if c_sig > max_center_sigma_px:
+        return None, f"edges: centre not constrained (sigma {c_sig:.1f} px)"
+    if d_sig > max_depth_sigma:
+        return None, f"edges: depth not constrained (sigma {100 * d_sig:.1f} %)"
+    corners = _project(x, _corners3(window), camera)
+    if len(sides) == 4:  # the free lines must meet in the image of the W x H rectangle
+        lines = [cv2.fitLine(s.edge_px.astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).reshape(4) for s in sides]
+        free = []
+        for k in range(4):
+            la, lb = lines[(k - 1) % 4], lines[k]
+            p1 = np.array([la[2], la[3]])
+            p3 = np.array([lb[2], lb[3]])
+            q = Q.line_intersection(p1, p1 + la[:2], p3, p3 + lb[:2])
+            if q is None:
+                return None, "edges: parallel sides"
+            free.append(q)
+        free = np.array(free)
+        err = Q.rectangle_error(free, camera, window)
+        if err > 0.1 or float(np.max(np.hypot(*(free - corners).T))) > 4.0:
+            return None, f"edges: the four sides are not the W x H opening (rectangle error {err:.2f})"
+    found = tuple(any(s.index == i for s in sides) for i in range(4))
+    return EdgeFit(corners, found, rms, c_sig, d_sig, dev, int(len(res)), 0 if p3 is None else int(len(p3))), ""
+
+
+def _fit_pose(x0: np.ndarray, prior_sig: np.ndarray, sides: list[_Side], camera: CameraModel,
+              pts3: np.ndarray | None = None, pts_px: np.ndarray | None = None, iters: int = 8):
+    """Gauss-Newton on the 6-DoF pose: Huber-weighted point-to-line distances (1 px) and point matches
+    (1.5 px) + the prior."""
+    x = x0.copy()
+    wp = 1.0 / prior_sig ** 2
+    res = _residuals(x, sides, camera, pts3, pts_px)
+    info = None
+    for _ in range(iters):
+        j = np.empty((len(res), 6))
+        for k in range(6):
+            dx = np.zeros(6)
+            dx[k] = 1e-5 if k < 3 else 1e-5
+            j[:, k] = (_residuals(x + dx, sides, camera, pts3, pts_px) - res) / dx[k]
+        a = np.abs(res)
+        w = np.where(a <= 1.0, 1.0, 1.0 / np.maximum(a, 1e-9))  # Huber, 1 px
+        jw = j * w[:, None]
+        info = j.T @ jw + np.diag(wp)
+        grad = j.T @ (w * res) + wp * (x - x0)
+        try:
+            step = -np.linalg.solve(info, grad)
+        except np.linalg.LinAlgError:
+            return None
+        x = x + step
+        res = _residuals(x, sides, camera, pts3, pts_px)
+        if not np.all(np.isfinite(res)):
+            return None
+        if np.max(np.abs(step[:3])) < 1e-6 and np.max(np.abs(step[3:])) < 1e-6:
+            break
+    return x, info, res
+
+
+def simulated_prior(corners_px: np.ndarray, camera: CameraModel, window: Window, rng: np.random.Generator, *,
+                    error_t_m: float = 0.03, error_r_rad: float = math.radians(1.5),
+                    sigma_t_m: float = 0.04, sigma_r_rad: float = math.radians(3.0)) -> OpeningPrior:
+    """For image sets: the true pose (from the true corners) with the error odometry makes, N(0, error) per
+    axis, declared with ``sigma_*`` (larger than the error made, as a prudent mission would)."""
+    pose = Q.solve_pose(np.asarray(corners_px, np.float64), camera, window)
+    r, _ = cv2.Rodrigues(np.asarray(pose.rvec, np.float64))
+    dr, _ = cv2.Rodrigues(rng.normal(0.0, error_r_rad, 3))
+    rv, _ = cv2.Rodrigues(dr @ r)
+    # a rotation error of the camera (it moves the opening across the image) and a translation error
+    t = dr @ np.asarray(pose.center_cam_m, np.float64) + rng.normal(0.0, error_t_m, 3)
+    return OpeningPrior(tuple(float(v) for v in rv.reshape(3)), tuple(float(v) for v in t), sigma_t_m, sigma_r_rad)

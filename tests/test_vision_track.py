@@ -1,0 +1,111 @@
+"""Part 2 from the vehicle's motion: the opening predicted from odometry and refined on its edges."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from companion.config import PAPER_CAMERA, Window
+from companion.errors import InvalidArgument
+from companion.vision import quad as Q
+from companion.vision import track as T
+from companion.vision.homography import HomographyLocator
+from sitl.broad import HELDOUT_BASE
+from tests import vision_sets as V
+
+CAM, WIN = PAPER_CAMERA, Window()
+
+
+def _judge(f, corners) -> str:
+    if corners is None:
+        return "none"
+    obs = Q.make_observation(corners, CAM, WIN, source="edges", confidence=1.0)
+    err = math.hypot(obs.center_px[0] - f.center_px[0], obs.center_px[1] - f.center_px[1])
+    return "found" if err <= 8 and abs(obs.depth_m - f.depth_m) <= 0.1 * f.depth_m else "wrong"
+
+
+def test_prior_from_odometry_puts_the_opening_where_the_pinhole_model_does():
+    # the exit at x = 2 m north, looked through heading north; the vehicle 0.7 m before it, level
+    centre = np.array([2.0, 0.3, -1.0])
+    level = T.prior_from_odometry(centre, 0.0, centre - [0.7, 0.0, 0.0], 0.0, 0.0, 0.0)
+    c = level.corners_px(CAM, WIN)
+    assert Q.diagonal_center(c) == pytest.approx((CAM.cx, CAM.cy), abs=1e-6)
+    assert Q.width_px(c) == pytest.approx(CAM.fx * WIN.width_m / 0.7, rel=1e-6)
+    assert c[0, 0] < c[1, 0] and c[0, 1] < c[3, 1]  # TL left of TR, above BL
+    # yawed 10 deg right (clockwise from above): the opening moves left by fx tan(10 deg)
+    yawed = T.prior_from_odometry(centre, 0.0, centre - [0.7, 0.0, 0.0], 0.0, 0.0, math.radians(10))
+    u, v = Q.diagonal_center(yawed.corners_px(CAM, WIN))
+    assert u == pytest.approx(CAM.cx - CAM.fx * math.tan(math.radians(10)), abs=1e-6)
+    # 5 cm to the right of the axis (east): the opening 5 cm left of the optical axis; 10 cm up: below it
+    moved = T.prior_from_odometry(centre, 0.0, centre - [0.7, -0.05, 0.10], 0.0, 0.0, 0.0)
+    u, v = Q.diagonal_center(moved.corners_px(CAM, WIN))
+    assert u == pytest.approx(CAM.cx - CAM.fx * 0.05 / 0.7, abs=1e-6)
+    assert v == pytest.approx(CAM.cy + CAM.fy * 0.10 / 0.7, abs=1e-6)
+    # facing west through an opening looked through heading west: the same view
+    west = T.prior_from_odometry(centre, math.pi, centre + [0.7, 0.0, 0.0], 0.0, 0.0, math.pi)
+    assert np.allclose(west.corners_px(CAM, WIN), c, atol=1e-6)
+
+
+def test_prior_rejects_bad_values():
+    with pytest.raises(InvalidArgument):
+        T.OpeningPrior((0.0, 0.0, 0.0), (0.0, 0.0, -0.5))
+    with pytest.raises(InvalidArgument):
+        T.OpeningPrior((0.0, float("nan"), 0.0), (0.0, 0.0, 0.5))
+    with pytest.raises(InvalidArgument):
+        T.OpeningPrior((0.0, 0.0, 0.0), (0.0, 0.0, 0.5), sigma_t_m=0.0)
+
+
+@pytest.fixture(scope="module")
+def inside_frames():
+    """Held-out broadened synthetic views from inside (dim, plain interiors, half of them partial)."""
+    return V.synthetic_set("part2", 40, HELDOUT_BASE + 600_000)
+
+
+def test_edges_alone_locate_the_opening_and_never_give_a_wrong_answer(inside_frames):
+    rng = np.random.default_rng(3)
+    verdicts = []
+    for f in inside_frames:
+        prior = T.simulated_prior(f.corners_px, CAM, WIN, rng)
+        fit, why = T.refine_on_edges(cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY), prior, CAM, WIN)
+        assert (fit is None) == bool(why)
+        verdicts.append(_judge(f, None if fit is None else fit.corners_px))
+    # the prediction alone is off by tens of pixels (3 cm, 1.5 deg per axis): the edges make it right
+    assert verdicts.count("wrong") == 0
+    assert verdicts.count("found") >= 0.4 * len(verdicts)
+
+
+def test_a_prior_that_points_at_plain_wall_gives_no_answer(inside_frames):
+    """The prediction 30 cm to the side of the opening: whatever edges lie there, no answer or a right one."""
+    for f in inside_frames[:12]:
+        pose = Q.solve_pose(f.corners_px, CAM, WIN)
+        t = np.asarray(pose.center_cam_m) + [0.30, 0.0, 0.0]
+        prior = T.OpeningPrior(pose.rvec, tuple(t))
+        fit, why = T.refine_on_edges(cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY), prior, CAM, WIN)
+        assert fit is None and why.startswith("edges:")
+
+
+def test_locator_with_a_prior_finds_more_and_stays_right(inside_frames):
+    rng = np.random.default_rng(5)
+    plain, helped, sources = [], [], []
+    loc = group = None
+    for f in inside_frames:
+        if f.group != group:
+            group = f.group
+            try:
+                loc = HomographyLocator(f.ref[0], f.ref[1], CAM, WIN, track=False)
+            except Exception:  # noqa: BLE001 - a wall too plain for a reference
+                loc = None
+        if loc is None:
+            continue
+        o1 = loc.locate(f.image)
+        o2 = loc.locate(f.image, prior=T.simulated_prior(f.corners_px, CAM, WIN, rng))
+        plain.append(_judge(f, None if o1 is None else o1.corners_px))
+        helped.append(_judge(f, None if o2 is None else o2.corners_px))
+        if o2 is not None:
+            sources.append(o2.source)
+    assert helped.count("wrong") == 0 and plain.count("wrong") == 0
+    assert helped.count("found") >= plain.count("found") + 3
+    assert "edges" in sources and "homography" in sources
