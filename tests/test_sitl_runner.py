@@ -140,8 +140,9 @@ async def test_paced_runner_delivers_newest_frames_and_survives_a_stall():
             t_stalled = r.time_s
             w_released = time.monotonic()
         await asyncio.sleep(0.1)
-        # ... catches up at most max_catch_up_s, then follows the wall clock again
-        assert r.time_s - t_stalled <= 0.2 + (time.monotonic() - w_released) + 0.01
+        # ... catches up at most max_catch_up_s, then follows the wall clock again (to within the step
+        # that was waiting on the lock and one control period of granularity: 2 * control_dt)
+        assert r.time_s - t_stalled <= 0.2 + (time.monotonic() - w_released) + 2 * r.world.control_dt
         assert r.time_s - t_stalled >= 0.1
         assert r.state().lag_s < 0.25
 

@@ -8,8 +8,10 @@ import contextlib
 
 import pytest
 
+from companion.errors import ConfigError
 from tests.tello_net import emulated_tello
 from vehicles.base import CommandRejected, VehicleTimeout
+from vehicles.tello import TelloSettings
 
 
 async def test_frames_raise_vehicle_timeout_when_the_video_stops():
@@ -21,6 +23,16 @@ async def test_frames_raise_vehicle_timeout_when_the_video_stops():
             with pytest.raises(VehicleTimeout, match="no video frame"):
                 for _ in range(200):
                     await frames.__anext__()
+
+
+async def test_frames_are_stamped_at_exposure_not_arrival():
+    async with emulated_tello("paper-1", video_latency_s=0.2) as (emu, v):
+        async with contextlib.aclosing(v.frames()) as frames:
+            f = await frames.__anext__()
+            age_s = v.clock() - f.time_s         # arrival + decode + the 0.2 s the Tello cannot report
+            assert 0.2 <= age_s < 0.2 + 0.5
+    with pytest.raises(ConfigError, match="video_latency_s must be in 0..2 s"):
+        TelloSettings(video_latency_s=-0.1)
 
 
 async def test_small_moves_fly_by_rc_and_reads_use_the_drone_formats():

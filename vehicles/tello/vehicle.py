@@ -57,6 +57,10 @@ class TelloSettings:
     frame_timeout_s: float = 3.0
     first_frame_timeout_s: float = 10.0
     video: bool = True
+    #: Exposure to the arrival of a frame's last datagram.  The Tello's stream carries no timestamps, so
+    #: frames are stamped ``arrival - video_latency_s``; the controller schedules its gains on the latency
+    #: it sees (150 ms: Wi-Fi + encoder + one frame of parser wait; measure yours and set it).
+    video_latency_s: float = 0.15
 
     def __post_init__(self) -> None:
         for name in ("command_port", "state_port", "video_port"):
@@ -70,6 +74,8 @@ class TelloSettings:
         for name in ("setpoint_timeout_s", "state_stale_s", "frame_timeout_s", "first_frame_timeout_s"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"tello {name} must be > 0")
+        if not (isinstance(self.video_latency_s, (int, float)) and 0.0 <= self.video_latency_s <= 2.0):
+            raise ConfigError(f"tello video_latency_s must be in 0..2 s (exposure to arrival), got {self.video_latency_s!r}")
 
 
 _OK = lambda r: P.classify_reply(r) != "value"      # noqa: E731  (control commands: ok or an error)
@@ -456,12 +462,13 @@ class TelloVehicle(Vehicle):
                                      f"{self.settings.video_port} is not firewalled; land and restart the stream")
             last = f.seq
             timeout = self.settings.frame_timeout_s
-            yield Frame(image=f.image, time_s=f.time_s, seq=f.seq)
+            yield Frame(image=f.image, time_s=f.time_s - self.settings.video_latency_s, seq=f.seq)
 
 
 def open_tello(rest: str, *, camera: str | None = None, config: Any = None, **options: Any) -> TelloVehicle:
     """``tello[://HOST[:PORT]]`` with options ``state_port``, ``video_port``, ``local_host``,
-    ``local_command_port``, ``rc_rate_hz``, ``setpoint_timeout_s``, ``video`` (see :class:`TelloSettings`)."""
+    ``local_command_port``, ``rc_rate_hz``, ``setpoint_timeout_s``, ``video``, ``video_latency_s``
+    (see :class:`TelloSettings`)."""
     from vehicles.urls import parse_bool, parse_number
 
     if camera is not None:
@@ -474,7 +481,7 @@ def open_tello(rest: str, *, camera: str | None = None, config: Any = None, **op
         if sep:
             kwargs["command_port"] = parse_number("port", port, int, 1, 65535)
     ints = {"state_port": (1, 65535), "video_port": (1, 65535), "local_command_port": (0, 65535)}
-    floats = {"rc_rate_hz": (2.0, 50.0), "setpoint_timeout_s": (0.05, 10.0)}
+    floats = {"rc_rate_hz": (2.0, 50.0), "setpoint_timeout_s": (0.05, 10.0), "video_latency_s": (0.0, 2.0)}
     for key, value in options.items():
         if key in ints:
             kwargs[key] = parse_number(key, value, int, *ints[key])
