@@ -274,6 +274,19 @@ def test_exit_not_seen_holds_searches_in_place_then_retraces_the_entry_path():
     assert "exit not seen" in c.outcome.reason and "retracing" in c.outcome.reason
 
 
+def test_exit_prior_tells_part2_where_the_exit_is_by_odometry():
+    c = PassageController(CFG)
+    assert c.exit_prior(TEL) is None                                     # nothing known before the entry
+    c = walk_to_align_exit()
+    tel = inside_telemetry(14.1, c, 0.6, off_m=0.05, yaw=c.entry.axis_rad + math.pi + 0.1)
+    p = c.exit_prior(tel)
+    # 0.6 m to the entrance centre (entered northward), the vehicle 5 cm east of the line, turned 0.1 rad past
+    assert c.entry.axis_rad == pytest.approx(0.0, abs=1e-6)
+    assert p.forward_m == pytest.approx(0.6 * math.cos(0.1) + 0.05 * math.sin(0.1), abs=1e-6)
+    assert p.right_m == pytest.approx(-0.6 * math.sin(0.1) + 0.05 * math.cos(0.1), abs=1e-6)
+    assert p.down_m == pytest.approx(0.0, abs=1e-9) and p.yaw_rad == pytest.approx(-0.1, abs=1e-9)
+
+
 def test_retrace_refused_when_the_odometry_may_have_drifted_more_than_the_clearance():
     c = walk_to_align_exit()
     c.step(None, inside_telemetry(14.1, c, 0.6), 14.1)
