@@ -78,82 +78,59 @@ class ExitReference:
 
 
 class Perception:
-    """The vision the current phase needs: Part 1 outside, Part 2 (with in-flight capture) inside."""
-
-    #: A captured reference needs the whole opening at least this far inside the frame (pixels).
-    capture_margin_px = 6.0
-    capture_min_confidence = 0.5
-    #: After a frame that could not become a reference (a plain wall: too few features), wait this long.
-    capture_retry_s = 0.5
+    """The vision the current phase needs: Part 1 outside, Part 2 inside (:class:`companion.vision.exit.ExitFinder`:
+    the reference given or captured in flight, the homography, the opening predicted from the vehicle's
+    motion and refined on its edges, the bright opening).  Where the entrance is in the odometry frame is
+    kept from Part 1's poses (:class:`companion.vision.exit.OpeningMemory`) and predicts the exit."""
 
     def __init__(self, camera: CameraModel, window: Window, reference: ExitReference | None = None):
+        from companion.vision.confirm import EntranceConfirmer
         from companion.vision.detector import WindowDetector
+        from companion.vision.exit import ExitFinder, OpeningMemory
 
         self.camera = camera
         self.window = window
         self.entrance = WindowDetector(camera, window)
-        self.inside = WindowDetector(camera, window, polarity="bright")
-        self.locator = None
-        self.reference_captured_at: float | None = None
-        self.capture_failures = 0
-        from companion.vision.confirm import EntranceConfirmer
-
+        self.exit = ExitFinder(camera, window, *((reference.image, reference.corners_px) if reference else ()))
+        self.opening = OpeningMemory()
         self.confirmer = EntranceConfirmer()
-        self._capture_failed_at: float | None = None
-        if reference is not None:
-            self._make_locator(reference.image, reference.corners_px)
 
-    def _make_locator(self, image: np.ndarray, corners: np.ndarray) -> None:
-        from companion.vision.homography import HomographyLocator
+    @property
+    def locator(self):
+        return self.exit.locator
 
-        self.locator = HomographyLocator.from_frame(image, corners, self.camera, self.window)
+    @property
+    def reference_captured_at(self) -> float | None:
+        return self.exit.reference_captured_at
 
-    def observe(self, mode: str, image: np.ndarray, time_s: float) -> WindowObservation | None:
+    @property
+    def capture_failures(self) -> int:
+        return self.exit.capture_failures
+
+    def observe(self, mode: str, image: np.ndarray, time_s: float, tel: Telemetry | None = None) -> WindowObservation | None:
+        """``tel``: the vehicle's pose at the frame, for the exit's prediction (none without it)."""
         if mode == "entrance":
             return self.entrance.detect(image)
         if mode != "exit":
             return None
-        if self.locator is not None:
-            obs = self.locator.locate(image)
-            if obs is not None:
-                return obs
-        # No reference yet, or the homography was rejected on this frame: the bright opening seen from
-        # inside, when all of it is in view.
-        obs = self.inside.detect(image)
-        if obs is None:
-            return None
-        if self.locator is None and self._capturable(obs) and (
-                self._capture_failed_at is None or time_s - self._capture_failed_at >= self.capture_retry_s):
-            try:
-                self._make_locator(image, obs.corners_px)
-            except VisionInputError as exc:
-                # too plain a wall for a homography: the bright opening alone guides the exit (full views)
-                # and the capture is tried again on a later frame
-                self.capture_failures += 1
-                self._capture_failed_at = time_s
-                log.info("Part 2 reference not captured at t=%.2f s: %s", time_s, exc)
-                return obs
-            self.reference_captured_at = time_s
-            log.info("Part 2 reference captured in flight at t=%.2f s", time_s)
-        return obs
+        prior = None
+        if tel is not None:
+            prior = self.opening.exit_prior(tel.position_ned_m, tel.roll_rad, tel.pitch_rad, tel.yaw_rad)
+        return self.exit.observe(image, time_s, prior)
 
     def confirm(self, obs: WindowObservation, time_s: float, tel: Telemetry) -> WindowObservation:
         """The entrance detection with the multi-frame verdict in ``extra`` (``confirmed``, ``contradicted``,
         ``confirm_frames``, ``confirm_spread_m``, ``confirm_baseline_m``; see
         :class:`companion.vision.confirm.EntranceConfirmer`): the same place in the odometry frame while the
-        vehicle moves, as a real opening is and a look-alike print is not."""
+        vehicle moves, as a real opening is and a look-alike print is not.  The entrance's place in the
+        odometry frame is remembered for the exit's prediction."""
         if obs.pose is None:
             return obs
         v = self.confirmer.update(obs.pose.center_cam_m, time_s, tel.position_ned_m, tel.roll_rad,
                                   tel.pitch_rad, tel.yaw_rad)
+        if v.confirmed or (self.opening.center_ned_m is None and not v.contradicted):
+            self.opening.update(obs.pose, time_s, tel.position_ned_m, tel.roll_rad, tel.pitch_rad, tel.yaw_rad)
         return replace(obs, extra={**obs.extra, **v.as_extra()})
-
-    def _capturable(self, obs: WindowObservation) -> bool:
-        c = np.asarray(obs.corners_px)
-        m = self.capture_margin_px
-        inside = (c[:, 0] >= m).all() and (c[:, 0] <= self.camera.width - 1 - m).all() and \
-            (c[:, 1] >= m).all() and (c[:, 1] <= self.camera.height - 1 - m).all()
-        return bool(inside and not obs.partial and obs.confidence >= self.capture_min_confidence)
 
 
 @dataclass(frozen=True)
@@ -355,7 +332,8 @@ class _Mission:
                 t0 = time.perf_counter()
                 try:
                     obs = await asyncio.get_running_loop().run_in_executor(
-                        self.executor, self.perception.observe, mode, frame.image, frame.time_s)
+                        self.executor, self.perception.observe, mode, frame.image, frame.time_s,
+                        self.vehicle.telemetry())
                 except VisionInputError as exc:  # a corrupt frame is a frame without an observation
                     self.bad_frames += 1
                     log.warning("frame %d unusable: %s", frame.seq, exc)

@@ -142,6 +142,9 @@ class _Side:
     edge_px: np.ndarray   # measured edge points (image)
     rms_px: float
     sign: int
+    agree: float = 1.0
+    gradient: float = 0.0
+    purity: float = 1.0   # of its edge points, the fraction of its polarity
 
 
 _T = np.linspace(0.06, 0.94, 28)
@@ -177,32 +180,34 @@ def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera
     gm = g.mean(axis=0)
     keep = np.abs(o) <= search_px
     weight = np.exp(-0.5 * (o / max(sigma_px, 1.0)) ** 2) * keep
-    # agreement: per profile, is there an edge of the mean profile's sign within 2 px of each offset?
-    best = None
-    for sign in (-1, 1):  # -1: the inside (the opening) brighter than the wall around it
-        sg = sign * g
-        local = np.maximum.reduce([np.roll(sg, k, axis=1) for k in (-2, -1, 0, 1, 2)])
-        frac = (local >= np.maximum(min_grad, 0.3 * np.abs(gm))[None, :]).mean(axis=0)
-        score = np.maximum(sign * gm, 0.0) * frac * weight
-        k = int(np.argmax(score))
-        if score[k] > 0 and (best is None or score[k] > best[0]):
-            best = (float(score[k]), k, sign, float(frac[k]), float(sign * gm[k]))
-    if best is None:
+    # agreement: per profile, is there an edge within 2 px of each offset?  Either polarity, profile by
+    # profile: the room's floor across the opening makes it brighter than the wall above the horizon and
+    # darker below, so one side can change polarity along its length
+    ag = np.abs(g)
+    am = ag.mean(axis=0)
+    local = np.maximum.reduce([np.roll(ag, k, axis=1) for k in (-2, -1, 0, 1, 2)])
+    frac_all = (local >= np.maximum(min_grad, 0.3 * am)[None, :]).mean(axis=0)
+    score = am * frac_all * weight
+    k = int(np.argmax(score))
+    if score[k] <= 0:
         return None, "no edge"
-    _s, k, sign, frac, peak = best
+    frac, peak = float(frac_all[k]), float(am[k])
     if peak < min_grad or frac < min_fraction:
         return None, f"weak edge (gradient {peak:.1f}, {100 * frac:.0f} % of profiles)"
-    # per profile: the strongest gradient of that sign within 3 px of the side's offset, sub-pixel
+    # per profile: the strongest gradient within 3 px of the side's offset, sub-pixel
     lo, hi = max(1, k - 3), min(len(o) - 2, k + 3)
-    sg = sign * g[:, lo:hi + 1]
-    j = np.argmax(sg, axis=1)
-    val = sg[np.arange(len(sg)), j]
-    ok = val >= max(min_grad * 0.6, 0.3 * peak)
+    j = np.argmax(ag[:, lo:hi + 1], axis=1)
     jj = np.clip(j + lo, 1, len(o) - 2)
-    gl, gc, gr = (sign * g[np.arange(len(g)), jj - 1], sign * g[np.arange(len(g)), jj], sign * g[np.arange(len(g)), jj + 1])
+    rows = np.arange(len(g))
+    val = ag[rows, jj]
+    ok = val >= max(min_grad * 0.6, 0.3 * peak)
+    sg = np.sign(g[rows, jj])
+    gl, gc, gr = sg * g[rows, jj - 1], sg * g[rows, jj], sg * g[rows, jj + 1]
     den = gl - 2 * gc + gr
     sub = np.where(np.abs(den) > 1e-6, 0.5 * (gl - gr) / np.where(np.abs(den) > 1e-6, den, 1.0), 0.0)
     off = o[jj] + np.clip(sub, -1, 1)
+    sign = int(np.sign(np.sum(sg[ok]))) or 1
+    purity = float(np.mean(sg[ok] == sign)) if ok.any() else 0.0
     e = p + off[:, None] * n[None, :]
     if ok.sum() < max(6, min_fraction * len(p)):
         return None, f"edge on {ok.sum()} of {len(p)} profiles"
@@ -218,7 +223,7 @@ def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera
     rms = float(np.sqrt(np.mean(((e[:, 0] - x) * vy - (e[:, 1] - y) * vx) ** 2)))
     if rms > max_side_rms_px:
         return None, f"edge not straight (RMS {rms:.2f} px)"
-    return _Side(i, pts3, e, rms, sign), ""
+    return _Side(i, pts3, e, rms, sign, frac, peak, purity), ""
 
 
 def _residuals(x: np.ndarray, sides: list[_Side], camera: CameraModel, pts3: np.ndarray | None = None,
@@ -269,12 +274,15 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
             why.append(f"{('top', 'right', 'bottom', 'left')[i]}: {reason}")
         else:
             sides.append(s)
+    if len(sides) >= 3:
+        # a side of the opposite polarity to all the others, each of one polarity along its length, is another
+        # edge (a horizon across the opening flips the bottom side against the top one, and the sides it
+        # crosses change polarity along their length)
+        sides = [s for s in sides if not all(o.sign != s.sign and o.purity >= 0.8 for o in sides if o is not s)]
     horizontal = any(s.index in (0, 2) for s in sides)
     vertical = any(s.index in (1, 3) for s in sides)
     if not (horizontal and vertical):
         return None, "edges: need a horizontal and a vertical side (" + "; ".join(why) + ")"
-    if len({s.sign for s in sides}) > 1:
-        return None, "edges: sides of both polarities"
     prior_sig = np.array([prior.sigma_r_rad] * 3 + [prior.sigma_t_m] * 3)
     p3 = pp = None
     if points3 is not None and points_px is not None and len(points3):

@@ -1,0 +1,158 @@
+"""Part 2 as the mission runs it: the exit found from inside, with or without a reference, with or without
+a prediction from the vehicle's motion.
+
+:class:`ExitFinder` holds the reference (given, or captured in flight) and answers each frame with, in
+this order:
+
+1. the homography locator (:class:`~companion.vision.homography.HomographyLocator`), which, given a
+   prior (:class:`~companion.vision.track.OpeningPrior`), refines the predicted opening on its edges when
+   the homography fails;
+2. with a prior and no reference yet: the predicted opening refined on its edges alone;
+3. the bright opening (``WindowDetector(polarity="bright")``), whole opening in view only.
+
+The reference is captured in flight from the first frame in which the whole opening is in view and
+located: by the bright quad, or, when the opening is no clean bright quad (the room's floor across it, a
+dim room beyond), by the predicted opening refined on all four of its edges.  A wall too plain for a
+reference (too few features) is retried every ``capture_retry_s``; the edges and the bright opening go on
+guiding meanwhile.
+
+:class:`OpeningMemory` keeps where the entrance is in the odometry frame (from Part 1's poses before
+ENTER) and predicts it as the camera should see it from inside, facing out
+(:func:`~companion.vision.track.prior_from_odometry`).  Both are pure: frames, poses and times are passed
+in.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+
+import cv2
+import numpy as np
+
+from companion.config import CameraModel, Window
+from companion.errors import InvalidArgument, VisionInputError
+from companion.vision import quad as Q
+from companion.vision.observation import WindowObservation, WindowPose
+from companion.vision.track import R_CAM_BODY, OpeningPrior, prior_from_odometry, refine_on_edges, rotation_ned_from_body
+
+log = logging.getLogger(__name__)
+
+
+class OpeningMemory:
+    """The entrance in the odometry frame (world NED), from Part 1's metric poses.
+
+    :meth:`update` with each Part 1 pose and the vehicle's pose at that frame keeps the latest (the
+    closest: the last before ENTER); :meth:`exit_prior` predicts the opening seen from inside, facing out.
+    """
+
+    def __init__(self, sigma_t_m: float = 0.04, sigma_r_rad: float = math.radians(3.0)) -> None:
+        self.sigma_t_m, self.sigma_r_rad = float(sigma_t_m), float(sigma_r_rad)
+        self.center_ned_m: np.ndarray | None = None
+        self.through_yaw_rad: float | None = None  # heading that flies in through it
+        self.time_s: float | None = None
+
+    def update(self, pose: WindowPose, time_s: float, position_ned_m, roll_rad: float, pitch_rad: float,
+               yaw_rad: float) -> None:
+        r_nb = rotation_ned_from_body(roll_rad, pitch_rad, yaw_rad)
+        c = np.asarray(position_ned_m, np.float64) + r_nb @ R_CAM_BODY.T @ np.asarray(pose.center_cam_m, np.float64)
+        rot, _ = cv2.Rodrigues(np.asarray(pose.rvec, np.float64))
+        z_ned = r_nb @ R_CAM_BODY.T @ rot[:, 2]  # the opening's z: through it, away from the camera
+        if not (np.all(np.isfinite(c)) and math.hypot(z_ned[0], z_ned[1]) > 0.5):
+            return
+        self.center_ned_m = c
+        self.through_yaw_rad = math.atan2(z_ned[1], z_ned[0])
+        self.time_s = float(time_s)
+
+    def exit_prior(self, position_ned_m, roll_rad: float, pitch_rad: float, yaw_rad: float) -> OpeningPrior | None:
+        """The opening as the camera sees it from inside, facing out; None when unknown or not ahead."""
+        if self.center_ned_m is None or self.through_yaw_rad is None:
+            return None
+        try:
+            prior = prior_from_odometry(self.center_ned_m, self.through_yaw_rad + math.pi, position_ned_m, roll_rad,
+                                        pitch_rad, yaw_rad, sigma_t_m=self.sigma_t_m, sigma_r_rad=self.sigma_r_rad)
+        except InvalidArgument:  # behind the camera
+            return None
+        return prior if prior.tvec_m[2] > 0.15 else None
+
+
+class ExitFinder:
+    """Part 2 over a flight's frames: reference (given or captured), locator, prior, bright opening."""
+
+    #: A captured reference needs the whole opening at least this far inside the frame (pixels).
+    capture_margin_px = 6.0
+    capture_min_confidence = 0.5
+    #: After a frame that could not become a reference (a plain wall: too few features), wait this long.
+    capture_retry_s = 0.5
+
+    def __init__(self, camera: CameraModel, window: Window, reference_image: np.ndarray | None = None,
+                 reference_corners_px: np.ndarray | None = None) -> None:
+        from companion.vision.detector import WindowDetector
+
+        self.camera, self.window = camera, window
+        self.bright = WindowDetector(camera, window, polarity="bright")
+        self.locator = None
+        self.reference_captured_at: float | None = None
+        self.capture_failures = 0
+        self._capture_failed_at: float | None = None
+        if reference_image is not None:
+            self._make_locator(reference_image, reference_corners_px)
+
+    def _make_locator(self, image: np.ndarray, corners: np.ndarray) -> None:
+        from companion.vision.homography import HomographyLocator
+
+        self.locator = HomographyLocator.from_frame(image, corners, self.camera, self.window)
+
+    def observe(self, image: np.ndarray, time_s: float, prior: OpeningPrior | None = None) -> WindowObservation | None:
+        """The exit in ``image`` at ``time_s``; with a prior, ``extra["prior_offset_px"]`` says how far the
+        prediction's centre was from the answer's (the odometry's error as the image sees it)."""
+        obs = self._observe(image, time_s, prior)
+        if obs is not None and prior is not None:
+            u, v = Q.diagonal_center(prior.corners_px(self.camera, self.window))
+            off = math.hypot(u - obs.center_px[0], v - obs.center_px[1])
+            obs = dataclasses.replace(obs, extra={**obs.extra, "prior_offset_px": off})
+        return obs
+
+    def _observe(self, image: np.ndarray, time_s: float, prior: OpeningPrior | None) -> WindowObservation | None:
+        if self.locator is not None:
+            obs = self.locator.locate(image, prior=prior)
+            if obs is not None:
+                return obs
+        edges = None
+        if self.locator is None and prior is not None:
+            gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+            fit, why = refine_on_edges(gray, prior, self.camera, self.window)
+            if fit is not None:
+                edges = Q.make_observation(fit.corners_px, self.camera, self.window, source="edges",
+                                           confidence=math.exp(-0.5 * (fit.center_sigma_px / 2.5) ** 2),
+                                           extra={"edge_sides": float(sum(fit.sides)), "edge_rms_px": fit.rms_px,
+                                                  "center_sigma_px": fit.center_sigma_px})
+        # the bright opening seen from inside, when all of it is in view
+        obs = self.bright.detect(image)
+        if obs is None or (edges is not None and float(edges.extra["edge_sides"]) == 4):
+            obs = edges if edges is not None else obs
+        if obs is None:
+            return None
+        if self.locator is None and self._capturable(obs) and (
+                self._capture_failed_at is None or time_s - self._capture_failed_at >= self.capture_retry_s):
+            try:
+                self._make_locator(image, obs.corners_px)
+            except VisionInputError as exc:
+                # too plain a wall for a homography: the bright opening or the edges alone guide the exit
+                # and the capture is tried again on a later frame
+                self.capture_failures += 1
+                self._capture_failed_at = time_s
+                log.info("Part 2 reference not captured at t=%.2f s: %s", time_s, exc)
+                return obs
+            self.reference_captured_at = time_s
+            log.info("Part 2 reference captured in flight at t=%.2f s (from the %s)", time_s,
+                     "opening's edges" if obs.source == "edges" else "bright opening")
+        return obs
+
+    def _capturable(self, obs: WindowObservation) -> bool:
+        if obs.source == "edges" and float(obs.extra.get("edge_sides", 0)) < 4:
+            return False
+        m = self.capture_margin_px
+        return bool(Q.corners_inside(np.asarray(obs.corners_px), self.camera, m).all() and not obs.partial
+                    and obs.confidence >= self.capture_min_confidence)

@@ -1,0 +1,85 @@
+"""Part 2 as the mission runs it: the exit predicted from where Part 1 saw the entrance and the odometry,
+and the reference captured from the opening's edges when it is no clean bright quad."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from companion.config import PAPER_CAMERA, Window
+from companion.vision import quad as Q
+from companion.vision import track as T
+from companion.vision.exit import ExitFinder, OpeningMemory
+from sitl import synthetic as S
+
+CAM, WIN = PAPER_CAMERA, Window()
+
+
+@pytest.fixture(scope="module")
+def world():
+    from sitl import scenarios as SC
+    from sitl.world import World
+
+    sc = SC.random_scenarios(1, 4242)[0]  # a box placed and turned at random in the room
+    with World(sc) as w:
+        yield w
+
+
+def test_the_exit_is_predicted_where_the_sitl_camera_sees_it(world):
+    """Part 1's pose of the entrance from outside + the vehicle's pose -> the odometry frame; from inside,
+    facing out, rolled and pitched: the predicted corners are the SITL's own projection of the opening."""
+    lay = world.layout
+    normal = np.asarray(lay.entrance_normal)  # out of the box
+    out_yaw = math.atan2(-normal[1], -normal[0])
+    ctr = np.asarray(lay.entrance_center)
+    # outside, 1.4 m before the entrance, a little to the side, yawed 5 deg
+    p_out = ctr + 1.4 * normal + np.array([0.0, 0.0, 0.05]) + 0.1 * np.array([-normal[1], normal[0], 0.0])
+    world.set_pose(p_out, out_yaw + math.radians(5), roll_rad=0.02, pitch_rad=-0.03)
+    seen = world.project_entrance(side="outside")
+    pose = Q.solve_pose(np.asarray(seen.corners_px), CAM, WIN)
+    mem = OpeningMemory()
+    mem.update(pose, 1.0, p_out, 0.02, -0.03, out_yaw + math.radians(5))
+    assert np.linalg.norm(mem.center_ned_m - ctr) < 0.01
+    # inside, 0.7 m from the exit, facing out, off-axis
+    inner = lay.to_world(np.array([lay.t, 0.0, 0.0]))
+    p_in = inner - 0.7 * normal + np.array([0.0, 0.0, -0.04]) + 0.06 * np.array([-normal[1], normal[0], 0.0])
+    yaw_in = out_yaw + math.pi + math.radians(-9)
+    world.set_pose(p_in, yaw_in, roll_rad=-0.03, pitch_rad=0.04)
+    truth = np.asarray(world.project_entrance(side="inside").corners_px)
+    prior = mem.exit_prior(p_in, -0.03, 0.04, yaw_in)
+    assert prior is not None
+    assert np.abs(prior.corners_px(CAM, WIN) - truth).max() < 3.0
+    # facing away from the exit (mid-turn): no prediction
+    assert mem.exit_prior(p_in, 0.0, 0.0, out_yaw) is None
+    assert OpeningMemory().exit_prior(p_in, 0.0, 0.0, yaw_in) is None
+
+
+def _horizon_frame():
+    """From inside, 0.85 m from the exit: the room seen through it split by its floor's horizon, bright
+    above and darker than the wall below: no clean bright quad."""
+    world = S.inside_world(77)
+    bg = world.background.astype(np.float32)
+    h = bg.shape[0]
+    bg[: h // 2] = np.clip(bg[: h // 2] * 0 + 200, 0, 255)
+    bg[h // 2:] = 25
+    world.background = bg.astype(np.uint8)
+    return world.render(S.REFERENCE_POSE)
+
+
+def test_a_reference_is_captured_from_the_edges_when_the_opening_is_no_bright_quad():
+    sc = _horizon_frame()
+    finder = ExitFinder(CAM, WIN)
+    assert finder.bright.detect(sc.image) is None  # the old capture would wait for ever
+    assert finder.observe(sc.image, 5.0) is None  # without a prediction, nothing
+    prior = T.simulated_prior(sc.corners_px, CAM, WIN, np.random.default_rng(1))
+    obs = finder.observe(sc.image, 5.1, prior)
+    assert obs is not None and obs.source == "edges"
+    assert math.hypot(obs.center_px[0] - sc.center_px[0], obs.center_px[1] - sc.center_px[1]) < 3.0
+    assert finder.locator is not None and finder.reference_captured_at == 5.1
+    assert np.abs(finder.locator.reference_corners - sc.corners_px).max() < 3.0
+    assert "prior_offset_px" in obs.extra
+    # the next frame is located by the homography on the captured reference
+    nxt = finder.observe(sc.image, 5.2, prior)
+    assert nxt is not None and nxt.source == "homography"
