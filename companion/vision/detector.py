@@ -86,7 +86,9 @@ class WindowDetector:
     narrower pass on the winner), ``fallback`` (adaptive-threshold segmentation when Canny finds
     nothing), ``good_confidence`` (stop searching at the first candidate this good), ``coarse_slack_px``
     (coarse rectangle gate widening, px of height), ``rect_slack_px`` (refined rectangle tolerance
-    widening, px of height), ``max_fill`` (light-middle rejection).  Far limit: the width must fit
+    widening, px of height), ``max_fill`` (light-middle rejection), ``face_check`` / ``min_face_sides`` / ``face_band_frac`` (the box
+    face's outline around the opening: every side of it in view, or ``min_face_sides`` of them, found in colour
+    within ``face_band_frac`` of the face's diagonal of where the opening puts it).  Far limit: the width must fit
     ``max_range_m``, or the height (which yaw does not shrink) ``1.1 * max_range_m``.
     """
 
@@ -97,7 +99,8 @@ class WindowDetector:
                  max_candidates: int = 6, border_px: float = 1.0, refine_passes: int = 1,
                  fallback: bool = True, good_confidence: float = 0.85,
                  coarse_slack_px: float = 8.0, rect_slack_px: float = 1.5, max_fill: float = 0.5,
-                 box: Box | None = Box(), face_check: bool | None = None, min_face_sides: int = 2) -> None:
+                 box: Box | None = Box(), face_check: bool | None = None, min_face_sides: int = 3,
+                 face_band_frac: float = 0.02) -> None:
         if polarity not in _POLARITIES:
             raise InvalidArgument(f"polarity must be one of {_POLARITIES}, got {polarity!r}")
         if not 0.1 <= scale <= 1.0:
@@ -128,6 +131,8 @@ class WindowDetector:
         if self.face_check and box is None:
             raise InvalidArgument("face_check needs the box geometry (box=Box(...))")
         self.min_face_sides = int(min_face_sides)
+        self.face_band_frac = float(face_band_frac)
+        self._bgr: np.ndarray | None = None
         self._grayf: np.ndarray | None = None
         self._kernel = np.ones((3, 3), np.uint8)
         # shortest outline (in downscaled px) of an entrance at max range, with a margin for tilt
@@ -155,7 +160,12 @@ class WindowDetector:
         gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
         grayf = gray.astype(np.float32)
         best = None
-        for cand in self.candidates(gray, grayf, passes=1):
+        self._bgr = img
+        try:
+            cands = self.candidates(gray, grayf, passes=1)
+        finally:
+            self._bgr = None
+        for cand in cands:
             if best is None or (cand.confidence, Q.width_px(cand.corners)) > \
                     (best.confidence, Q.width_px(best.corners)):
                 best = cand
@@ -233,8 +243,6 @@ class WindowDetector:
             hull = cv2.convexHull(c)
             area = cv2.contourArea(hull)
             if area < self._min_area or area > self._max_area:
-                continue
-            if cv2.contourArea(c) < 0.75 * area:  # ragged outline (texture edges attached)
                 continue
             # up to three quads per outline (see _hull_quads), until one passes the coarse gate well
             for approx in self._hull_quads(hull, area):
@@ -363,7 +371,8 @@ class WindowDetector:
         if c.confidence < self.min_confidence:
             return False
         if self.face_check and self._grayf is not None:
-            ev = face_evidence(self._grayf, c.corners, self.window, self.box)
+            ev = face_evidence(self._grayf if self._bgr is None else self._bgr, c.corners, self.window,
+                               self.box, band_frac=self.face_band_frac)
             c.face = ev
             if not ev.ok(self.min_face_sides):
                 return False

@@ -10,7 +10,10 @@ neither add up in the mean profile nor agree from profile to profile.
 be told from the opening by its own outline.  The opening, though, is cut into the box's front face
 (``Box.width_m`` x ``Box.height_m``, the entrance centred on it), and that face ends in edges: folds
 toward the box's sides, top and bottom, or its silhouette against the room.  From the opening's four
-corners the plane homography puts those edges in the image; the face is confirmed where they are found.
+corners the plane homography puts those edges in the image; the face is confirmed where they are found,
+in colour (the step across each side, projected on its own colour direction: a tan face on a grey-blue
+wall has the wall's grey level) and within 2 % of the face's size of the predicted line (refined corners
+put it there to a pixel or two; a look-alike framed by a panel of about the face's size rarely lines up).
 """
 
 from __future__ import annotations
@@ -32,12 +35,12 @@ class FaceEvidence:
     supported: int
     per_side: tuple[float, ...] = ()
 
-    def ok(self, min_supported: int = 2) -> bool:
-        """The face is confirmed by all sides in view but one, and by at least ``min_supported`` (or by
-        every side in view when fewer are); nothing is decided when no side is in view."""
+    def ok(self, min_supported: int = 3) -> bool:
+        """The face is confirmed by every side in view, or by at least ``min_supported`` of them; nothing
+        is decided when no side is in view."""
         if self.visible == 0:
             return True
-        return self.supported >= max(min(min_supported, self.visible), self.visible - 1)
+        return self.supported >= min(min_supported, self.visible)
 
 
 _SAMPLES = 14
@@ -52,7 +55,7 @@ def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: 
 
     ``polarity``: 0 either; +1 the inside of the quad brighter than the outside; -1 darker.
     """
-    h, w = grayf.shape
+    h, w = grayf.shape[:2]
     r = int(np.ceil(band)) + 2
     offs = np.arange(-r, r + 1, dtype=np.float64)
     out: list[tuple[float, bool] | None] = [None] * 4
@@ -82,7 +85,13 @@ def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: 
             my.append(q[:, 1, None] + offs[None, :] * n[1])
     prof = cv2.remap(grayf, np.concatenate(mx).astype(np.float32), np.concatenate(my).astype(np.float32),
                      cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    prof = prof.reshape(len(todo), 3, _SAMPLES, offs.size).mean(axis=1)
+    if prof.ndim == 3:  # colour: each side's profiles projected on the colour step across it
+        prof = prof.reshape(len(todo), 3, _SAMPLES, offs.size, prof.shape[2]).astype(np.float32).mean(axis=1)
+        step = prof[:, :, offs > 0].mean(axis=(1, 2)) - prof[:, :, offs < 0].mean(axis=(1, 2))  # sides x C
+        step /= np.linalg.norm(step, axis=1, keepdims=True) + 1e-6
+        prof = np.einsum("skoc,sc->sko", prof, step)
+    else:
+        prof = prof.reshape(len(todo), 3, _SAMPLES, offs.size).mean(axis=1)
     gs = (prof[:, :, 2:] - prof[:, :, :-2]) * 0.5            # signed gradient along the outward normal
     for s, (i, _p, _d, _n, inside) in enumerate(todo):
         g = gs[s][inside]
@@ -102,10 +111,14 @@ def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: 
     return out
 
 
-def face_evidence(grayf: np.ndarray, corners: np.ndarray, window: Window, box: Box, *,
-                  band_frac: float = 0.06, min_grad: float = 3.0, agree_px: float = 1.5,
+def face_evidence(image: np.ndarray, corners: np.ndarray, window: Window, box: Box, *,
+                  band_frac: float = 0.02, min_grad: float = 3.0, agree_px: float = 1.5,
                   min_agree: float = 0.6) -> FaceEvidence:
-    """Look for the box face's outline around the opening ``corners`` (TL, TR, BR, BL) in ``grayf``."""
+    """Look for the box face's outline around the opening ``corners`` (TL, TR, BR, BL) in ``image`` (the
+    BGR frame, or a float grey one).  In colour each side's edge is looked for along the colour step
+    across it (a tan face on a grey-blue wall has the wall's grey level); it must lie within
+    ``band_frac`` of the face's diagonal (at least 3 px) of where the opening's corners put it."""
+    grayf = image
     hgr = Q.plane_homography(corners, window)
     fw, fh = box.width_m / 2, box.height_m / 2
     face = np.array([[-fw, -fh], [fw, -fh], [fw, fh], [-fw, fh]], np.float64)
