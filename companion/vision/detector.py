@@ -7,7 +7,8 @@ The paper's pipeline, made to hold up on real frames:
 2. Canny (L2 gradient) and a 3 x 3 dilation that closes one-pixel gaps in the entrance outline;
 3. border following (``cv2.findContours``, ``RETR_LIST`` so that the inner side of the entrance's edge
    loop is a contour of its own, free of the wall texture outside it);
-4. every contour long enough to be the entrance between ``min_range_m`` and ``max_range_m`` is turned into
+4. every contour long enough to be the entrance between ``min_range_m`` and ``max_range_m``, whose
+   minimum-area rectangle has about its aspect (0.55-1.5 x), is turned into
    a quad (convex hull, then ``approxPolyDP``, else the circumscribed ``approxPolyN`` quad, else the
    minimum-area rectangle: a far entrance is only ~25 x 14 px here and its rounded or bumped outline
    defeats approxPolyDP), and kept only if it is convex with sane angles, of a plausible size, and
@@ -27,10 +28,13 @@ The paper's pipeline, made to hold up on real frames:
    and frame levels, above ``max_fill``: a framed poster, dark frame and light middle) is rejected; the
    best candidate above ``min_confidence`` wins (the search stops at the first one above
    ``good_confidence``), otherwise ``None``: a false detection is worse than none;
-7. unless the Canny contours gave a candidate above ``good_confidence`` (texture or marks touching the
+7. the box face's outline (:mod:`companion.vision.face`), the dearest check, runs last: at once on a
+   candidate above ``good_confidence`` (which ends the search), else on the rest in order of merit;
+8. unless the Canny contours gave a candidate above ``good_confidence`` (texture or marks touching the
    outline break the edge loop; a weak candidate may be a look-alike such as a dark poster half hidden by
    the box), the same filter runs on the contours of an adaptive-threshold segmentation (regions darker,
-   or brighter, than their neighbourhood) and the best of both wins (``fallback=True``).
+   or brighter, than their neighbourhood) and the best of both wins (``fallback=True``); a coarse quad
+   already refined is not refined again; from inside, also one global (Otsu) threshold.
 
 A flat printed rectangle of exactly the entrance's shape and polarity cannot be told from the opening in
 one frame; everything else (other aspect ratios, sizes outside ``min_range_m``..``max_range_m``, the
@@ -133,6 +137,9 @@ class WindowDetector:
         self.min_face_sides = int(min_face_sides)
         self.face_band_frac = float(face_band_frac)
         self._bgr: np.ndarray | None = None
+        # the segmentations tried in turn; the global threshold is for an opening seen from inside, split by
+        # the horizon through it (from outside it found nothing the others did not)
+        self._methods = ("canny", "threshold") if polarity == "dark" else ("canny", "threshold", "global")
         self._grayf: np.ndarray | None = None
         self._kernel = np.ones((3, 3), np.uint8)
         # shortest outline (in downscaled px) of an entrance at max range, with a margin for tilt
@@ -152,6 +159,7 @@ class WindowDetector:
             near = int(2 * camera.fy * window.height_m / 0.8 * self.scale)
             self._blocks.append(int(2 * (near // 2) + 1))
         self._max_area = 1.3 * w_max * h_max
+        self._aspect_lo, self._aspect_hi = 0.55 * window.aspect, 1.5 * window.aspect
 
     # ------------------------------------------------------------------------------------------
     def detect(self, bgr: np.ndarray) -> WindowObservation | None:
@@ -159,18 +167,14 @@ class WindowDetector:
         img = check_bgr(bgr, self.camera)
         gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
         grayf = gray.astype(np.float32)
-        best = None
         self._bgr = img
         try:
-            cands = self.candidates(gray, grayf, passes=1)
+            found = self._search(gray, grayf, 1, best_only=True)
         finally:
             self._bgr = None
-        for cand in cands:
-            if best is None or (cand.confidence, Q.width_px(cand.corners)) > \
-                    (best.confidence, Q.width_px(best.corners)):
-                best = cand
-        if best is None:
+        if not found:
             return None
+        best = found[0]
         if self.refine_passes > 1:  # a final, narrower pass on the winner only
             fine = self._refine(grayf, best.corners, radius=2)
             if fine is not None and self._accept(fine):
@@ -244,6 +248,11 @@ class WindowDetector:
             area = cv2.contourArea(hull)
             if area < self._min_area or area > self._max_area:
                 continue
+            # the outline's own aspect (minimum-area rectangle): the entrance's under any plausible view
+            # (1.5-1.8 at +-15 deg; wider bounds for steeper views and small, dilated outlines)
+            _, (rw, rh), _ = cv2.minAreaRect(hull)
+            if not self._aspect_lo * min(rw, rh) <= max(rw, rh) <= self._aspect_hi * min(rw, rh):
+                continue
             # up to three quads per outline (see _hull_quads), until one passes the coarse gate well
             for approx in self._hull_quads(hull, area):
                 pts = (approx.astype(np.float64) + 0.5) / s - 0.5
@@ -300,30 +309,63 @@ class WindowDetector:
 
     def candidates(self, gray: np.ndarray, grayf: np.ndarray | None = None,
                    passes: int | None = None) -> list[Candidate]:
-        """Refined, accepted candidates in a grey frame (the camera's size)."""
-        out = []
+        """Refined candidates that pass every check in a grey frame (the camera's size)."""
+        return self._search(gray, grayf, passes, best_only=False)
+
+    def _search(self, gray: np.ndarray, grayf: np.ndarray | None, passes: int | None,
+                best_only: bool) -> list[Candidate]:
+        """The candidates that pass every check; with ``best_only`` only the best of them (highest
+        confidence, then widest), found with as few face checks as possible.
+
+        The face check is the dearest, so it runs last: on a candidate good enough to end the search at
+        once, else on the others in order of merit when the segmentations are done.  A coarse quad that an
+        earlier segmentation already gave (the same outline) is not refined again."""
         grayf = gray.astype(np.float32) if grayf is None else grayf
         self._grayf = grayf
         passes = self.refine_passes if passes is None else passes
-        for method in ("canny", "threshold", "global"):
+        pending: list[Candidate] = []
+        tried: list[np.ndarray] = []
+        for method in self._methods:
             for q in self.coarse_quads(gray, method):
+                if any(np.abs(t - q).max() < 3.0 for t in tried):
+                    continue
+                tried.append(q)
                 cand = self._refine(grayf, q, radius=max(4, int(math.ceil(3.0 / self.scale))))
-                if cand is not None and (passes > 1 or not self._accept(cand) and self._worth_again(cand, q)):
+                if cand is not None and (passes > 1 or not self._accept(cand, face=False)
+                                         and self._worth_again(cand, q)):
                     # a second, narrower pass from the refined corners (which may have moved by a few
                     # pixels from a coarse quad that a mark or a rounded corner pulled off)
                     again = self._refine(grayf, cand.corners, radius=3 if passes == 1 else 2)
                     if again is not None:
                         cand = again
-                if cand is not None and self._accept(cand):
-                    out.append(cand)
-                    if cand.confidence >= self.good_confidence:
-                        return out  # good enough: do not spend time on the rest
+                if cand is None or not self._accept(cand, face=False):
+                    continue
+                if cand.confidence >= self.good_confidence and self._face_ok(cand):
+                    return [cand] if best_only else [*self._faced(pending), cand]
+                pending.append(cand)
             # the segmentation runs too unless the edges already gave a good candidate: a weak one may
             # be a look-alike (say a dark poster half hidden by the box) while the opening's own edge
             # loop was broken by the marks inside it
             if not self.fallback:
                 break
+        pending.sort(key=lambda c: (c.confidence, Q.width_px(c.corners)), reverse=True)
+        out = []
+        for cand in self._faced(pending):
+            out.append(cand)
+            if best_only:
+                break
         return out
+
+    def _faced(self, cands: list[Candidate]):
+        """Those of ``cands`` whose box face checks out (one check per distinct quad)."""
+        failed: list[np.ndarray] = []
+        for c in cands:
+            if any(np.abs(f - c.corners).max() < 1.5 for f in failed):
+                continue
+            if self._face_ok(c):
+                yield c
+            else:
+                failed.append(c.corners)
 
     # ------------------------------------------------------------------------------------------
     def rect_tolerance(self, corners: np.ndarray) -> float:
@@ -353,7 +395,8 @@ class WindowDetector:
         h = 0.5 * (math.hypot(x2 - x1, y2 - y1) + math.hypot(x0 - x3, y0 - y3))
         return h >= cam.fy * win.height_m / (1.1 * self.max_range_m)
 
-    def _accept(self, c: Candidate) -> bool:
+    def _accept(self, c: Candidate, face: bool = True) -> bool:
+        """Every check on a refined candidate; the box face's last, and only with ``face``."""
         if c.support.min() < self.min_support or c.rect_error > self.rect_tolerance(c.corners):
             return False
         if not c.fill <= self.max_fill:  # light middle: a framed poster, not an opening
@@ -370,13 +413,16 @@ class WindowDetector:
             return False
         if c.confidence < self.min_confidence:
             return False
-        if self.face_check and self._grayf is not None:
-            ev = face_evidence(self._grayf if self._bgr is None else self._bgr, c.corners, self.window,
-                               self.box, band_frac=self.face_band_frac)
-            c.face = ev
-            if not ev.ok(self.min_face_sides):
-                return False
-        return True
+        return not face or self._face_ok(c)
+
+    def _face_ok(self, c: Candidate) -> bool:
+        """The box face around the candidate checks out (or is not checked); its evidence in ``c.face``."""
+        if not self.face_check or self._grayf is None:
+            return True
+        if c.face is None:
+            c.face = face_evidence(self._grayf if self._bgr is None else self._bgr, c.corners, self.window,
+                                   self.box, band_frac=self.face_band_frac)
+        return c.face.ok(self.min_face_sides)
 
     def _refine(self, grayf: np.ndarray, quad: np.ndarray, radius: int) -> Candidate | None:
         """Fit a line to each side from gradient peaks across it; corners = intersections of the lines.

@@ -45,6 +45,8 @@ class FaceEvidence:
 
 _SAMPLES = 14
 _T = np.linspace(0.12, 0.88, _SAMPLES)
+_NEXT = np.array([1, 2, 3, 0])
+_ALONG = np.array([-1.0, 0.0, 1.0])
 
 
 def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: float = 3.0,
@@ -59,55 +61,55 @@ def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: 
     r = int(np.ceil(band)) + 2
     offs = np.arange(-r, r + 1, dtype=np.float64)
     out: list[tuple[float, bool] | None] = [None] * 4
-    todo = []
-    for i in sides:
-        a, b = quad[i], quad[(i + 1) % 4]
-        d = b - a
-        ln = float(np.hypot(*d))
-        if ln < 12:
-            continue
-        d = d / ln
-        n = np.array([d[1], -d[0]])  # outward for a clockwise quad (v down)
-        p = a[None, :] + (_T * ln)[:, None] * d[None, :]
-        inside = np.ones(_SAMPLES, bool)
-        for e in (p + r * n, p - r * n):
-            inside &= (e[:, 0] >= 1) & (e[:, 0] <= w - 2) & (e[:, 1] >= 1) & (e[:, 1] <= h - 2)
-        if inside.mean() < min_visible or inside.sum() < 4:
-            continue
-        todo.append((i, p, d, n, inside))
-    if not todo:
+    q4 = np.asarray(quad, np.float64).reshape(4, 2)
+    d = q4[_NEXT] - q4
+    ln = np.hypot(d[:, 0], d[:, 1])
+    d /= np.maximum(ln, 1e-9)[:, None]
+    n = np.stack([d[:, 1], -d[:, 0]], axis=1)  # outward for a clockwise quad (v down)
+    p = q4[:, None, :] + (_T[None, :, None] * ln[:, None, None]) * d[:, None, :]  # 4 x S x 2
+    lo_ok = np.array([1.0, 1.0])
+    hi_ok = np.array([w - 2.0, h - 2.0])
+    inside = np.ones((4, _SAMPLES), bool)
+    for e in (p + r * n[:, None, :], p - r * n[:, None, :]):
+        inside &= ((e >= lo_ok) & (e <= hi_ok)).all(axis=2)
+    cnt = inside.sum(axis=1)
+    sel = [i for i in sides if ln[i] >= 12 and cnt[i] >= max(4.0, min_visible * _SAMPLES)]
+    if not sel:
         return out
-    mx, my = [], []
-    for _i, p, d, n, _in in todo:
-        for along in (-1.0, 0.0, 1.0):
-            q = p + along * d[None, :]
-            mx.append(q[:, 0, None] + offs[None, :] * n[0])
-            my.append(q[:, 1, None] + offs[None, :] * n[1])
-    prof = cv2.remap(grayf, np.concatenate(mx).astype(np.float32), np.concatenate(my).astype(np.float32),
-                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    idx = np.array(sel)
+    k = len(sel)
+    # k sides x 3 parallel lines x S profiles x O offsets: one remap
+    pts = (p[idx][:, None, :, None, :] + _ALONG[None, :, None, None, None] * d[idx][:, None, None, None, :]
+           + offs[None, None, None, :, None] * n[idx][:, None, None, None, :]).reshape(-1, offs.size, 2)
+    pts = pts.astype(np.float32)
+    prof = cv2.remap(grayf, pts[..., 0], pts[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     if prof.ndim == 3:  # colour: each side's profiles projected on the colour step across it
-        prof = prof.reshape(len(todo), 3, _SAMPLES, offs.size, prof.shape[2]).astype(np.float32).mean(axis=1)
+        prof = prof.reshape(k, 3, _SAMPLES, offs.size, prof.shape[2]).astype(np.float32).mean(axis=1)
         step = prof[:, :, offs > 0].mean(axis=(1, 2)) - prof[:, :, offs < 0].mean(axis=(1, 2))  # sides x C
         step /= np.linalg.norm(step, axis=1, keepdims=True) + 1e-6
         prof = np.einsum("skoc,sc->sko", prof, step)
     else:
-        prof = prof.reshape(len(todo), 3, _SAMPLES, offs.size).mean(axis=1)
+        prof = prof.reshape(k, 3, _SAMPLES, offs.size).mean(axis=1)
     gs = (prof[:, :, 2:] - prof[:, :, :-2]) * 0.5            # signed gradient along the outward normal
-    for s, (i, _p, _d, _n, inside) in enumerate(todo):
-        g = gs[s][inside]
-        gm = g.mean(axis=0)                                   # of the mean profile: an edge adds up
-        if polarity:
-            k = int(np.argmax(-polarity * gm))               # inside brighter: the profile falls outward
-        else:
-            k = int(np.argmax(np.abs(gm)))
-        peak = float(gm[k])
-        lo, hi = max(0, k - int(agree_px)), min(gm.size, k + int(agree_px) + 1)
-        near = (g[:, lo:hi] * np.sign(peak)).max(axis=1)
-        frac = float((near >= max(0.4 * abs(peak), 0.5 * min_grad)).mean())
-        ok = abs(peak) >= min_grad and frac >= min_agree and abs(offs[1:-1][k]) <= band
-        if polarity and peak * -polarity <= 0:
-            ok = False
-        out[i] = (frac, bool(ok))
+    ins = inside[idx]
+    cs = cnt[idx].astype(np.float64)
+    gm = (gs * ins[:, :, None]).sum(axis=1) / cs[:, None]    # of the mean profile: an edge adds up
+    kk = np.argmax(-polarity * gm if polarity else np.abs(gm), axis=1)
+    rows = np.arange(k)
+    peak = gm[rows, kk]
+    a = int(agree_px)
+    cols = kk[:, None] + np.arange(-a, a + 1)[None, :]
+    valid = (cols >= 0) & (cols < gm.shape[1])
+    win = np.take_along_axis(gs, np.clip(cols, 0, gm.shape[1] - 1)[:, None, :].repeat(_SAMPLES, axis=1), axis=2)
+    win = np.where(valid[:, None, :], win * np.sign(peak)[:, None, None], -np.inf)
+    near = win.max(axis=2)
+    thr = np.maximum(0.4 * np.abs(peak), 0.5 * min_grad)
+    frac = ((near >= thr[:, None]) & ins).sum(axis=1) / cs
+    ok = (np.abs(peak) >= min_grad) & (frac >= min_agree) & (np.abs(offs[1:-1][kk]) <= band)
+    if polarity:
+        ok &= peak * -polarity > 0
+    for j, i in enumerate(sel):
+        out[i] = (float(frac[j]), bool(ok[j]))
     return out
 
 
