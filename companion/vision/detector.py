@@ -453,33 +453,38 @@ class WindowDetector:
         g = (0.5 * sign) * (prof[:, 2:] - prof[:, :-2])  # derivative along the outward normal
         rows = np.arange(g.shape[0])
         kmax = np.argmax(g, axis=1)
-        km = np.clip(kmax, 1, g.shape[1] - 2)
+        km = np.minimum(np.maximum(kmax, 1), g.shape[1] - 2)
         y0, y1, y2 = g[rows, km - 1], g[rows, km], g[rows, km + 1]
         den = y0 - 2.0 * y1 + y2
         ok_den = (kmax == km) & (den < -1e-6)
         frac = np.where(ok_den, 0.5 * (y0 - y2) / np.where(ok_den, den, -1.0), 0.0)
-        shift = (offs[1:-1][kmax] + np.clip(frac, -0.5, 0.5)).reshape(4, _K)
+        shift = (offs[1:-1][kmax] + np.minimum(np.maximum(frac, -0.5), 0.5)).reshape(4, _K)
         w = (g[rows, kmax] >= max(3.0, 0.25 * self.min_contrast)).reshape(4, _K)
         if (w.sum(axis=1) < 4).any():
             return None
         pts = p + shift[:, :, None] * n[:, None, :]  # 4 x K x 2 edge points
-        for thr in (None, 1.0):  # fit, drop points > 2 px off, refit; inliers within 1 px
-            sw = w.sum(axis=1)
-            if (sw < 3).any():
+        # fit, drop points > 2 px off, refit; inliers within 1 px.  The weighted moments of each side's
+        # points (1, x, y, xx, yy, xy) in one product per pass: these arrays are tiny, the calls are the cost
+        x, y = pts[:, :, 0], pts[:, :, 1]
+        feats = np.stack((np.ones_like(x), x, y, x * x, y * y, x * y), axis=2)  # 4 x K x 6
+        wf = w.astype(np.float64)
+        for thr in (2.0, 1.0):
+            mom = np.einsum("sk,skf->sf", wf, feats)
+            sw = mom[:, 0]
+            if sw.min() < 3:
                 return None
-            m = (pts * w[:, :, None]).sum(axis=1) / sw[:, None]
-            q = pts - m[:, None, :]
-            sxx = (w * q[:, :, 0] ** 2).sum(axis=1)
-            syy = (w * q[:, :, 1] ** 2).sum(axis=1)
-            sxy = (w * q[:, :, 0] * q[:, :, 1]).sum(axis=1)
+            mx_, my_ = mom[:, 1] / sw, mom[:, 2] / sw
+            sxx = mom[:, 3] - sw * mx_ * mx_
+            syy = mom[:, 4] - sw * my_ * my_
+            sxy = mom[:, 5] - sw * mx_ * my_
             th = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # direction of the line
-            ln = np.empty((4, 2))
-            ln[:, 0], ln[:, 1] = -np.sin(th), np.cos(th)  # line normals
-            dist = np.abs((q * ln[:, None, :]).sum(axis=2))
-            if thr is None:
-                w = w & (dist <= 2.0)
+            ln = np.stack((-np.sin(th), np.cos(th)), axis=1)  # line normals
+            m = np.stack((mx_, my_), axis=1)
+            dist = np.abs((x - mx_[:, None]) * ln[:, 0, None] + (y - my_[:, None]) * ln[:, 1, None])
+            if thr == 2.0:
+                wf = wf * (dist <= thr)
             else:
-                inl = w & (dist <= thr)
+                inl = (wf > 0) & (dist <= thr)
         support = inl.sum(axis=1) / _K
         res = float(np.sqrt((dist[inl] ** 2).mean())) if inl.any() else float("inf")
         c = (ln * m).sum(axis=1)  # line i: ln_i . x = c_i
