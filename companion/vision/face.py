@@ -115,11 +115,12 @@ def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: 
 
 def face_evidence(image: np.ndarray, corners: np.ndarray, window: Window, box: Box, *,
                   band_frac: float = 0.02, min_grad: float = 3.0, agree_px: float = 1.5,
-                  min_agree: float = 0.6) -> FaceEvidence:
+                  min_agree: float = 0.6, min_visible: float = 0.5) -> FaceEvidence:
     """Look for the box face's outline around the opening ``corners`` (TL, TR, BR, BL) in ``image`` (the
     BGR frame, or a float grey one).  In colour each side's edge is looked for along the colour step
     across it (a tan face on a grey-blue wall has the wall's grey level); it must lie within
-    ``band_frac`` of the face's diagonal (at least 3 px) of where the opening's corners put it."""
+    ``band_frac`` of the face's diagonal (at least 3 px) of where the opening's corners put it.  A side
+    counts as in view when ``min_visible`` of it is (a side cut by the image border is evidence too)."""
     grayf = image
     hgr = Q.plane_homography(corners, window)
     fw, fh = box.width_m / 2, box.height_m / 2
@@ -128,6 +129,7 @@ def face_evidence(image: np.ndarray, corners: np.ndarray, window: Window, box: B
     if not np.all(np.isfinite(pf)) or not Q.is_convex_clockwise(pf):
         return FaceEvidence(0, 0)
     band = max(3.0, band_frac * float(np.hypot(*(pf[2] - pf[0]))))
-    res = side_support(grayf, pf, band=band, min_grad=min_grad, agree_px=agree_px, min_agree=min_agree)
+    res = side_support(grayf, pf, band=band, min_grad=min_grad, agree_px=agree_px, min_agree=min_agree,
+                       min_visible=min_visible)
     seen = [x for x in res if x is not None]
     return FaceEvidence(len(seen), sum(ok for _f, ok in seen), tuple(f for f, _ok in seen))
