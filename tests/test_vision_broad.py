@@ -38,14 +38,14 @@ def synthetic_part2():
 def test_part1_found_and_never_wrong_on_broadened_synthetic_frames(synthetic_part1):
     ours, plain = synthetic_part1["ours"], synthetic_part1["plain"]
     assert ours["frames"] == 50
-    assert ours["found_rate"] >= 0.75
+    assert ours["found_rate"] >= 0.84  # 45 of 50
     assert ours["wrong"] <= 1
     assert ours["found_rate"] > plain["found_rate"] and ours["wrong"] < plain["wrong"]
 
 
 def test_decoys_rarely_taken_for_the_entrance(synthetic_empty):
     ours, plain = synthetic_empty["ours"], synthetic_empty["plain"]
-    assert ours["fp_rate"] <= 0.12
+    assert ours["fp_rate"] <= 0.06  # 2 of 50
     assert plain["fp_rate"] >= 0.5  # the decoys do look like the entrance
     assert ours["fp_rate"] < plain["fp_rate"] / 5
 
@@ -76,6 +76,6 @@ def test_part1_and_part2_on_broadened_sitl_frames(sitl_frames):
     p1 = E.eval_part1(sitl_frames["part1"])["ours"]
     empty = E.eval_part1(sitl_frames["empty"])["ours"]
     p2 = E.eval_part2(sitl_frames["part2"], plain=False)["ours"]
-    assert p1["wrong"] == 0 and p1["found"] >= 5
+    assert p1["wrong"] == 0 and p1["found"] >= 10  # 12 of 12
     assert empty["fp"] == 0
     assert p2["found"] >= 8 and p2["wrong"] == 0
