@@ -38,7 +38,7 @@ def synthetic_part2():
 def test_part1_found_and_never_wrong_on_broadened_synthetic_frames(synthetic_part1):
     ours, plain = synthetic_part1["ours"], synthetic_part1["plain"]
     assert ours["frames"] == 50
-    assert ours["found_rate"] >= 0.84  # 45 of 50
+    assert ours["found_rate"] >= 0.88  # 47 of 50
     assert ours["wrong"] <= 1
     assert ours["found_rate"] > plain["found_rate"] and ours["wrong"] < plain["wrong"]
 

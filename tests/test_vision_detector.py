@@ -54,9 +54,9 @@ def test_detection_rate_and_no_wrong_detections(outside_results):
     wrong = [(sc.info, _center_error(o, sc)) for sc, o in found if _center_error(o, sc) > 5.0]
     assert not wrong, f"detections away from the entrance: {wrong}"
     # The face check (a hole in a box face: the face's outline must be where the box geometry puts it)
-    # costs some frames where the synthetic face barely stands out of a strongly textured wall (90 % here
+    # costs some frames where the synthetic face barely stands out of a strongly textured wall (92 % here
     # with the check in colour, 95 % without it); it removes most look-alike decoys (tests/test_vision_broad.py).
-    assert len(found) / N_SCENES >= 0.85
+    assert len(found) / N_SCENES >= 0.87
 
 
 def test_center_accuracy(outside_results):

@@ -91,7 +91,7 @@ class WindowDetector:
     nothing), ``good_confidence`` (stop searching at the first candidate this good), ``coarse_slack_px``
     (coarse rectangle gate widening, px of height), ``rect_slack_px`` (refined rectangle tolerance
     widening, px of height), ``max_fill`` (light-middle rejection), ``face_check`` / ``min_face_sides`` / ``face_band_frac`` (the box
-    face's outline around the opening: every side of it in view, or ``min_face_sides`` of them, found in colour
+    face's outline around the opening: all sides of it in view but one, at least ``min_face_sides``, found in colour
     within ``face_band_frac`` of the face's diagonal of where the opening puts it).  Far limit: the width must fit
     ``max_range_m``, or the height (which yaw does not shrink) ``1.1 * max_range_m``.
     """
@@ -103,7 +103,7 @@ class WindowDetector:
                  max_candidates: int = 6, border_px: float = 1.0, refine_passes: int = 1,
                  fallback: bool = True, good_confidence: float = 0.85,
                  coarse_slack_px: float = 8.0, rect_slack_px: float = 1.5, max_fill: float = 0.5,
-                 box: Box | None = Box(), face_check: bool | None = None, min_face_sides: int = 3,
+                 box: Box | None = Box(), face_check: bool | None = None, min_face_sides: int = 2,
                  face_band_frac: float = 0.02) -> None:
         if polarity not in _POLARITIES:
             raise InvalidArgument(f"polarity must be one of {_POLARITIES}, got {polarity!r}")

@@ -35,12 +35,12 @@ class FaceEvidence:
     supported: int
     per_side: tuple[float, ...] = ()
 
-    def ok(self, min_supported: int = 3) -> bool:
-        """The face is confirmed by every side in view, or by at least ``min_supported`` of them; nothing
-        is decided when no side is in view."""
+    def ok(self, min_supported: int = 2) -> bool:
+        """The face is confirmed by all sides in view but one, and by at least ``min_supported`` (or by
+        every side in view when fewer are); nothing is decided when no side is in view."""
         if self.visible == 0:
             return True
-        return self.supported >= min(min_supported, self.visible)
+        return self.supported >= max(min(min_supported, self.visible), self.visible - 1)
 
 
 _SAMPLES = 14
