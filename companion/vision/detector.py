@@ -85,7 +85,7 @@ class WindowDetector:
     stage downscale, 0.5), ``canny_low``/``canny_high`` (on the downscaled, blurred image),
     ``min_range_m``/``max_range_m`` (plausible distances), ``max_rect_error`` (tolerance of the
     rectangle test, 0.12 ~ 12 % aspect error), ``min_support`` (per side), ``min_confidence``,
-    ``min_contrast`` (grey levels across the outline), ``max_candidates`` (refined per frame),
+    ``min_contrast`` (grey levels across the outline), ``max_candidates`` (refined per segmentation),
     ``border_px`` (the whole entrance must be this far inside the image), ``refine_passes`` (1; 2 adds a
     narrower pass on the winner), ``fallback`` (adaptive-threshold segmentation when Canny finds
     nothing), ``good_confidence`` (stop searching at the first candidate this good), ``coarse_slack_px``
@@ -100,7 +100,7 @@ class WindowDetector:
                  polarity: str = "dark", scale: float = 0.5, canny_low: float = 25.0, canny_high: float = 70.0,
                  min_range_m: float = 0.5, max_range_m: float = 4.5, max_rect_error: float = 0.06,
                  min_support: float = 0.55, min_confidence: float = 0.45, min_contrast: float = 12.0,
-                 max_candidates: int = 6, border_px: float = 1.0, refine_passes: int = 1,
+                 max_candidates: int | None = None, border_px: float = 1.0, refine_passes: int = 1,
                  fallback: bool = True, good_confidence: float = 0.85,
                  coarse_slack_px: float = 8.0, rect_slack_px: float = 1.5, max_fill: float = 0.5,
                  box: Box | None = Box(), face_check: bool | None = None, min_face_sides: int = 2,
@@ -120,7 +120,9 @@ class WindowDetector:
         self.min_support = float(min_support)
         self.min_confidence = float(min_confidence)
         self.min_contrast = float(min_contrast)
-        self.max_candidates = int(max_candidates)
+        # refined per segmentation, best coarse fit first: from outside 4 (3 lost nothing on the tuning
+        # sets; the rest are decoys that cost a refinement each), from inside 6
+        self.max_candidates = int(max_candidates if max_candidates is not None else 4 if polarity == "dark" else 6)
         self.border_px = float(border_px)
         self.refine_passes = int(refine_passes)
         self.fallback = bool(fallback)
