@@ -34,7 +34,9 @@ The paper's pipeline, made to hold up on real frames:
    outline break the edge loop; a weak candidate may be a look-alike such as a dark poster half hidden by
    the box), the same filter runs on the contours of an adaptive-threshold segmentation (regions darker,
    or brighter, than their neighbourhood) and the best of both wins (``fallback=True``); a coarse quad
-   already refined is not refined again; from inside, also one global (Otsu) threshold.
+   already refined is not refined again; from inside, also one global (Otsu) threshold; from outside,
+   when nothing passed, Canny once more at low thresholds (``weak_canny``: an opening whose inside is lit
+   about as the face shows 5-18 grey levels across its outline).
 
 A flat printed rectangle of exactly the entrance's shape and polarity cannot be told from the opening in
 one frame; everything else (other aspect ratios, sizes outside ``min_range_m``..``max_range_m``, the
@@ -90,9 +92,10 @@ class WindowDetector:
     narrower pass on the winner), ``fallback`` (adaptive-threshold segmentation when Canny finds
     nothing), ``good_confidence`` (stop searching at the first candidate this good), ``coarse_slack_px``
     (coarse rectangle gate widening, px of height), ``rect_slack_px`` (refined rectangle tolerance
-    widening, px of height), ``max_fill`` (light-middle rejection), ``face_check`` / ``min_face_sides`` / ``face_band_frac`` (the box
-    face's outline around the opening: all sides of it in view but one, at least ``min_face_sides``, found in colour
-    within ``face_band_frac`` of the face's diagonal of where the opening puts it).  Far limit: the width must fit
+    widening, px of height), ``max_fill`` (light-middle rejection), ``face_check`` / ``min_face_sides``
+    / ``face_band_frac`` (the box face's outline around the opening: all sides of it in view but one, at
+    least ``min_face_sides``, found in colour within ``face_band_frac`` of the face's diagonal of where
+    the opening puts it), ``weak_canny`` (the last-resort Canny thresholds).  Far limit: the width must fit
     ``max_range_m``, or the height (which yaw does not shrink) ``1.1 * max_range_m``.
     """
 
@@ -104,7 +107,7 @@ class WindowDetector:
                  fallback: bool = True, good_confidence: float = 0.85,
                  coarse_slack_px: float = 8.0, rect_slack_px: float = 1.5, max_fill: float = 0.5,
                  box: Box | None = Box(), face_check: bool | None = None, min_face_sides: int = 2,
-                 face_band_frac: float = 0.02) -> None:
+                 face_band_frac: float = 0.02, weak_canny: tuple[float, float] = (10.0, 30.0)) -> None:
         if polarity not in _POLARITIES:
             raise InvalidArgument(f"polarity must be one of {_POLARITIES}, got {polarity!r}")
         if not 0.1 <= scale <= 1.0:
@@ -122,7 +125,8 @@ class WindowDetector:
         self.min_contrast = float(min_contrast)
         # refined per segmentation, best coarse fit first: from outside 4 (3 lost nothing on the tuning
         # sets; the rest are decoys that cost a refinement each), from inside 6
-        self.max_candidates = int(max_candidates if max_candidates is not None else 4 if polarity == "dark" else 6)
+        self.max_candidates = int(max_candidates if max_candidates is not None
+                                  else 4 if polarity == "dark" else 6)
         self.border_px = float(border_px)
         self.refine_passes = int(refine_passes)
         self.fallback = bool(fallback)
@@ -138,10 +142,14 @@ class WindowDetector:
             raise InvalidArgument("face_check needs the box geometry (box=Box(...))")
         self.min_face_sides = int(min_face_sides)
         self.face_band_frac = float(face_band_frac)
+        self.weak_canny = (float(weak_canny[0]), float(weak_canny[1]))
         self._bgr: np.ndarray | None = None
         # the segmentations tried in turn; the global threshold is for an opening seen from inside, split by
         # the horizon through it (from outside it found nothing the others did not)
         self._methods = ("canny", "threshold") if polarity == "dark" else ("canny", "threshold", "global")
+        # when nothing passed: Canny at low thresholds (an opening whose inside is about as bright as the
+        # face, lit like the room, has 5-18 grey levels of contrast; the usual thresholds see none of it)
+        self._last_resort: tuple[str, ...] = ("weak",) if polarity == "dark" else ()
         self._grayf: np.ndarray | None = None
         self._kernel = np.ones((3, 3), np.uint8)
         # shortest outline (in downscaled px) of an entrance at max range, with a margin for tilt
@@ -196,14 +204,17 @@ class WindowDetector:
         ``method="canny"``: the paper's Canny + border following.  ``method="threshold"``: the fallback
         segmentation, contours of the regions darker (or brighter, by polarity) than their
         neighbourhood (adaptive mean threshold), which survives texture that breaks the edge loop.
-        ``method="global"``: the last fallback, one Otsu threshold over the frame, for an opening whose
+        ``method="weak"``: Canny at ``weak_canny`` thresholds, the last resort from outside when nothing
+        else passed (a low-contrast opening, its inside lit about as the face).  ``method="global"``: the
+        last fallback from inside, one Otsu threshold over the frame, for an opening whose
         inside is split in two by a strong edge (the horizon seen through it).
         """
         s = self.scale
         small = gray if s == 1.0 else cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
         small = cv2.GaussianBlur(small, (3, 3), 0)
-        if method == "canny":
-            edges = cv2.Canny(small, self.canny_low, self.canny_high, L2gradient=True)
+        if method in ("canny", "weak"):
+            lo_t, hi_t = (self.canny_low, self.canny_high) if method == "canny" else self.weak_canny
+            edges = cv2.Canny(small, lo_t, hi_t, L2gradient=True)
             edges = cv2.dilate(edges, self._kernel)
             contours = list(cv2.findContours(edges, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)[0])
         elif method == "global":
@@ -327,29 +338,39 @@ class WindowDetector:
         passes = self.refine_passes if passes is None else passes
         pending: list[Candidate] = []
         tried: list[np.ndarray] = []
-        for method in self._methods:
-            for q in self.coarse_quads(gray, method):
-                if any(np.abs(t - q).max() < 3.0 for t in tried):
-                    continue
-                tried.append(q)
-                cand = self._refine(grayf, q, radius=max(4, int(math.ceil(3.0 / self.scale))))
-                if cand is not None and (passes > 1 or not self._accept(cand, face=False)
-                                         and self._worth_again(cand, q)):
-                    # a second, narrower pass from the refined corners (which may have moved by a few
-                    # pixels from a coarse quad that a mark or a rounded corner pulled off)
-                    again = self._refine(grayf, cand.corners, radius=3 if passes == 1 else 2)
-                    if again is not None:
-                        cand = again
-                if cand is None or not self._accept(cand, face=False):
-                    continue
-                if cand.confidence >= self.good_confidence and self._face_ok(cand):
-                    return [cand] if best_only else [*self._faced(pending), cand]
-                pending.append(cand)
-            # the segmentation runs too unless the edges already gave a good candidate: a weak one may
-            # be a look-alike (say a dark poster half hidden by the box) while the opening's own edge
-            # loop was broken by the marks inside it
-            if not self.fallback:
-                break
+        for stage in (self._methods, self._last_resort):
+            for method in stage:
+                for q in self.coarse_quads(gray, method):
+                    if any(np.abs(t - q).max() < 3.0 for t in tried):
+                        continue
+                    tried.append(q)
+                    cand = self._refine(grayf, q, radius=max(4, int(math.ceil(3.0 / self.scale))))
+                    if cand is not None and (passes > 1 or not self._accept(cand, face=False)
+                                             and self._worth_again(cand, q)):
+                        # a second, narrower pass from the refined corners (which may have moved by a few
+                        # pixels from a coarse quad that a mark or a rounded corner pulled off)
+                        again = self._refine(grayf, cand.corners, radius=3 if passes == 1 else 2)
+                        if again is not None:
+                            cand = again
+                    if cand is None or not self._accept(cand, face=False):
+                        continue
+                    if cand.confidence >= self.good_confidence and self._face_ok(cand):
+                        return [cand] if best_only else [*self._faced(pending), cand]
+                    pending.append(cand)
+                # the segmentation runs too unless the edges already gave a good candidate: a weak one may
+                # be a look-alike (say a dark poster half hidden by the box) while the opening's own edge
+                # loop was broken by the marks inside it
+                if not self.fallback:
+                    return self._ranked(pending, best_only)
+            if best_only:
+                out = self._ranked(pending, True)
+                if out:
+                    return out
+                pending = []  # every one failed its face check: the last resort only when nothing passed
+        return self._ranked(pending, best_only)
+
+    def _ranked(self, pending: list[Candidate], best_only: bool) -> list[Candidate]:
+        """The face-checked candidates, best (highest confidence, then widest) first."""
         pending.sort(key=lambda c: (c.confidence, Q.width_px(c.corners)), reverse=True)
         out = []
         for cand in self._faced(pending):
