@@ -252,14 +252,15 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
                     max_side_rms_px: float = 1.2, min_fraction: float = 0.5, max_prior_sigmas: float = 4.0,
                     max_center_sigma_px: float = 2.5, max_depth_sigma: float = 0.04,
                     max_rms_px: float = 1.2, points3: np.ndarray | None = None,
-                    points_px: np.ndarray | None = None) -> tuple[EdgeFit | None, str]:
+                    points_px: np.ndarray | None = None, min_matches: int = 2) -> tuple[EdgeFit | None, str]:
     """The opening refined on the edges of ``gray`` (H x W, uint8 or float32) from ``prior``; (fit, '') or
     (None, why not).
 
     ``points3`` / ``points_px``: optional point matches (wall points in the opening's frame, see
     :func:`wall_points`, and where they were matched in ``gray``), e.g. the few SIFT matches of a frame
     too plain for a homography: those the prediction puts within the search range take part in the fit
-    (1.5 px, Huber) and pin what two sides leave free (the range)."""
+    (1.5 px, Huber) and pin what two sides leave free (the range); at least ``min_matches`` of them
+    must agree with the fit, else none is used."""
     grayf = gray.astype(np.float32) if gray.dtype != np.float32 else gray
     grayf = cv2.GaussianBlur(grayf, (0, 0), 1.0)
     x0 = prior.params
@@ -297,6 +298,8 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
     if p3 is not None and len(p3):  # matches the fit does not explain are dropped, and the fit redone
         keep = np.hypot(*res[n_edge:].reshape(-1, 2).T) <= 2.0
         p3, pp = p3[keep], pp[keep]
+        if len(p3) < min_matches:  # a match or two always fit what the edges leave free: no check on them
+            p3 = pp = None
         fit = _fit_pose(x0, prior_sig, sides, camera, p3, pp)
         if fit is None:
             return None, "edges: pose fit failed"
