@@ -274,6 +274,24 @@ def test_exit_not_seen_holds_searches_in_place_then_retraces_the_entry_path():
     assert "exit not seen" in c.outcome.reason and "retracing" in c.outcome.reason
 
 
+def test_wandered_off_the_line_after_the_blind_move_gets_back_on_it_before_turning():
+    c = started(Phase.ALIGN, 0.0)
+    feed(c, observation(1.6), 3.0, 4.0)
+    move = c.step(None, TEL, 4.0)
+    move = move if isinstance(move, Move) else c.step(None, TEL, 4.5)
+    c.action_done(10.0)
+    # odometry: 6 cm to the east of the entry line (the vehicle faces north, into the box) and 2 cm high
+    x, y, z = c.entry.point(0.6)
+    back = c.step(None, telemetry(10.0, position_ned_m=(x, y + 0.06, z - 0.02)), 10.0)
+    assert isinstance(back, Move) and c.phase is Phase.TURN
+    assert (back.forward_m, back.right_m, back.down_m) == pytest.approx((0.0, -0.06, 0.02), abs=1e-6)
+    c.action_done(11.0)
+    assert c.phase is Phase.TURN                                          # the correction is not the turn
+    assert isinstance(c.step(None, telemetry(11.0, position_ned_m=(x, y, z)), 11.0), Turn)
+    c.action_done(14.0)
+    assert c.phase is Phase.ALIGN_EXIT
+
+
 def test_exit_prior_tells_part2_where_the_exit_is_by_odometry():
     c = PassageController(CFG)
     assert c.exit_prior(TEL) is None                                     # nothing known before the entry

@@ -97,6 +97,7 @@ class ControllerSettings:
     enter_blind_depth_m: float = 0.65
     enter_stop_off_m: float = 0.04
     exit_clearance_m: float = 0.5
+    exit_speed_m_s: float = 0.8
     turn_rate_rad_s: float = math.radians(90.0)
     orbit_feedforward: float = 1.0
     gain_boost: float = 2.0
@@ -105,6 +106,7 @@ class ControllerSettings:
     inside_search_yaw_rad: float = math.radians(20.0)
     inside_hold_gain_per_s: float = 1.0
     inside_hold_max_m_s: float = 0.15
+    recentre_off_m: float = 0.03
     odometry_drift_m_s: float = 0.004
     entrance_fix_sightings: int = 15
     entrance_gate_m: float = 0.3

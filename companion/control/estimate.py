@@ -124,22 +124,24 @@ class RateEstimator:
 
 
 class AttitudeHistory:
-    """Roll and pitch of the last seconds, so that a frame is levelled with the attitude it was exposed at
-    (a frame 120 ms old seen with the attitude of now reads centimetres off while the vehicle pitches)."""
+    """The vehicle's state of the last seconds (roll and pitch, and whatever else the caller adds), so that
+    a frame is read with the state it was exposed at: a frame 120 ms old levelled with the attitude of now
+    reads centimetres off while the vehicle pitches, and placed from the position of now it is off by the
+    distance flown since (20 cm at 0.5 m/s and 250 ms of latency)."""
 
     def __init__(self, horizon_s: float = 1.0) -> None:
         self.horizon_s = horizon_s
-        self._rows: collections.deque[tuple[float, float, float]] = collections.deque()
+        self._rows: collections.deque[tuple[float, ...]] = collections.deque()
 
-    def add(self, t: float, roll_rad: float, pitch_rad: float) -> None:
+    def add(self, t: float, *values: float) -> None:
         if self._rows and t <= self._rows[-1][0]:
             return
-        self._rows.append((t, roll_rad, pitch_rad))
+        self._rows.append((t, *values))
         while self._rows and self._rows[0][0] < t - self.horizon_s:
             self._rows.popleft()
 
-    def at(self, t: float, default: tuple[float, float]) -> tuple[float, float]:
-        """Roll and pitch at ``t``, interpolated; ``default`` when ``t`` is outside the history."""
+    def at(self, t: float, default: tuple[float, ...]) -> tuple[float, ...]:
+        """The values at ``t``, interpolated; ``default`` when ``t`` is outside the history."""
         rows = self._rows
         if not rows or t > rows[-1][0] + 1e-6 or t < rows[0][0] - 1e-6:
             return default
@@ -147,11 +149,11 @@ class AttitudeHistory:
         for row in rows:
             if row[0] >= t:
                 if row[0] == prev[0]:
-                    return row[1], row[2]
+                    return tuple(row[1:])
                 a = (t - prev[0]) / (row[0] - prev[0])
-                return prev[1] + a * (row[1] - prev[1]), prev[2] + a * (row[2] - prev[2])
+                return tuple(p + a * (q - p) for p, q in zip(prev[1:], row[1:]))
             prev = row
-        return rows[-1][1], rows[-1][2]
+        return tuple(rows[-1][1:])
 
 
 class _Track:

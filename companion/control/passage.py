@@ -80,6 +80,7 @@ class PassageController:
         self.rates = RateEstimator()
         self.attitude = AttitudeHistory()
         self._frame_time_s: float | None = None
+        self._seen_from: tuple[tuple[float, float, float], float] = ((0.0, 0.0, 0.0), 0.0)
         self.filter = AlignmentFilter()
         self.entry = EntryPath()
         self.heights: HeightWindow | None = None
@@ -90,6 +91,7 @@ class PassageController:
         self._last_command = HOVER
         self._last_side = 0
         self._blind = False
+        self._recentred = False
         self._exit: tuple[float, float, float] | None = None
         self._exit_heading: float | None = None
         self._inside_since: float | None = None
@@ -138,7 +140,9 @@ class PassageController:
         if self.mission_started_s is None:
             self.mission_started_s = time_s
             self._enter(Phase.TAKEOFF, time_s)
-        self.attitude.add(telemetry.time_s, telemetry.roll_rad, telemetry.pitch_rad)
+        p = telemetry.position_ned_m
+        self.attitude.add(telemetry.time_s, telemetry.roll_rad, telemetry.pitch_rad, p[0], p[1], p[2],
+                          math.cos(telemetry.yaw_rad), math.sin(telemetry.yaw_rad))
         self._frame_time_s = frame_time_s
         if frame_time_s is not None:
             self.rates.add(frame_time_s, time_s)
@@ -179,7 +183,7 @@ class PassageController:
             self._enter(Phase.SEARCH, time_s)
         elif self.phase is Phase.ENTER:
             self._enter(Phase.TURN, time_s)
-        elif self.phase is Phase.TURN:
+        elif self.phase is Phase.TURN and isinstance(action, Turn):
             self._inside_since = self._inside_since if self._inside_since is not None else time_s
             self._enter(Phase.ALIGN_EXIT, time_s)
         elif self.phase is Phase.EXIT:
@@ -248,10 +252,12 @@ class PassageController:
         """Errors of one observation through the filter, the scheduled PIDs and the entrance estimate;
         None when the observation disagrees with the track (a lone false detection: treated as unseen)."""
         sched = self.schedule
-        now = (tel.roll_rad, tel.pitch_rad)
-        roll, pitch = now if self._frame_time_s is None else self.attitude.at(self._frame_time_s, now)
+        p = tel.position_ned_m
+        now = (tel.roll_rad, tel.pitch_rad, p[0], p[1], p[2], math.cos(tel.yaw_rad), math.sin(tel.yaw_rad))
+        roll, pitch, x, y, z, c, s = now if self._frame_time_s is None else self.attitude.at(self._frame_time_s, now)
+        self._seen_from = ((x, y, z), math.atan2(s, c))  # the pose the frame was exposed at
         e = target_errors(obs.center_px, obs.depth_m, self.config.camera, roll, pitch)
-        if not self.filter.plausible(e.right_m, e.down_m, obs.depth_m, t) or not self._where_it_was(e, tel):
+        if not self.filter.plausible(e.right_m, e.down_m, obs.depth_m, t) or not self._where_it_was(e):
             self.outliers += 1
             return None
         f = self.filter.update(e.right_m, e.down_m, obs.yaw_error_px, obs.depth_m, t, sched.filter_tau_s)
@@ -267,16 +273,21 @@ class PassageController:
         self._lost_since = None
         return e, f, sched
 
-    def _where_it_was(self, e, tel: Telemetry) -> bool:
+    def _sight(self, e, t: float) -> None:
+        """The entrance seen at level-frame errors ``e`` from the pose the frame was exposed at."""
+        position, yaw = self._seen_from
+        self.entry.sight(position, yaw, (e.forward_m, e.right_m, e.down_m), t)
+
+    def _where_it_was(self, e) -> bool:
         """The entrance does not move: once its place in the odometry frame is known from enough
         sightings, a detection far from it (a poster on a wall) is not the entrance, however often it is
         seen.  The allowance grows with the odometry's possible drift since the last sighting."""
         c = self.entry.centre
         if c is None or self.entry.sightings < self.settings.entrance_fix_sightings:
             return True
-        dx, dy = math.cos(tel.yaw_rad) * e.forward_m - math.sin(tel.yaw_rad) * e.right_m, \
-            math.sin(tel.yaw_rad) * e.forward_m + math.cos(tel.yaw_rad) * e.right_m
-        p = tel.position_ned_m
+        p, yaw = self._seen_from
+        dx, dy = math.cos(yaw) * e.forward_m - math.sin(yaw) * e.right_m, \
+            math.sin(yaw) * e.forward_m + math.cos(yaw) * e.right_m
         miss = math.dist((p[0] + dx, p[1] + dy, p[2] + e.down_m), c)
         return miss < self.settings.entrance_gate_m + 0.25 * e.forward_m
 
@@ -297,7 +308,7 @@ class PassageController:
         if seen is None:
             return Velocity(self._coast(0.0, tel))
         e, f, sched = seen
-        self.entry.sight(tel.position_ned_m, tel.yaw_rad, (e.forward_m, e.right_m, e.down_m), t)
+        self._sight(e, t)
         y, z, psi, d = e.right_m, e.down_m, obs.yaw_error_px, obs.depth_m
         vx = self._approach_speed(f.depth_m, th.d_t1_m, th.d_t2_m, abs(f.y_m), abs(f.z_m), sched)
         if th.d_t1_m < f.depth_m and self.filter.lined_up((th.y_t_m, th.z_t_m, th.psi_t_px), sched, 1.5):
@@ -335,7 +346,7 @@ class PassageController:
             if seen is None:
                 return Velocity(self._coast(0.0, tel))
             e, f, _ = seen
-            self.entry.sight(tel.position_ned_m, tel.yaw_rad, (e.forward_m, e.right_m, e.down_m), t)
+            self._sight(e, t)
             off = max(abs(f.y_m), abs(f.z_m))  # pushed off the line: slow down, stop, correct
             vx = s.enter_speed_m_s * min(1.0, max(0.0, 2.0 - 2.0 * off / s.enter_stop_off_m))
             self.info = TickInfo(Phase.ENTER, e.right_m, e.down_m, obs.yaw_error_px, obs.depth_m)
@@ -346,7 +357,9 @@ class PassageController:
             cmd = BodyVelocity(vx, vy, self.pid_z.update(e.down_m, t), wz)
             return Velocity(self._limit(cmd))
         if not self._blind and obs is None and self._lost(t) < self.schedule.lost_grace_s:
-            return Velocity(self._coast(0.0, tel))  # a frame or two without the entrance: keep the line
+            # a frame or two without the entrance: straight on at the servo's pace, no correction replayed
+            # without feedback (a lateral command held for the grace time carried the vehicle 4 cm aside)
+            return Velocity(BodyVelocity(max(0.0, self._last_command.forward_m_s)))
         self._blind = True
         f_psi = self.filter.value.psi_px
         if f_psi is not None and abs(f_psi) < th.psi_t_px:
@@ -370,6 +383,16 @@ class PassageController:
         return BodyVelocity(clip(f), clip(r), clip(d), yaw_rate_rad_s)
 
     def _turn(self, obs, tel, t) -> Decision:
+        if not self._recentred and self.entry.centre is not None and self.entry.axis_rad is not None:
+            # Odometry sees the vehicle wander after the blind move (recirculation, a wall's suction): back
+            # onto the entry line before turning, so that the turning airframe keeps its clearance.
+            self._recentred = True
+            along, lat, vert = self.entry.along_and_off(tel.position_ned_m)
+            if max(abs(lat), abs(vert)) > self.settings.recentre_off_m:
+                f, r, d = level_delta(self.entry.point(min(along, self._turn_point_m())), tel.position_ned_m,
+                                      tel.yaw_rad)
+                self.info = TickInfo(Phase.TURN, lat, vert)
+                return Move(f, r, d, self.settings.inside_hold_max_m_s * 2.0)
         self._exit_heading = tel.yaw_rad + math.pi
         return Turn(math.pi, self.settings.turn_rate_rad_s)
 
@@ -394,7 +417,7 @@ class PassageController:
         e, f, sched = seen
         # The exit is the same opening: each sighting from inside refreshes its place in the odometry frame
         # (the retrace then starts from a fresh fix).
-        self.entry.sight(tel.position_ned_m, tel.yaw_rad, (e.forward_m, e.right_m, e.down_m), t)
+        self._sight(e, t)
         y, z, d = e.right_m, e.down_m, obs.depth_m
         vx = self._approach_speed(f.depth_m, th.d_t3_m, th.d_t4_m, abs(f.y_m), abs(f.z_m), sched)
         cmd = BodyVelocity(vx, self.pid_y.update(y, t), self.pid_z.update(z, t), 0.0)
@@ -410,7 +433,8 @@ class PassageController:
         assert self._exit is not None
         fwd, right, down = self._exit
         out = self.settings.exit_clearance_m + self.config.airframe.radius_m
-        return Move(fwd + out, right, down, self.config.limits.move_speed_m_s)
+        # aligned on the exit by Part 2: out at the exit speed (a straight line needs no slow care)
+        return Move(fwd + out, right, down, self.settings.exit_speed_m_s)
 
     # -- the way out without the exit in view ------------------------------------------------------------
     def odometry_drift_m(self, tel: Telemetry, t: float) -> tuple[float, float]:
