@@ -229,7 +229,9 @@ def test_back_off_and_search_never_trade_height_for_the_entrance():
 def test_lost_too_often_lands():
     c = started(Phase.ALIGN)
     t = 3.0
-    for _ in range(4):  # ControllerSettings.max_reacquire
+    n = c.settings.max_reacquire
+    assert n == 8
+    for _ in range(n):
         c.step(None, TEL, t)
         back = c.step(None, TEL, t + 1.6)
         assert isinstance(back, Move)
@@ -239,7 +241,7 @@ def test_lost_too_often_lands():
         t += 4.0
     c.step(None, TEL, t)
     assert isinstance(c.step(None, TEL, t + 1.6), Land)
-    assert not c.outcome.success and "lost during alignment 5 times" in c.outcome.reason
+    assert not c.outcome.success and f"lost during alignment {n + 1} times" in c.outcome.reason
 
 
 def inside_telemetry(t: float, c: PassageController, along_m: float, off_m: float = 0.0, yaw: float = math.pi):
@@ -303,6 +305,23 @@ def test_exit_prior_tells_part2_where_the_exit_is_by_odometry():
     assert p.forward_m == pytest.approx(0.6 * math.cos(0.1) + 0.05 * math.sin(0.1), abs=1e-6)
     assert p.right_m == pytest.approx(-0.6 * math.sin(0.1) + 0.05 * math.cos(0.1), abs=1e-6)
     assert p.down_m == pytest.approx(0.0, abs=1e-9) and p.yaw_rad == pytest.approx(-0.1, abs=1e-9)
+
+
+def test_retrace_squares_up_to_the_entry_line_before_leaving():
+    c = walk_to_align_exit()
+    yawed = c.entry.axis_rad + math.pi + math.radians(15.0)      # the in-place search left it 15 deg off
+    tel = inside_telemetry(14.1, c, 0.6, yaw=yawed)
+    c.step(None, tel, 14.1)
+    turn = c.step(None, tel, 14.1 + CFG.timeouts.lost_abort_after_s + 0.01)
+    assert c.phase is Phase.RETRACE and isinstance(turn, Turn)
+    assert turn.yaw_rad == pytest.approx(math.radians(-15.0), abs=1e-9)
+    c.action_done(21.0)
+    assert c.phase is Phase.RETRACE                                      # the turn is not the way out
+    leg = c.step(None, inside_telemetry(21.0, c, 0.6), 21.0)
+    assert isinstance(leg, Move) and leg.forward_m == pytest.approx(0.6 + CFG.airframe.radius_m + 0.5, abs=1e-3)
+    assert leg.right_m == pytest.approx(0.0, abs=1e-6)
+    c.action_done(26.0)
+    assert c.phase is Phase.LAND and c.outcome.success and c.outcome.exit_by == "retrace"
 
 
 def test_retrace_refused_when_the_odometry_may_have_drifted_more_than_the_clearance():

@@ -163,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
         main = _fly_pool(jobs, args.jobs, flights, done)
     else:
         main = _fly_each(jobs, flights, progress, done)
-    runner = "ray" if args.ray is not None else f"pool x{args.jobs}"
+    runner = "ray" if not single and args.ray is not None else f"pool x{args.jobs}" if pool else "in process"
     t0 = time.perf_counter()
     try:
         signals.run(main, forward_to_workers=pool)

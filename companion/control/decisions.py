@@ -91,8 +91,9 @@ class ControllerSettings:
     search_above_start_m: float = 0.8
     lost_back_off_after_s: float = 1.5
     back_off_m: float = 0.4
-    max_reacquire: int = 4
+    max_reacquire: int = 8
     enter_speed_m_s: float = 0.5
+    enter_move_speed_m_s: float = 0.5
     through_band_m_s: float = 0.2
     enter_blind_depth_m: float = 0.65
     enter_stop_off_m: float = 0.04
@@ -107,6 +108,7 @@ class ControllerSettings:
     inside_hold_gain_per_s: float = 1.0
     inside_hold_max_m_s: float = 0.15
     recentre_off_m: float = 0.03
+    retrace_square_up_rad: float = math.radians(3.0)
     odometry_drift_m_s: float = 0.004
     entrance_fix_sightings: int = 15
     entrance_gate_m: float = 0.3

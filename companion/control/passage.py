@@ -92,6 +92,7 @@ class PassageController:
         self._last_side = 0
         self._blind = False
         self._recentred = False
+        self._squared_up = False
         self._exit: tuple[float, float, float] | None = None
         self._exit_heading: float | None = None
         self._inside_since: float | None = None
@@ -190,7 +191,7 @@ class PassageController:
             self.outcome = Outcome(True, "passed through the entrance and back out", exit_by="exit")
             self._enter(end, time_s)
         elif self.phase is Phase.RETRACE:
-            if not self._legs:
+            if not self._legs and not isinstance(action, Turn):
                 self.outcome = Outcome(True, f"passed in and back out by retracing the entry path "
                                              f"({self._why_retrace})", exit_by="retrace")
                 self._enter(end, time_s)
@@ -368,7 +369,7 @@ class PassageController:
         target = self.entry.point(self._turn_point_m())
         f, r, d = level_delta(target, tel.position_ned_m, tel.yaw_rad)
         self.info = TickInfo(Phase.ENTER)
-        return Move(f, r, d, self.config.limits.move_speed_m_s)
+        return Move(f, r, d, s.enter_move_speed_m_s)  # briskly: the odometry drifts with time, not distance
 
     def _hold_inside(self, tel: Telemetry, yaw_rate_rad_s: float = 0.0) -> BodyVelocity:
         """Hold position on the entry line (odometry), never drifting toward a wall while the exit is unseen."""
@@ -474,6 +475,13 @@ class PassageController:
     def _retrace(self, obs, tel, t) -> Decision:
         if not self._legs:  # pragma: no cover - action_done ends the phase after the last leg
             return Velocity(HOVER)
+        if not self._squared_up:
+            # face straight out along the entry line first (the in-place search may have left the vehicle
+            # yawed 15 deg): an airframe crossing the opening at an angle needs more of its width
+            self._squared_up = True
+            err = math.remainder(self.entry.axis_rad + math.pi - tel.yaw_rad, 2.0 * math.pi)
+            if abs(err) > self.settings.retrace_square_up_rad:
+                return Turn(err, self.settings.turn_rate_rad_s)
         leg = self._legs.pop(0)
         f, r, d = level_delta(leg.target, tel.position_ned_m, tel.yaw_rad)
         return Move(f, r, d, self.config.limits.move_speed_m_s)
