@@ -294,19 +294,6 @@ def test_wandered_off_the_line_after_the_blind_move_gets_back_on_it_before_turni
     assert c.phase is Phase.ALIGN_EXIT
 
 
-def test_exit_prior_tells_part2_where_the_exit_is_by_odometry():
-    c = PassageController(CFG)
-    assert c.exit_prior(TEL) is None                                     # nothing known before the entry
-    c = walk_to_align_exit()
-    tel = inside_telemetry(14.1, c, 0.6, off_m=0.05, yaw=c.entry.axis_rad + math.pi + 0.1)
-    p = c.exit_prior(tel)
-    # 0.6 m to the entrance centre (entered northward), the vehicle 5 cm east of the line, turned 0.1 rad past
-    assert c.entry.axis_rad == pytest.approx(0.0, abs=1e-6)
-    assert p.forward_m == pytest.approx(0.6 * math.cos(0.1) + 0.05 * math.sin(0.1), abs=1e-6)
-    assert p.right_m == pytest.approx(-0.6 * math.sin(0.1) + 0.05 * math.cos(0.1), abs=1e-6)
-    assert p.down_m == pytest.approx(0.0, abs=1e-9) and p.yaw_rad == pytest.approx(-0.1, abs=1e-9)
-
-
 def test_retrace_squares_up_to_the_entry_line_before_leaving():
     c = walk_to_align_exit()
     yawed = c.entry.axis_rad + math.pi + math.radians(15.0)      # the in-place search left it 15 deg off

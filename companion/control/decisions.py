@@ -123,18 +123,6 @@ class Outcome:
 
 
 @dataclass(frozen=True)
-class ExitPrior:
-    """Where the exit should be seen from the vehicle, by odometry (for Part 2 after ENTER and the turn):
-    the opening's centre at (forward, right, down) metres in the level frame, and the exit's outward normal
-    ``yaw_rad`` off the vehicle's heading (positive: clockwise from above)."""
-
-    forward_m: float
-    right_m: float
-    down_m: float
-    yaw_rad: float
-
-
-@dataclass(frozen=True)
 class TickInfo:
     """What the controller computed in one step, for the flight log."""
 

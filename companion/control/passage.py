@@ -46,8 +46,8 @@ import math
 from dataclasses import dataclass, field
 
 from companion.config import MissionConfig, PidGains
-from companion.control.decisions import (INSIDE, Action, ControllerSettings, Decision, ExitPrior, Hold,  # noqa: F401
-                                        Land, Move, Outcome, Phase, Takeoff, TickInfo, Turn, Velocity)
+from companion.control.decisions import (INSIDE, Action, ControllerSettings, Decision, Hold, Land, Move,  # noqa: F401
+                                        Outcome, Phase, Takeoff, TickInfo, Turn, Velocity)
 from companion.control.entry import EntryPath, level_delta
 from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, Schedule, schedule
 from companion.control.pid import Pid
@@ -121,16 +121,6 @@ class PassageController:
         px_per_rad = self.config.camera.fy * win.height_m * win.width_m / th.enter_depth_m ** 2
         return schedule(self.rates.period_s, self.rates.latency_s, g.y.kp, g.z.kp, g.yaw.kp * px_per_rad,
                         self.settings.depth_gain_per_s, self.settings.gain_boost)
-
-    def exit_prior(self, tel: Telemetry) -> ExitPrior | None:
-        """Where the exit should be from the vehicle's odometry pose ``tel``: the entrance centre estimated in
-        the odometry frame on the way in, and the line flown in along reversed.  None before the vehicle set
-        off into the box."""
-        e = self.entry
-        if e.centre is None or e.axis_rad is None:
-            return None
-        f, r, d = level_delta(e.centre, tel.position_ned_m, tel.yaw_rad)
-        return ExitPrior(f, r, d, math.remainder(e.axis_rad + math.pi - tel.yaw_rad, 2.0 * math.pi))
 
     def step(self, obs: WindowObservation | None, telemetry: Telemetry, time_s: float,
              frame_time_s: float | None = None) -> Decision:
