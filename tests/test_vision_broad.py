@@ -55,6 +55,10 @@ def test_part2_on_dim_plain_interiors_with_partial_views(synthetic_part2):
     assert synthetic_part2["partial_frames"] >= 10
     assert loc["found_rate"] >= 0.3 and loc["wrong"] == 0
     assert ours["found_rate"] >= 0.55 and ours["wrong"] == 0
+    # with the exit predicted from the vehicle's motion (true pose + 3 cm, 1.5 deg per axis): 10 -> 16 of 30
+    lp = synthetic_part2["locator_prior"]
+    assert lp["found"] >= loc["found"] + 4 and lp["wrong"] == 0
+    assert synthetic_part2["ours_prior"]["found"] >= ours["found"] and synthetic_part2["ours_prior"]["wrong"] == 0
 
 
 pytest.importorskip("mujoco")
@@ -75,7 +79,10 @@ def test_sitl_sets_hold_the_truth(sitl_frames):
 def test_part1_and_part2_on_broadened_sitl_frames(sitl_frames):
     p1 = E.eval_part1(sitl_frames["part1"])["ours"]
     empty = E.eval_part1(sitl_frames["empty"])["ours"]
-    p2 = E.eval_part2(sitl_frames["part2"], plain=False)["ours"]
+    p2all = E.eval_part2(sitl_frames["part2"], plain=False)
+    p2 = p2all["ours"]
     assert p1["wrong"] == 0 and p1["found"] >= 10  # 12 of 12
     assert empty["fp"] == 0
     assert p2["found"] >= 8 and p2["wrong"] == 0
+    # the locator alone 6 of 12, with the prior 9 of 12
+    assert p2all["locator_prior"]["found"] >= p2all["locator"]["found"] + 2 and p2all["locator_prior"]["wrong"] == 0

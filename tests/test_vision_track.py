@@ -109,3 +109,14 @@ def test_locator_with_a_prior_finds_more_and_stays_right(inside_frames):
     assert helped.count("wrong") == 0 and plain.count("wrong") == 0
     assert helped.count("found") >= plain.count("found") + 3
     assert "edges" in sources and "homography" in sources
+
+
+def test_a_homography_of_few_inliers_is_checked_on_the_edges(inside_frames):
+    """The opening's edges confirm the true corners and refuse them moved by 12 px."""
+    f = next(f for f in inside_frames if not f.partial)
+    loc = HomographyLocator(f.ref[0], f.ref[1], CAM, WIN, track=False)
+    gray = cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY)
+    loc._gray = gray.astype(np.float32)
+    assert loc._edges_confirm(gray, f.corners_px)
+    assert not loc._edges_confirm(gray, f.corners_px + [12.0, 0.0])
+    assert "edges put it" in loc.last_check.reason

@@ -168,7 +168,8 @@ class HomographyLocator:
                  matcher: str = "auto", flann_above: int = 1500, roi: bool = False, roi_margin: float = 0.6,
                  track: bool = True, keyframe_interval: int = 6, min_track_points: int = 30,
                  max_track_points: int = 120, normalise: bool = True, min_ref_features: int = 6,
-                 min_inliers_strong: int = 6, edge_check: bool = True) -> None:
+                 min_inliers_strong: int = 6, edge_check: bool = True, verify_below: int = 20,
+                 verify_px: float = 4.0) -> None:
         ref = check_bgr(reference_bgr, camera, what="reference image")
         corners = check_corners(reference_corners_px, what="reference_corners_px")
         if not 0.1 <= scale <= 1.0:
@@ -194,6 +195,7 @@ class HomographyLocator:
         self.min_track_points, self.max_track_points = int(min_track_points), int(max_track_points)
         self.min_inliers_strong = min(int(min_inliers_strong), self.min_inliers)
         self.edge_check = bool(edge_check)
+        self.verify_below, self.verify_px = int(verify_below), float(verify_px)
         # contrast normalisation (CLAHE) of every image SIFT sees: a dim, plain interior keeps its few
         # blotches and shapes at a contrast SIFT's threshold lets through
         self._clahe = cv2.createCLAHE(clipLimit=2.5, tileGridSize=(4, 4)) if normalise else None
@@ -287,6 +289,8 @@ class HomographyLocator:
             result = self._from_tracks(gray)
         if result is None:
             result = self._from_sift(gray)
+        if result is not None and result[1].inliers < self.verify_below and not self._edges_confirm(gray, result[0]):
+            result = None
         if result is None and prior is not None:
             return self._from_edges(gray, prior)
         if result is None:
@@ -305,6 +309,25 @@ class HomographyLocator:
             corners, self.camera, self.window, source="homography", confidence=conf, inliers=chk.inliers,
             extra={"inlier_ratio": chk.inlier_ratio, "median_error_px": chk.median_error_px,
                    "h_det": chk.det, "h_condition": chk.condition, "tracked": 1.0 if mode == "track" else 0.0})
+
+    def _edges_confirm(self, gray: np.ndarray, corners: np.ndarray) -> bool:
+        """A homography of few inliers, checked on the opening's edges: the opening refined on them from
+        the answer itself (1 cm, 1 deg) must stay where the homography put it, when the edges decide."""
+        try:
+            prior = OpeningPrior.from_corners(corners, self.camera, self.window, sigma_t_m=0.01,
+                                              sigma_r_rad=math.radians(1.0))
+        except InvalidArgument:
+            return False
+        fit, _why = refine_on_edges(self._gray if self._gray is not None else gray, prior, self.camera, self.window,
+                                    max_prior_sigmas=10.0)  # the edges may say it is elsewhere
+        if fit is None:
+            return True  # the edges cannot tell: the homography's own checks stand
+        a, b = Q.diagonal_center(fit.corners_px), Q.diagonal_center(corners)
+        moved = math.hypot(a[0] - b[0], a[1] - b[1])
+        if moved > self.verify_px:
+            self.last_check = HomographyCheck(False, f"the opening's edges put it {moved:.1f} px from the homography's")
+            return False
+        return True
 
     def _from_edges(self, gray: np.ndarray, prior: OpeningPrior) -> WindowObservation | None:
         self._last_quad, self._trk_cur, self._trk_ref, self._prev_gray = None, None, None, None
