@@ -215,6 +215,19 @@ class World:
         self._sense_range()
         self.height_measured_m = self.range_down_m
 
+    def score_pose(self, time_s: float, airborne: bool = True) -> None:
+        """After :meth:`set_pose`: update :attr:`truth` as if the vehicle had flown to this pose at
+        ``time_s`` (inside/entered/exited, clearance, a penetration of the box or room is a collision).
+        Kinematic truth for a vehicle flown by an external autopilot, sampled as often as it is called."""
+        d = self.data
+        d.time = float(time_s)
+        x, y, z, qw, qx, qy, qz = d.qpos[:7].tolist()
+        tr = self._tracker
+        tr.update_inside(x, y, z, quat_rows(qw, qx, qy, qz), float(time_s))
+        tr.begin_period(tuple(d.qvel[:3].tolist()), airborne)
+        tr.after_physics_step()  # mj_forward in set_pose computed the contacts and distance sensors
+        tr.end_period(x, y, z)
+
     # -- commands (to the flight software) ---------------------------------------------------------------
     def takeoff(self, height_m: float | None = None) -> None:
         """Start a take-off to ``height_m`` above the surface below (default: the scenario's)."""

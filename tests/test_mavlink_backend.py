@@ -158,3 +158,19 @@ async def test_killed_companion_leaves_the_vehicle_holding(autopilot):
         assert ap.flying and drift < 0.1, f"drifted {drift:.2f} m in 2 s after the failsafe"
         if autopilot == "px4":
             assert ap.mode == "AUTO_LOITER"
+
+
+async def test_arming_waits_for_the_pre_arm_checks_within_ready_timeout():
+    """A real autopilot denies arming until its EKF settles: takeoff retries within ready_timeout_s."""
+    port = free_udp_port()
+    async with AutopilotServer("ardupilot", "paper-1", target=("127.0.0.1", port), prearm_s=4.0) as server:
+        async with MavlinkVehicle(f"udpin://127.0.0.1:{port}", connect_timeout_s=5, ready_timeout_s=1.5) as v:
+            with pytest.raises(CommandRejected, match="arm: the autopilot refused"):
+                await v.takeoff()                      # gives up after 1.5 s, the checks still failing
+            assert not server.autopilot.armed
+            v.ready_timeout_s = 20.0
+            await v.takeoff()                          # retried until the checks pass at 4 s
+            assert server.autopilot.now() >= 4.0 and v.telemetry().flying
+            denials = [e for e in server.autopilot.summary()["events"] if "arming denied" in e[1]]
+            assert len(denials) >= 2
+            await v.land()

@@ -113,6 +113,24 @@ def test_flying_through_the_centre_of_the_entrance_is_clean():
     assert t.exited_time_s > t.entered_time_s
 
 
+def test_poses_reported_by_an_external_autopilot_are_scored_as_a_flight():
+    """World.score_pose: the truth of a path given as poses (the sim camera on PX4/ArduPilot SITL)."""
+    sc = Scenario(name="t", seed=5, start=StartPose((2.3, 0.0, -1.0), 0.0), **CLEAN)
+    w = World(sc, render=False)
+    t = w.truth
+    path = [(x, 0.0) for x in np.arange(2.3, 4.2, 0.01)] + [(x, 0.0) for x in np.arange(4.2, 2.3, -0.01)]
+    for i, (x, y) in enumerate(path):                  # in through the centre and back out, 1 cm steps
+        w.set_pose((x, y, -1.0), 0.0)
+        w.score_pose(i / 30.0)
+    assert t.collisions == [] and t.passed_through
+    assert t.min_clearance_m == pytest.approx(min(0.14 - 0.025, 0.24 - 0.085), abs=0.008)
+    assert t.exited_time_s > t.entered_time_s > 0
+    w.set_pose((3.45, 0.32, -1.0), 0.0)               # the hull 3.5 cm into the wall beside the entrance
+    w.score_pose(20.0)
+    assert t.collisions and {c.surface for c in t.collisions} == {"box/front_right"}
+    assert t.collisions[0].time_s == pytest.approx(20.0) and t.min_clearance_m < 0
+
+
 def test_clearance_tracks_an_offset_pass():
     w = flying_world((2.3, 0.08, -1.0), 1.0)         # 8 cm right of centre: 7.5 cm lateral clearance
     p = w.pose().position_ned_m

@@ -38,7 +38,7 @@ class AutopilotServer:
 
     def __init__(self, autopilot: str | Flavour = "px4", scenario="paper-1", *,
                  target: tuple[str, int] | None = None, listen: tuple[str, int] | None = None,
-                 signing_key: bytes | None = None, faults: Faults | None = None) -> None:
+                 signing_key: bytes | None = None, faults: Faults | None = None, prearm_s: float = 0.0) -> None:
         from sitl.runner import WorldRunner
         from sitl.scenarios import Scenario, resolve
         from sitl.world import World
@@ -53,7 +53,7 @@ class AutopilotServer:
         self.world = World(scenario, render=False)
         self.runner = WorldRunner(self.world)
         self.link = MavLink(lambda m: None, target=target, listen=listen, signing_key=signing_key, faults=faults)
-        self.autopilot = ScriptedAutopilot(self.runner, flavour, self.link)
+        self.autopilot = ScriptedAutopilot(self.runner, flavour, self.link, prearm_s=prearm_s)
         self._task: asyncio.Task | None = None
 
     async def start(self) -> "AutopilotServer":

@@ -39,6 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="faults one way, DIR out or in, SPEC as sitl.faults.FaultSpec.parse "
                         "(e.g. out=loss=0.2,jitter_s=0.05,reorder=0.1); overrides --loss/--delay that way")
     p.add_argument("--seed", type=int, default=0, help="seed of the fault injection")
+    p.add_argument("--prearm", type=float, default=0.0, metavar="S",
+                   help="deny arming for the first S seconds (pre-arm checks failing, as while a real EKF settles)")
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: run until killed)")
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
@@ -58,7 +60,7 @@ async def _main(args: argparse.Namespace) -> int:
     target = args.target if args.target or args.listen else ("127.0.0.1", 14540)
     server = AutopilotServer(args.autopilot, args.scenario, target=target, listen=args.listen,
                              signing_key=load_key(args.signing_key) if args.signing_key else None,
-                             faults=_faults(args))
+                             faults=_faults(args), prearm_s=args.prearm)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -64,6 +64,7 @@ class State:
     battery_pct: float
     voltage_v: float
     current_a: float
+    prearm_ok: bool = True
 
 
 @dataclass(frozen=True)
@@ -83,8 +84,9 @@ def _wrap(a: float) -> float:
 class ScriptedAutopilot:
     """See the module docstring.  ``runner`` is a paced :class:`WorldRunner` (its world needs no camera)."""
 
-    def __init__(self, runner: WorldRunner, flavour: Flavour, link: MavLink) -> None:
+    def __init__(self, runner: WorldRunner, flavour: Flavour, link: MavLink, prearm_s: float = 0.0) -> None:
         self.runner = runner
+        self.prearm_s = float(prearm_s)  # arming denied until then (pre-arm checks, as while an EKF settles)
         self.world = runner.world
         self.flavour = flavour
         self.link = link
@@ -150,7 +152,7 @@ class ScriptedAutopilot:
             yaw=p.yaw_rad, quat_wxyz=tuple(p.quat_wxyz), rates_body=tuple(p.rates_body_rad_s),
             range_down_m=vs.height_m if vs.height_m is not None else math.inf, landed_state=self.landed_state,
             battery_pct=vs.battery_pct, voltage_v=CELLS * (CELL_EMPTY_V + (CELL_FULL_V - CELL_EMPTY_V) * frac),
-            current_a=4.0 if vs.flying else 0.2)
+            current_a=4.0 if vs.flying else 0.2, prearm_ok=self.now() >= self.prearm_s)
 
     # -- receiving --------------------------------------------------------------------------------------
     def handle(self, msg) -> None:
@@ -185,6 +187,9 @@ class ScriptedAutopilot:
 
     def _arm(self, m) -> int:
         if m.param1 >= 0.5:
+            if not self.armed and self.now() < self.prearm_s:
+                self._event("arming denied: pre-arm checks failing")
+                return DENIED
             if not self.armed:
                 self.armed = True
                 self._event("armed")

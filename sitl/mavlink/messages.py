@@ -83,7 +83,8 @@ class MessageBuilder:
 
     def _sys_status(self, s):
         mv = int(round(s.voltage_v * 1000))
-        return self.mav.sys_status_encode(SENSORS, SENSORS, SENSORS, 200, mv, int(s.current_a * 100),
+        health = SENSORS if s.prearm_ok else SENSORS & ~mavlink.MAV_SYS_STATUS_PREARM_CHECK
+        return self.mav.sys_status_encode(SENSORS, SENSORS, health, 200, mv, int(s.current_a * 100),
                                           int(round(s.battery_pct)), 0, 0, 0, 0, 0, 0)
 
     def _battery_status(self, s):

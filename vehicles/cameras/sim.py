@@ -5,7 +5,10 @@ or ArduPilot SITL): the scenario's room and box are built here too, and each exp
 where the autopilot says the vehicle is.  The autopilot's local NED origin is taken to be the scenario's
 start position (where a PX4/ArduPilot EKF puts it at boot when the vehicle stands there) and its heading
 the world's (x is north).  Exposure at the scenario's frame rate, delivery after its latency, its sensor
-noise and blur; stamps on the vehicle clock.  Rendering runs in one worker thread (it owns the GL
+noise and blur; stamps on the vehicle clock.  Each exposed pose is also scored against the box
+(:attr:`truth`: clearance, penetrations of the box and room walls as collisions, entered/passed
+through; touching the floor is not judged, the autopilot lands by itself), so a flight on an
+external autopilot is judged as a simulated one is, at the frame rate while frames are streamed.  Rendering runs in one worker thread (it owns the GL
 context), only while a ``frames()`` iterator is open.
 """
 
@@ -72,7 +75,13 @@ class SimCamera(CameraSource):
         vf, vr, vd = tel.velocity_body_m_s
         w.set_pose((n + ox, e + oy, d + oz), tel.yaw_rad, tel.roll_rad, tel.pitch_rad,
                    (c * vf - s * vr, s * vf + c * vr, vd))
+        w.score_pose(t, airborne=False)  # floor contacts not judged: the autopilot lands on its own
         return w.render_frame(t)
+
+    @property
+    def truth(self):
+        """The :class:`sitl.truth.Truth` of the poses rendered so far (None before the camera opens)."""
+        return None if self._world is None else self._world.truth
 
     async def _run(self) -> None:
         cam = self.scenario.camera

@@ -20,7 +20,7 @@ SCHEMES = {
     "serial": "serial:///dev/serial0:921600  MAVLink on a serial port (the flight controller's TELEM2)",
 }
 _OPTIONS = {"connect_timeout_s": (1.0, 120.0), "setpoint_timeout_s": (0.1, 5.0), "takeoff_height_m": (0.2, 20.0),
-            "max_speed_m_s": (0.05, 10.0)}
+            "max_speed_m_s": (0.05, 10.0), "ready_timeout_s": (1.0, 600.0)}
 
 
 def open_mavlink(scheme: str, rest: str, *, camera: Any = None, config: Any = None, **options: Any) -> MavlinkVehicle:

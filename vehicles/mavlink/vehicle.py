@@ -8,6 +8,8 @@ MAVSDK is the native ``mavsdk`` 4.x binding (no mavsdk_server; :mod:`mavsdk.asyn
 
 * connects by MAVSDK URL (``udpin://``, ``udpout://``, ``tcpout://``, ``serial://DEV:BAUD``) and waits
   ``connect_timeout_s`` for an autopilot heartbeat, else :class:`VehicleTimeout` saying what to check;
+  then up to ``ready_timeout_s`` (120 s) for a position estimate, and retries a refused arm as long
+  (a real autopilot's EKF takes 30-90 s to settle after boot);
 * asks for the telemetry rates it needs (ArduPilot streams almost nothing by default) and keeps the
   latest of each in :meth:`telemetry`;
 * takes off (MAVSDK returns on the ACK; this waits for the in-air state and the height), then starts
@@ -89,8 +91,10 @@ class MavlinkVehicle(Vehicle):
 
     def __init__(self, url: str, *, camera=None, connect_timeout_s: float = 10.0,
                  setpoint_timeout_s: float = 0.5, takeoff_height_m: float = 1.0,
-                 max_speed_m_s: float = 1.0, max_yaw_rate_rad_s: float = math.radians(100)) -> None:
+                 max_speed_m_s: float = 1.0, max_yaw_rate_rad_s: float = math.radians(100),
+                 ready_timeout_s: float = 120.0) -> None:
         self.url = url
+        self.ready_timeout_s = float(ready_timeout_s)  # position estimate at connect, armable at takeoff
         self.camera_source = camera
         self.connect_timeout_s = float(connect_timeout_s)
         self.setpoint_timeout_s = float(setpoint_timeout_s)
@@ -130,6 +134,12 @@ class MavlinkVehicle(Vehicle):
     def scenario(self):
         """The SITL scenario the ``sim`` camera renders (its box and window), else None."""
         return getattr(self.camera_source, "scenario", None)
+
+    @property
+    def truth(self):
+        """The ``sim`` camera's truth of the poses this autopilot reported (clearance, penetrations,
+        passed through: see :mod:`vehicles.cameras.sim`), else None (a real camera sees no truth)."""
+        return getattr(self.camera_source, "truth", None)
 
     def clock(self) -> float:
         return time.monotonic()
@@ -179,15 +189,17 @@ class MavlinkVehicle(Vehicle):
         self._watchdog_stop.clear()
         self._watchdog = threading.Thread(target=self._watchdog_run, name="mavlink-watchdog", daemon=True)
         self._watchdog.start()
-        await self._first_telemetry()
+        await self._first_telemetry(self.ready_timeout_s)
         if self.camera_source is not None:
             await self.camera_source.open(self)
         log.info("connected to %s autopilot on %s", self.profile.name, self.url)
 
-    async def _first_telemetry(self, timeout_s: float = 5.0) -> None:
-        """Return once position and attitude have arrived (and the battery, if it comes within 2.5 s)."""
+    async def _first_telemetry(self, timeout_s: float) -> None:
+        """Return once position and attitude have arrived (and the battery, if it comes within 2.5 s).
+        A real autopilot sends no local position until its EKF has settled (ArduPilot SITL: 30-90 s)."""
         t0 = time.monotonic()
         need = ("position_velocity_ned", "attitude_euler")
+        said = False
         while not all(k in self.state.counts for k in need) or \
                 (self.state.battery_pct is None and time.monotonic() - t0 < 2.5):
             if time.monotonic() - t0 > timeout_s:
@@ -196,9 +208,29 @@ class MavlinkVehicle(Vehicle):
                     await self.close()
                     raise VehicleTimeout(f"{self.url}: heartbeats but no {', '.join(missing)} within "
                                          f"{timeout_s:.0f} s: check the autopilot streams these (ArduPilot: "
-                                         f"SRx_POSITION/SRx_EXTRA1) and that it has a position estimate")
+                                         f"SRx_POSITION/SRx_EXTRA1) and that it has a position estimate (or wait longer: "
+                                         f"?ready_timeout_s=300)")
                 break
+            if not said and time.monotonic() - t0 > 3.0:
+                log.info("waiting up to %.0f s for the autopilot's position estimate (its EKF settling)", timeout_s)
+                said = True
             await asyncio.sleep(0.05)
+
+    async def _arm(self) -> None:
+        """Arm, retrying every 2 s while the autopilot refuses (its pre-arm checks still failing: a real
+        autopilot's EKF settles 30-90 s after boot), up to ``ready_timeout_s``; then its refusal is raised."""
+        t0 = time.monotonic()
+        while True:
+            try:
+                await self._action_call("arm", self._action.arm())
+                return
+            except CommandRejected as exc:
+                if time.monotonic() - t0 + 2.0 > self.ready_timeout_s:
+                    raise
+                if time.monotonic() - t0 < 1.0:
+                    log.warning("%s: retrying for up to %.0f s while the autopilot's pre-arm checks settle",
+                             exc, self.ready_timeout_s)
+                await asyncio.sleep(2.0)
 
     async def _request_rates(self) -> None:
         failed = []
@@ -366,7 +398,7 @@ class MavlinkVehicle(Vehicle):
         if not (math.isfinite(h) and 0.2 <= h <= 20.0):
             raise CommandRejected(f"takeoff: height {height_m!r} m is outside 0.2 .. 20 m")
         await self._action_call("set_takeoff_altitude", self._action.set_takeoff_altitude(h))
-        await self._action_call("arm", self._action.arm())
+        await self._arm()
         await self._action_call("takeoff", self._action.takeoff())
         # MAVSDK returns on the ACK: wait until really in the air and near the height
         await self._wait("takeoff", lambda: self.state.in_air and self.state.landed_name == "IN_AIR"
