@@ -125,7 +125,7 @@ def test_poses_reported_by_an_external_autopilot_are_scored_as_a_flight():
     assert t.collisions == [] and t.passed_through
     assert t.min_clearance_m == pytest.approx(min(0.14 - 0.025, 0.24 - 0.085), abs=0.008)
     assert t.exited_time_s > t.entered_time_s > 0
-    w.set_pose((3.45, 0.32, -1.0), 0.0)               # the hull 3.5 cm into the wall beside the entrance
+    w.set_pose((3.45, 0.26, -1.0), 0.0)               # the hull 3.5 cm into the wall beside the entrance
     w.score_pose(20.0)
     assert t.collisions and {c.surface for c in t.collisions} == {"box/front_right"}
     assert t.collisions[0].time_s == pytest.approx(20.0) and t.min_clearance_m < 0
