@@ -79,17 +79,18 @@ def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: 
     idx = np.array(sel)
     k = len(sel)
     # k sides x 3 parallel lines x S profiles x O offsets: one remap
-    pts = (p[idx][:, None, :, None, :] + _ALONG[None, :, None, None, None] * d[idx][:, None, None, None, :]
-           + offs[None, None, None, :, None] * n[idx][:, None, None, None, :]).reshape(-1, offs.size, 2)
-    pts = pts.astype(np.float32)
-    prof = cv2.remap(grayf, pts[..., 0], pts[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    pk, dk, nk = p[idx], d[idx], n[idx]
+    maps = [(pk[:, None, :, None, j] + _ALONG[None, :, None, None] * dk[:, None, None, None, j]
+             + offs[None, None, None, :] * nk[:, None, None, None, j]).reshape(-1, offs.size).astype(np.float32)
+            for j in (0, 1)]  # separate, contiguous x and y maps (a strided view costs remap a copy)
+    prof = cv2.remap(grayf, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     if prof.ndim == 3:  # colour: each side's profiles projected on the colour step across it
-        prof = prof.reshape(k, 3, _SAMPLES, offs.size, prof.shape[2]).astype(np.float32).mean(axis=1)
-        step = prof[:, :, offs > 0].mean(axis=(1, 2)) - prof[:, :, offs < 0].mean(axis=(1, 2))  # sides x C
+        prof = prof.reshape(k, 3, _SAMPLES, offs.size, prof.shape[2]).sum(axis=1, dtype=np.float32) * (1.0 / 3.0)
+        step = prof[:, :, r + 1:].mean(axis=(1, 2)) - prof[:, :, :r].mean(axis=(1, 2))  # sides x C
         step /= np.linalg.norm(step, axis=1, keepdims=True) + 1e-6
-        prof = np.einsum("skoc,sc->sko", prof, step)
+        prof = (prof.reshape(k, -1, prof.shape[3]) @ step[:, :, None].astype(np.float32)).reshape(k, _SAMPLES, -1)
     else:
-        prof = prof.reshape(k, 3, _SAMPLES, offs.size).mean(axis=1)
+        prof = prof.reshape(k, 3, _SAMPLES, offs.size).sum(axis=1) * (1.0 / 3.0)
     gs = (prof[:, :, 2:] - prof[:, :, :-2]) * 0.5            # signed gradient along the outward normal
     ins = inside[idx]
     cs = cnt[idx].astype(np.float64)
