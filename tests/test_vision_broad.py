@@ -86,3 +86,19 @@ def test_part1_and_part2_on_broadened_sitl_frames(sitl_frames):
     assert p2["found"] >= 8 and p2["wrong"] == 0
     # the locator alone 6 of 12, with the prior 9 of 12
     assert p2all["locator_prior"]["found"] >= p2all["locator"]["found"] + 2 and p2all["locator_prior"]["wrong"] == 0
+
+
+def test_low_contrast_opening_found_by_the_last_resort_pass():
+    """An opening whose inside is lit about as its face (broadened SITL world 7, a tuning world: a few grey
+    levels across the outline) is found by the low-threshold Canny pass, and without it mostly not."""
+    from companion.vision.detector import WindowDetector
+
+    frames = V.sitl_set("part1", 1, 10, 7)
+
+    def found(det):
+        obs = [det.detect(f.image) for f in frames]
+        return sum(E._judge("part1", f, None if o is None else o.center_px, None if o is None else o.depth_m)
+                   == "found" for f, o in zip(frames, obs))
+
+    with_pass, without = found(WindowDetector()), found(WindowDetector(weak_canny=(25.0, 70.0)))
+    assert with_pass >= 7 and without <= 4, (with_pass, without)  # 8 and 3 when written
