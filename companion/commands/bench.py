@@ -76,7 +76,9 @@ def measure(frames: int = 40, repeats: int = 3, seed: int = 0) -> dict:
     cv2.setNumThreads(1)
     try:
         camera, window = PAPER_CAMERA, Window()
-        clock = time.perf_counter
+        # CPU time of this thread: with one OpenCV thread that is the compute on one core, and it does not
+        # count the time other processes hold the core (a loaded machine made wall-clock medians swing 3x)
+        clock = time.thread_time
 
         def cerr(c, truth):
             return float(np.hypot(c[0] - truth[0], c[1] - truth[1]))
@@ -183,7 +185,7 @@ def run(args) -> int:
         return (f"found {d['found']}/{d['frames']}, centre error median {d['center_error_px_median']:.2f} px, "
                 f"p95 {d['center_error_px_p95']:.2f} px")
 
-    print(f"companion bench: {res['image_size'][0]}x{res['image_size'][1]}, 1 thread, OpenCV {res['opencv']}, "
+    print(f"companion bench: {res['image_size'][0]}x{res['image_size'][1]}, 1 thread (its CPU time), OpenCV {res['opencv']}, "
           f"{res['frames']} frames x {res['repeats']}")
     print(f"  Part 1 detector      median {p1['median_ms']:7.2f} ms  mean {p1['mean_ms']:7.2f}  p90 "
           f"{p1['p90_ms']:7.2f}   {acc(p1)}, wrong {p1['wrong']}   (target <= {TARGETS['part1_ms']} ms)")
