@@ -11,7 +11,8 @@ with ``part1`` frames (whole entrance in view, 1.0-2.6 m, +-15 deg), ``empty`` f
 * Part 2 found: centre <= 8 px and depth <= 10 %; wrong: an answer outside that (SIFT on every frame,
   ``track=False``, each frame on its own), without and with a prior from the vehicle's motion
   (``*_prior``: the true pose with odometry's error, see :func:`eval_part2`);
-* median ms per frame on one core (``cv2.setNumThreads(1)``), Part 2 also the mean.
+* median ms per frame on one core (``cv2.setNumThreads(1)``; the thread's CPU time, so other load on the
+  machine does not count), Part 2 also the mean.
 
 ``--split heldout`` (default) uses seeds from :data:`companion.vision.broad.HELDOUT_BASE`, never used in
 tuning; ``--split tuning`` the seeds below it.
@@ -67,14 +68,14 @@ def eval_part1(frames) -> dict:
     det = WindowDetector(PAPER_CAMERA, Window())
     res = {"ours": ([], []), "plain": ([], [])}
     for f in frames:
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         obs = det.detect(f.image)
-        res["ours"][1].append((time.perf_counter() - t0) * 1e3)
+        res["ours"][1].append((time.thread_time() - t0) * 1e3)
         res["ours"][0].append(_judge("part1", f, None if obs is None else obs.center_px,
                                      None if obs is None else obs.depth_m))
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         p = plain_detect(cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY))
-        res["plain"][1].append((time.perf_counter() - t0) * 1e3)
+        res["plain"][1].append((time.thread_time() - t0) * 1e3)
         res["plain"][0].append(_judge("part1", f, None if p is None else p[1], None if p is None else p[2]))
     return {k: _tally(*v) for k, v in res.items()}
 
@@ -110,30 +111,30 @@ def eval_part2(frames, plain: bool = True, prior: bool = True, prior_seed: int =
             except Exception:  # noqa: BLE001 - a reference with too little texture: every frame unanswered
                 loc = None
             ref_gray = cv2.cvtColor(ref_img, cv2.COLOR_BGR2GRAY)
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         obs = loc.locate(f.image) if loc is not None else None
-        t_loc = (time.perf_counter() - t0) * 1e3
+        t_loc = (time.thread_time() - t0) * 1e3
         put("locator", f, obs, t_loc)
         if obs is None:
             obs = bright.detect(f.image)
-        put("ours", f, obs, (time.perf_counter() - t0) * 1e3)
+        put("ours", f, obs, (time.thread_time() - t0) * 1e3)
         if prior:
             pr = simulated_prior(f.corners_px, PAPER_CAMERA, Window(), rng)
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             if loc is not None:
                 obs = loc.locate(f.image, prior=pr)
             else:
                 fit, _why = refine_on_edges(cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY), pr, PAPER_CAMERA, Window())
                 obs = None if fit is None else Q.make_observation(fit.corners_px, PAPER_CAMERA, Window(),
                                                                   source="edges", confidence=1.0)
-            put("locator_prior", f, obs, (time.perf_counter() - t0) * 1e3)
+            put("locator_prior", f, obs, (time.thread_time() - t0) * 1e3)
             if obs is None:
                 obs = bright.detect(f.image)
-            put("ours_prior", f, obs, (time.perf_counter() - t0) * 1e3)
+            put("ours_prior", f, obs, (time.thread_time() - t0) * 1e3)
         if plain:
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             c = plain_locate(ref_gray, ref_c, cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY))
-            res["plain"][1].append((time.perf_counter() - t0) * 1e3)
+            res["plain"][1].append((time.thread_time() - t0) * 1e3)
             j = "none"
             if c is not None and np.all(np.isfinite(c)) and Q.is_convex_clockwise(c):
                 j = _judge("part2", f, Q.diagonal_center(c), Q.width_depth_m(c, PAPER_CAMERA, Window()))
