@@ -128,10 +128,11 @@ class ExitFinder:
                                            confidence=math.exp(-0.5 * (fit.center_sigma_px / 2.5) ** 2),
                                            extra={"edge_sides": float(sum(fit.sides)), "edge_rms_px": fit.rms_px,
                                                   "center_sigma_px": fit.center_sigma_px})
-        # the bright opening seen from inside, when all of it is in view
-        obs = self.bright.detect(image)
-        if obs is None or (edges is not None and float(edges.extra["edge_sides"]) == 4):
-            obs = edges if edges is not None else obs
+        if edges is not None and float(edges.extra["edge_sides"]) == 4:
+            obs = edges  # all four sides: preferred to the bright quad, which is then not looked for
+        else:  # the bright opening seen from inside, when all of it is in view
+            obs = self.bright.detect(image)
+            obs = obs if obs is not None else edges
         if obs is None:
             return None
         if self.locator is None and self._capturable(obs) and (
