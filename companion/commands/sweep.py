@@ -37,11 +37,11 @@ BINS: dict[str, tuple[float, ...]] = {
 
 def conditions(scenario) -> dict[str, float]:
     """What a flight was flown in, from its scenario."""
-    b, st = scenario.box, scenario.start
-    x, y, _ = st.position_ned_m
-    c, s = math.cos(b.yaw_rad), math.sin(b.yaw_rad)
-    along = c * (b.front_x_m - x) + s * (b.center_y_m - y)
-    across = -s * (b.front_x_m - x) + c * (b.center_y_m - y)
+    from sitl.layout import WorldLayout
+
+    b = scenario.box
+    bx, by, _ = WorldLayout(scenario).box_xyz(*scenario.start.position_ned_m)  # the start in the box frame
+    along, across = -bx, by
     return {
         "fps": scenario.camera.fps,
         "latency_ms": round(1000.0 * scenario.camera.latency_s, 1),
