@@ -155,6 +155,11 @@ def level_from_body(roll_rad: float, pitch_rad: float) -> np.ndarray:
     return rot_y(pitch_rad) @ rot_x(roll_rad)
 
 
+def ned_from_body(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
+    """Body FRD vectors to world NED (ZYX Euler angles): the yaw on top of :func:`level_from_body`."""
+    return rot_z(yaw_rad) @ level_from_body(roll_rad, pitch_rad)
+
+
 def camera_to_level(point_cam: np.ndarray, roll_rad: float = 0.0, pitch_rad: float = 0.0,
                     camera_tilt_rad: float = 0.0) -> np.ndarray:
     """Rotate a camera-frame vector into the level frame with the vehicle's roll and pitch (Eq. 3, 6)."""

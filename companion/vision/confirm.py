@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.geometry import body_from_camera, rot_x, rot_y, rot_z
+from companion.geometry import body_from_camera, ned_from_body
 
 
 @dataclass(frozen=True)
@@ -67,10 +67,6 @@ class EntranceConfirmer:
         self._track.clear()
         self._latched = False
 
-    @staticmethod
-    def world_from_body(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
-        return rot_z(yaw_rad) @ rot_y(pitch_rad) @ rot_x(roll_rad)
-
     def update(self, center_cam_m, time_s: float, position_ned_m, roll_rad: float, pitch_rad: float,
                yaw_rad: float) -> Verdict:
         """Add a detection (entrance centre in the camera frame, metres) seen from the vehicle pose
@@ -79,7 +75,7 @@ class EntranceConfirmer:
         p = np.asarray(position_ned_m, np.float64).reshape(3)
         if not (np.all(np.isfinite(c)) and np.all(np.isfinite(p)) and c[2] > 0):
             return Verdict(False, False, 0, float("inf"), 0.0)
-        world = p + self.world_from_body(roll_rad, pitch_rad, yaw_rad) @ (self._r_bc @ c)
+        world = p + ned_from_body(roll_rad, pitch_rad, yaw_rad) @ (self._r_bc @ c)
         if self._track and (time_s - self._track[-1][0] > self.window_s or time_s < self._track[-1][0]):
             self._track.clear()  # a gap (or time going back): start over
             self._latched = False

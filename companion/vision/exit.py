@@ -35,7 +35,8 @@ from companion.config import CameraModel, Window
 from companion.errors import InvalidArgument, VisionInputError
 from companion.vision import quad as Q
 from companion.vision.observation import WindowObservation, WindowPose
-from companion.vision.track import R_CAM_BODY, OpeningPrior, prior_from_odometry, refine_on_edges, rotation_ned_from_body
+from companion.geometry import ned_from_body
+from companion.vision.track import R_CAM_BODY, OpeningPrior, prior_from_odometry, refine_on_edges
 
 log = logging.getLogger(__name__)
 
@@ -55,7 +56,7 @@ class OpeningMemory:
 
     def update(self, pose: WindowPose, time_s: float, position_ned_m, roll_rad: float, pitch_rad: float,
                yaw_rad: float) -> None:
-        r_nb = rotation_ned_from_body(roll_rad, pitch_rad, yaw_rad)
+        r_nb = ned_from_body(roll_rad, pitch_rad, yaw_rad)
         c = np.asarray(position_ned_m, np.float64) + r_nb @ R_CAM_BODY.T @ np.asarray(pose.center_cam_m, np.float64)
         rot, _ = cv2.Rodrigues(np.asarray(pose.rvec, np.float64))
         z_ned = r_nb @ R_CAM_BODY.T @ rot[:, 2]  # the opening's z: through it, away from the camera

@@ -34,10 +34,11 @@ import numpy as np
 
 from companion.config import CameraModel, Window
 from companion.errors import InvalidArgument
+from companion.geometry import R_BODY_FROM_CAMERA, ned_from_body
 from companion.vision import quad as Q
 
 #: Body FRD -> camera (OpenCV): cam x = body y (right), cam y = body z (down), cam z = body x (forward).
-R_CAM_BODY = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+R_CAM_BODY = R_BODY_FROM_CAMERA.T
 
 
 @dataclass(frozen=True)
@@ -81,15 +82,6 @@ class OpeningPrior:
         return OpeningPrior(tuple(pose.rvec), tuple(pose.center_cam_m), sigma_t_m, sigma_r_rad)
 
 
-def rotation_ned_from_body(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
-    """Body FRD -> world NED (ZYX Euler angles)."""
-    cr, sr, cp, sp, cy, sy = (math.cos(roll_rad), math.sin(roll_rad), math.cos(pitch_rad), math.sin(pitch_rad),
-                              math.cos(yaw_rad), math.sin(yaw_rad))
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
-
-
 def prior_from_odometry(center_ned_m, through_yaw_rad: float, position_ned_m, roll_rad: float, pitch_rad: float,
                         yaw_rad: float, *, sigma_t_m: float = 0.04,
                         sigma_r_rad: float = math.radians(3.0)) -> OpeningPrior:
@@ -101,7 +93,7 @@ def prior_from_odometry(center_ned_m, through_yaw_rad: float, position_ned_m, ro
     """
     c, s = math.cos(through_yaw_rad), math.sin(through_yaw_rad)
     r_nw = np.array([[-s, 0.0, c], [c, 0.0, s], [0.0, 1.0, 0.0]])  # columns: window x (right), y (down), z
-    r_cn = R_CAM_BODY @ rotation_ned_from_body(roll_rad, pitch_rad, yaw_rad).T
+    r_cn = R_CAM_BODY @ ned_from_body(roll_rad, pitch_rad, yaw_rad).T
     r_cw = r_cn @ r_nw
     t = r_cn @ (np.asarray(center_ned_m, np.float64).reshape(3) - np.asarray(position_ned_m, np.float64).reshape(3))
     rvec, _ = cv2.Rodrigues(r_cw)
