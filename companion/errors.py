@@ -30,6 +30,10 @@ class StateError(PassageError, RuntimeError):
     """A call made in a state that does not allow it (an action still pending, a closed world)."""
 
 
+class RenderUnavailable(PassageError, RuntimeError):
+    """The simulator cannot render: no headless OpenGL backend (EGL, OSMesa) could be started."""
+
+
 class PassageTimeout(PassageError, TimeoutError):
     """Something the project waited for did not happen in time."""
 

@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 
 from companion.geometry import body_from_camera
+from companion.errors import StateError
 from sitl import render as _render
 from sitl.layout import quat_matrix
 from sitl.scenarios import CameraConfig
@@ -103,7 +104,7 @@ class Camera:
     def render_clean(self) -> np.ndarray:
         """Render the camera now, RGB, without the sensor model (for tests and ground truth)."""
         if not self.render_enabled:
-            raise RuntimeError("this world was built with render=False")
+            raise StateError("this world was built with render=False")
         if self.renderer is None:
             cm = self.config.model
             self.renderer = _render.CameraRenderer(self.model, self.name, cm.width, cm.height)

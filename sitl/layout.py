@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.geometry import rot_z
+from companion.errors import InvalidArgument
 from sitl.scenarios import Scenario
 
 __all__ = ["CollisionBox", "Quad", "WorldLayout", "euler_from_rows", "quat_matrix", "quat_rows"]
@@ -112,9 +113,9 @@ class WorldLayout:
         """
         w, h = self.w / 2, self.h / 2
         if side not in ("outside", "inside"):
-            raise ValueError("side must be 'outside' or 'inside'")
+            raise InvalidArgument("side must be 'outside' or 'inside'")
         if plane not in ("near", "far"):
-            raise ValueError("plane must be 'near' or 'far'")
+            raise InvalidArgument("plane must be 'near' or 'far'")
         x = 0.0 if (side == "outside") == (plane == "near") else self.t
         if side == "outside":
             pts = [(x, -w, -h), (x, w, -h), (x, w, h), (x, -w, h)]

@@ -36,6 +36,7 @@ import mujoco
 import numpy as np
 
 from companion.geometry import CameraModel
+from companion.errors import InvalidArgument, RenderUnavailable, StateError
 
 __all__ = [
     "CameraRenderer",
@@ -82,7 +83,7 @@ def gl_context_class():
         _GL_CLASS, _GL_NAME = cls, name
         return cls
     detail = "; ".join(f"{n}: {e}" for n, e in errors)
-    raise RuntimeError("no headless OpenGL backend for MuJoCo rendering (" + detail + "). Install the Debian "
+    raise RenderUnavailable("no headless OpenGL backend for MuJoCo rendering (" + detail + "). Install the Debian "
                        "packages libegl1 libegl-mesa0 libgl1-mesa-dri (EGL) or libosmesa6 (OSMesa), or set "
                        "MUJOCO_GL=osmesa before starting Python.")
 
@@ -123,9 +124,9 @@ class CameraRenderer:
         self.model = model
         self.camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera_name)
         if self.camera_id < 0:
-            raise ValueError(f"camera {camera_name!r} is not in the model")
+            raise InvalidArgument(f"camera {camera_name!r} is not in the model")
         if self.width > model.vis.global_.offwidth or self.height > model.vis.global_.offheight:
-            raise ValueError("the model's offscreen buffer is smaller than the camera image")
+            raise InvalidArgument("the model's offscreen buffer is smaller than the camera image")
         self._gl = cls(self.width, self.height)
         self._gl.make_current()
         self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100.value)
@@ -153,7 +154,7 @@ class CameraRenderer:
         if mode == "trilinear":
             return mode
         if mode != "bilinear":
-            raise ValueError("texture_filter must be 'bilinear' or 'trilinear'")
+            raise InvalidArgument("texture_filter must be 'bilinear' or 'trilinear'")
         try:
             from OpenGL import GL
 
@@ -173,7 +174,7 @@ class CameraRenderer:
         """Render the camera for the kinematics currently in ``data`` (call ``mj_kinematics`` and
         ``mj_camlight`` first if ``qpos`` changed since the last forward pass).  Returns a new array."""
         if self._ctx is None:
-            raise RuntimeError("the renderer is closed")
+            raise StateError("the renderer is closed: make a new one")
         self._gl.make_current()
         mujoco.mjv_updateScene(self.model, data, self._option, None, self._camera, self._catmask,
                                self._scene)

@@ -28,6 +28,7 @@ import numpy as np
 
 from companion.config import PAPER_CAMERA, CameraModel, Window
 from companion.geometry import rot_x, rot_y, rot_z
+from companion.errors import InvalidArgument
 
 _FONTS = (cv2.FONT_HERSHEY_SIMPLEX, cv2.FONT_HERSHEY_DUPLEX, cv2.FONT_HERSHEY_PLAIN,
           cv2.FONT_HERSHEY_COMPLEX)
@@ -217,9 +218,9 @@ class WallWorld:
                  distractors: int = 3, marks: int = 60, extent_m: tuple[float, float] = (8.0, 5.0),
                  px_per_m: float = 140.0, behind_m: float | None = None) -> None:
         if kind not in ("outside", "inside", "none"):
-            raise ValueError(f"kind must be 'outside', 'inside' or 'none', got {kind!r}")
+            raise InvalidArgument(f"kind must be 'outside', 'inside' or 'none', got {kind!r}")
         if polarity not in ("dark", "bright"):
-            raise ValueError(f"polarity must be 'dark' or 'bright', got {polarity!r}")
+            raise InvalidArgument(f"polarity must be 'dark' or 'bright', got {polarity!r}")
         rng = np.random.default_rng(seed)
         self.window, self.kind, self.seed = window, kind, seed
         self.has_entrance = kind != "none"

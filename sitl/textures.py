@@ -26,6 +26,8 @@ import math
 import cv2
 import numpy as np
 
+from companion.errors import InvalidArgument
+
 __all__ = [
     "cardboard",
     "concrete",
@@ -411,7 +413,7 @@ def world_textures(seed: int, print_density: float = 1.0, distractors: int = 4,
     rectangles of the entrance's aspect (within +-6 %) on the room walls (:func:`decoy`, ``poster_d<k>``).
     """
     if interior not in ("printed", "plain"):
-        raise ValueError(f"interior must be 'printed' or 'plain', got {interior!r}")
+        raise InvalidArgument(f"interior must be 'printed' or 'plain', got {interior!r}")
     ss = np.random.SeedSequence([int(seed), 0x7E47])
     gens = {name: np.random.default_rng(child)
             for name, child in zip(list(SIZES) + [f"poster_{k}" for k in range(16)], ss.spawn(len(SIZES) + 16))}

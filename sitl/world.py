@@ -26,6 +26,7 @@ import mujoco
 import numpy as np
 
 from companion.geometry import body_from_camera
+from companion.errors import InvalidArgument, StateError
 from sitl import aero
 from sitl.camera import Camera, RenderedFrame
 from sitl.dynamics import Autopilot, Gusts, InnerLoop, Mode, Odometry, ou_step
@@ -131,7 +132,7 @@ class World:
             tid = m.texture(f"tex_{name}").id
             adr, h, w, c = m.tex_adr[tid], m.tex_height[tid], m.tex_width[tid], m.tex_nchannel[tid]
             if (h, w) != img.shape[:2] or c != 3:
-                raise RuntimeError(f"texture {name}: model has {w}x{h}x{c}, image {img.shape}")
+                raise InvalidArgument(f"texture {name}: model has {w}x{h}x{c}, image {img.shape}")
             m.tex_data[adr:adr + h * w * 3] = np.ascontiguousarray(img).reshape(-1)
 
     # -- state ------------------------------------------------------------------------------------------
@@ -321,7 +322,7 @@ class World:
     def step(self) -> None:
         """One control period: sensors, flight software, forces, then ``control_decimation`` physics steps."""
         if self.closed:
-            raise RuntimeError("the world is closed")
+            raise StateError("the world is closed: build a new World")
         m, d = self.model, self.data
         sc = self.scenario
         v = sc.vehicle

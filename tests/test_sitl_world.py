@@ -255,3 +255,24 @@ def test_rendered_frames_are_deterministic():
             imgs.append([f.image for f in list(w.pending)])
     assert len(imgs[0]) == len(imgs[1]) > 5
     assert all(np.array_equal(x, y) for x, y in zip(imgs[0], imgs[1]))
+
+
+def test_sitl_errors_are_the_projects_typed_errors():
+    """Misuse of the simulator raises the project's errors (catchable as PassageError), with the
+    built-in base a caller may already catch (ValueError, RuntimeError)."""
+    from companion.errors import InvalidArgument, PassageError, StateError
+    from sitl.synthetic import WallWorld
+
+    sc = builtin("paper-1")[0]
+    w = World(sc, render=False)
+    with pytest.raises(StateError, match="render=False"):
+        w.camera.render_clean()
+    w.close()
+    with pytest.raises(StateError, match="closed") as closed:
+        w.step()
+    assert isinstance(closed.value, (PassageError, RuntimeError))
+    with pytest.raises(InvalidArgument, match="side must be") as bad:
+        WorldLayout(sc).entrance_corners(side="above")
+    assert isinstance(bad.value, (PassageError, ValueError))
+    with pytest.raises(InvalidArgument, match="kind must be"):
+        WallWorld(1, kind="door")

@@ -20,6 +20,7 @@ import contextlib
 import logging
 from pathlib import Path
 
+from companion.errors import InvalidArgument
 from sitl.mavlink.autopilot import ScriptedAutopilot
 from sitl.mavlink.flavours import FLAVOURS, Flavour
 from sitl.mavlink.link import Faults, MavLink
@@ -47,7 +48,7 @@ class AutopilotServer:
         if not isinstance(scenario, Scenario):
             found = resolve(str(scenario))
             if len(found) != 1:
-                raise ValueError(f"scenario {scenario!r} names {len(found)} scenarios; pick one")
+                raise InvalidArgument(f"scenario {scenario!r} names {len(found)} scenarios; pick one")
             scenario = found[0]
         self.scenario = scenario
         self.world = World(scenario, render=False)
@@ -96,5 +97,5 @@ def load_key(path_or_hex: str) -> bytes:
     except ValueError:
         key = b""
     if len(key) != 32:
-        raise ValueError("a signing key is 32 bytes: a file of 32 raw bytes or 64 hex digits")
+        raise InvalidArgument("a signing key is 32 bytes: a file of 32 raw bytes or 64 hex digits")
     return key

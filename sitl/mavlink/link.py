@@ -19,6 +19,7 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion.errors import InvalidArgument
 from sitl.faults import FaultPlan, FaultSpec
 
 log = logging.getLogger(__name__)
@@ -69,7 +70,7 @@ class MavLink(asyncio.DatagramProtocol):
                  listen: tuple[str, int] | None = None, system_id: int = 1, component_id: int = 1,
                  signing_key: bytes | None = None, faults: Faults | None = None) -> None:
         if (target is None) == (listen is None):
-            raise ValueError("give exactly one of target=(host, port) or listen=(host, port)")
+            raise InvalidArgument("give exactly one of target=(host, port) or listen=(host, port)")
         self.on_message = on_message
         self.target = target
         self.listen = listen
@@ -84,7 +85,7 @@ class MavLink(asyncio.DatagramProtocol):
         self._rx.robust_parsing = True
         if signing_key is not None:
             if len(signing_key) != 32:
-                raise ValueError("a MAVLink 2 signing key is 32 bytes")
+                raise InvalidArgument("a MAVLink 2 signing key is 32 bytes")
             stamp = int((time.time() - _SIGNING_EPOCH_S) * 1e5)
             for m in (self.mav, self._rx):
                 m.signing.secret_key = signing_key

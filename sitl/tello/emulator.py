@@ -29,6 +29,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from companion.errors import InvalidArgument
 from sitl.faults import FaultPlan, FaultSpec
 from sitl.runner import ActionStatus, LatestFrame, VehicleState, WorldRunner
 
@@ -107,7 +108,7 @@ class TelloEmulator:
             found = resolve(str(scenario))
             scenario = found[0]
         if sdk not in ("1.3", "2.0"):
-            raise ValueError(f"sdk must be 1.3 or 2.0, got {sdk!r}")
+            raise InvalidArgument(f"sdk must be 1.3 or 2.0, got {sdk!r}")
         self.scenario = scenario
         self.host, self.port, self.state_port, self.video_port = host, port, state_port, video_port
         self.sdk = sdk
