@@ -55,7 +55,11 @@ async def test_arm_takeoff_fly_move_turn_land(flight):
     stats = ap.setpoint_stats(t0 + 0.2, ap.now())
     moved = v.telemetry().position_ned_m[0] - start[0]
     assert 0.4 < moved < 1.0
-    assert stats["rate_hz"] >= 20 and stats["interval_max_ms"] < 250, stats
+    # the stream's contract, not a speed: ~30 Hz, and no gap that reaches the backend's dead-man or the
+    # autopilot's setpoint-loss failsafe (a loaded machine stretches gaps to ~350 ms; harmless below these)
+    assert stats["rate_hz"] >= 20, stats
+    assert stats["interval_max_ms"] < 1000 * min(v.setpoint_timeout_s, ap.flavour.offboard_loss_s), stats
+    assert v.deadman_trips == 0
     # moves by local position feedback
     await v.hold()
     p0 = v.telemetry().position_ned_m
