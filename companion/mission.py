@@ -333,7 +333,7 @@ class _Mission:
                 try:
                     obs = await asyncio.get_running_loop().run_in_executor(
                         self.executor, self.perception.observe, mode, frame.image, frame.time_s,
-                        self.vehicle.telemetry())
+                        ctl.exposure_pose(frame.time_s, self.vehicle.telemetry()))
                 except VisionInputError as exc:  # a corrupt frame is a frame without an observation
                     self.bad_frames += 1
                     log.warning("frame %d unusable: %s", frame.seq, exc)
@@ -342,7 +342,7 @@ class _Mission:
         tel = self.vehicle.telemetry()
         now = self.vehicle.clock()
         if obs is not None and obs.source == "contour" and ctl.vision == "entrance":
-            obs = self.perception.confirm(obs, frame.time_s, tel)
+            obs = self.perception.confirm(obs, frame.time_s, ctl.exposure_pose(frame.time_s, tel))
         decision = ctl.step(obs, tel, now, frame_time_s=frame.time_s if vision_ms is not None else None)
         info = ctl.info  # what the decision was made on, before an action moves the phase on
         self._in_flight = (frame, obs, tel, now, info, decision, vision_ms, None)

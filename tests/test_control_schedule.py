@@ -98,3 +98,30 @@ def test_attitude_history_levels_a_frame_with_the_attitude_it_was_exposed_at():
     assert h.at(0.3, (9.0, 9.0)) == (0.0, 0.0)
     assert h.at(0.9, (9.0, 9.0))[1] == pytest.approx(math.radians(10.0))
     assert h.at(5.0, (1.0, 2.0)) == (1.0, 2.0)  # outside the history: the caller's default
+
+
+def test_attitude_history_does_not_interpolate_across_an_action():
+    h = AttitudeHistory(max_gap_s=0.5)
+    h.add(0.0, 0.0)
+    h.add(0.1, 1.0)
+    h.add(0.9, 5.0)  # a move ran from 0.1 s to 0.9 s: nothing is known of the pose in between
+    assert h.at(0.05, (9.0,)) == pytest.approx((0.5,))
+    assert h.at(0.5, (9.0,)) == (9.0,)
+
+
+def test_exposure_pose_is_the_pose_the_frame_was_exposed_at():
+    from companion.config import MissionConfig
+    from companion.control.passage import PassageController
+    from tests.scripted import telemetry
+
+    c = PassageController(MissionConfig())
+    # flying north at 0.5 m/s, yawing at 0.2 rad/s, telemetry every 50 ms
+    for k in range(10):
+        t = 0.05 * k
+        c.exposure_pose(t, telemetry(t, position_ned_m=(0.5 * t, 0.0, -1.0), yaw_rad=0.2 * t))
+    now = telemetry(0.5, position_ned_m=(0.25, 0.0, -1.0), yaw_rad=0.1)
+    at = c.exposure_pose(0.3, now)  # a frame exposed 200 ms ago
+    assert at.position_ned_m == pytest.approx((0.15, 0.0, -1.0))
+    assert at.yaw_rad == pytest.approx(0.06)
+    assert at.time_s == now.time_s  # the rest is the telemetry of now
+    assert c.exposure_pose(-2.0, now) is now  # before the history: the pose of now

@@ -127,6 +127,35 @@ def test_enter_servo_then_blind_move_to_the_middle_of_the_box():
         c.step(None, TEL, 4.4)  # the move is pending
 
 
+def verdict(obs, confirmed: bool, contradicted: bool = False):
+    """``obs`` with the confirmer's verdict, as the mission hands it on (companion.vision.confirm)."""
+    from dataclasses import replace
+    return replace(obs, extra={**obs.extra, "confirmed": float(confirmed), "contradicted": float(contradicted)})
+
+
+def test_align_commits_only_to_a_confirmed_entrance():
+    c = started(Phase.ALIGN)
+    unconfirmed = verdict(observation(1.6), confirmed=False)
+    feed(c, unconfirmed, 2.2, 5.0)  # lined up and in the band for 2.8 s: aligned, but never confirmed
+    assert c.phase is Phase.ALIGN and not c.info.aligned
+    # one confirmed frame while 6 cm off the line latches; lined up again on unconfirmed frames (the
+    # confirmer lets go while the vehicle hovers): the latch holds, enter
+    feed(c, verdict(observation(1.6, right_m=0.06), confirmed=True), 5.0, 5.1)
+    assert c.phase is Phase.ALIGN
+    feed(c, unconfirmed, 5.1, 7.0)
+    assert c.phase is Phase.ENTER
+
+
+def test_a_contradicted_entrance_is_not_entered_until_confirmed_again():
+    c = started(Phase.ALIGN)
+    feed(c, verdict(observation(1.6), confirmed=True), 2.2, 2.3)
+    feed(c, verdict(observation(1.6), confirmed=False, contradicted=True), 2.3, 2.4)
+    feed(c, verdict(observation(1.6), confirmed=False), 2.4, 5.0)
+    assert c.phase is Phase.ALIGN
+    feed(c, verdict(observation(1.6), confirmed=True), 5.0, 6.0)
+    assert c.phase is Phase.ENTER
+
+
 def test_yaw_threshold_blocks_entering():
     c = started(Phase.ALIGN)
     feed(c, observation(1.6, yaw_rad=math.radians(25)), 3.0, 4.0)
@@ -309,6 +338,34 @@ def test_retrace_squares_up_to_the_entry_line_before_leaving():
     assert leg.right_m == pytest.approx(0.0, abs=1e-6)
     c.action_done(26.0)
     assert c.phase is Phase.LAND and c.outcome.success and c.outcome.exit_by == "retrace"
+
+
+def test_range_sensor_inside_the_box_corrects_the_odometry_height_for_the_retrace():
+    from dataclasses import replace
+    c = walk_to_align_exit()
+    floor_to_centre = 0.5 * CFG.box.height_m - CFG.box.wall_thickness_m   # 36.5 cm
+    # the odometry says: on the entry line, at the entrance's height; the range sensor: 12 cm too high
+    tel = replace(inside_telemetry(14.1, c, 0.6), height_m=floor_to_centre + 0.12)
+    c.step(None, tel, 14.1)
+    assert c.corrected(tel).position_ned_m[2] == pytest.approx(tel.position_ned_m[2] - 0.12, abs=1e-9)
+    # 12 cm of vertical error is more than the opening's 11.5 cm of clearance: the retrace goes down first
+    leg1 = c.step(None, replace(tel, time_s=20.0), 14.1 + CFG.timeouts.lost_abort_after_s + 0.01)
+    assert c.phase is Phase.RETRACE and isinstance(leg1, Move)
+    assert leg1.down_m == pytest.approx(0.12, abs=1e-3) and abs(leg1.right_m) < 1e-3
+    # once down on the line, the way out is level
+    c.action_done(21.0)
+    x, y, z = tel.position_ned_m
+    on_line = replace(tel, time_s=21.0, position_ned_m=(x, y, z + 0.12), height_m=floor_to_centre)
+    leg2 = c.step(None, on_line, 21.0)
+    assert leg2.down_m == pytest.approx(0.0, abs=1e-3)
+
+
+def test_range_readings_that_cannot_be_the_box_floor_are_ignored():
+    from dataclasses import replace
+    c = walk_to_align_exit()
+    tel = replace(inside_telemetry(14.1, c, 0.6), height_m=1.4)  # the ground through an open floor: 1 m off
+    c.step(None, tel, 14.1)
+    assert c.corrected(tel) is tel
 
 
 def test_retrace_refused_when_the_odometry_may_have_drifted_more_than_the_clearance():

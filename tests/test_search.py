@@ -14,11 +14,19 @@ def test_plan_starts_where_the_entrance_likely_is_and_swings_first_to_the_side_i
     hw = HeightWindow.around(1.0, 0.3, 0.3, 0.8)
     plan = search_plan(D(40), 1.0, hw, expected_bearing_rad=D(-10), last_side=-1)
     yaws = [round(math.degrees(p.yaw_rad)) for p in plan]
-    assert yaws[:6] == [-10, -35, 15, -60, 40, -100]   # prior first, then widening, left first
-    assert all(p.height_m is None for p in plan[:10])   # yaw first, at the present height
+    assert yaws[:4] == [-10, -35, 15, -10]   # prior first, a narrow swing, left first
+    assert all(p.height_m is None for p in plan[:4])   # at the present height
+    # then the same narrow swing at other heights, before any wider yaw
+    levels = [p.height_m for p in plan[4:16]]
+    assert levels[0] == pytest.approx(1.3) and [round(math.degrees(p.yaw_rad)) for p in plan[4:8]] == yaws[:4]
+    assert {round(h, 2) for h in levels} == {1.3, 0.7, 1.6}
+    assert all(abs(math.degrees(p.yaw_rad) + 10) <= 25.01 for p in plan[:16])
+    # the wide sweeps last, back at the present height
+    wide = plan[16:]
+    assert all(p.height_m == pytest.approx(1.0) for p in wide)
+    assert [round(math.degrees(p.yaw_rad)) for p in wide[:5]] == [-10, -60, 40, -100, 80]
     heights = [p.height_m for p in plan if p.height_m is not None]
-    assert heights[0] == pytest.approx(1.3) and min(heights) == pytest.approx(0.7)  # widened with height
-    assert max(heights) == pytest.approx(1.6) and all(0.7 - 1e-9 <= h <= 1.8 for h in heights)
+    assert all(0.7 - 1e-9 <= h <= 1.8 for h in heights)
 
 
 def test_height_window_keeps_the_floor_margin_and_the_start_height():

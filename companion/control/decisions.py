@@ -113,6 +113,12 @@ class ControllerSettings:
     entrance_fix_sightings: int = 15
     entrance_gate_m: float = 0.3
     odometry_yaw_error: float = 0.02
+    commit_confirmed_only: bool = True
+    range_fix_inside: bool = True
+    range_fix_wall_margin_m: float = 0.08
+    range_fix_max_m: float = 0.3
+    range_fix_gain: float = 0.3
+    range_fix_error_m: float = 0.01
 
 
 @dataclass(frozen=True)

@@ -129,8 +129,9 @@ class AttitudeHistory:
     reads centimetres off while the vehicle pitches, and placed from the position of now it is off by the
     distance flown since (20 cm at 0.5 m/s and 250 ms of latency)."""
 
-    def __init__(self, horizon_s: float = 1.0) -> None:
+    def __init__(self, horizon_s: float = 1.0, max_gap_s: float = 0.5) -> None:
         self.horizon_s = horizon_s
+        self.max_gap_s = max_gap_s  # rows further apart (an action ran between them) are not interpolated
         self._rows: collections.deque[tuple[float, ...]] = collections.deque()
 
     def add(self, t: float, *values: float) -> None:
@@ -141,7 +142,8 @@ class AttitudeHistory:
             self._rows.popleft()
 
     def at(self, t: float, default: tuple[float, ...]) -> tuple[float, ...]:
-        """The values at ``t``, interpolated; ``default`` when ``t`` is outside the history."""
+        """The values at ``t``, interpolated; ``default`` when ``t`` is outside the history or in a gap of
+        more than ``max_gap_s`` between two rows (a move or turn ran there: no straight line between)."""
         rows = self._rows
         if not rows or t > rows[-1][0] + 1e-6 or t < rows[0][0] - 1e-6:
             return default
@@ -150,6 +152,8 @@ class AttitudeHistory:
             if row[0] >= t:
                 if row[0] == prev[0]:
                     return tuple(row[1:])
+                if row[0] - prev[0] > self.max_gap_s:
+                    return default
                 a = (t - prev[0]) / (row[0] - prev[0])
                 return tuple(p + a * (q - p) for p, q in zip(prev[1:], row[1:]))
             prev = row

@@ -11,7 +11,9 @@ when the exit is not found from inside)
   (D_t1, D_t2); the forward speed is the paper's constant C far from the band, slowing in proportion to
   the depth error near it ("align while approaching"), and negative when closer than D_t1.  Aligned is
   decided on the filtered errors and their trend (:class:`companion.control.estimate.AlignmentFilter`):
-  inside the paper's thresholds, and still inside one dead time ahead, for a settling time.
+  inside the paper's thresholds, and still inside one dead time ahead, for a settling time; and it commits
+  only to an entrance the multi-frame confirmer has confirmed (``obs.extra["confirmed"]`` seen since the
+  search found it, not ``["contradicted"]`` since).
 * ENTER: a visual servo while the entrance is in view (forward at ``enter_speed_m_s``, PID on Y_e and Z_e,
   stopping forward motion when pushed off the line), then, once the entrance is closer than
   ``enter_blind_depth_m`` or out of view, an odometry move to the turning point inside the box (the
@@ -25,6 +27,10 @@ when the exit is not found from inside)
 * EXIT: an odometry move out through the centre to ``exit_clearance_m`` beyond the entrance plane.
 * RETRACE (:mod:`companion.control.entry`): out along the entry line by odometry, unless the odometry
   may have drifted more than the opening's clearance: then (only then) land inside.
+* Inside the box (TURN, ALIGN_EXIT, RETRACE) the range sensor sees the box's floor, a known height below
+  the entrance centre: it corrects the odometry's height for the retrace
+  (:meth:`PassageController.corrected`), whose vertical bias otherwise walks the vehicle off the
+  opening's 11.5 cm of vertical clearance.
 * LAND or HOLD (``config.end_action``).
 
 Gains, filter times, settling time and the approach gain are scheduled from the measured frame rate and
@@ -43,7 +49,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from companion.config import MissionConfig, PidGains
 from companion.control.decisions import (INSIDE, Action, ControllerSettings, Decision, Hold, Land, Move,  # noqa: F401
@@ -90,6 +96,8 @@ class PassageController:
         self._lost_since: float | None = None
         self._last_command = HOVER
         self._last_side = 0
+        self._confirmed = False
+        self._waiting_confirmation = False
         self._blind = False
         self._recentred = False
         self._squared_up = False
@@ -99,6 +107,8 @@ class PassageController:
         self._legs: list = []
         self._why_retrace = ""
         self._final_action_sent = False
+        self._dz_m = 0.0  # correction added to the odometry's down coordinate (range sensor inside the box)
+        self._dz_fixed_s: float | None = None  # when the range sensor last corrected it
 
     # -- public --------------------------------------------------------------------------------------
     @property
@@ -131,9 +141,8 @@ class PassageController:
         if self.mission_started_s is None:
             self.mission_started_s = time_s
             self._enter(Phase.TAKEOFF, time_s)
-        p = telemetry.position_ned_m
-        self.attitude.add(telemetry.time_s, telemetry.roll_rad, telemetry.pitch_rad, p[0], p[1], p[2],
-                          math.cos(telemetry.yaw_rad), math.sin(telemetry.yaw_rad))
+        self._fix_height(telemetry)
+        self._remember(telemetry)
         self._frame_time_s = frame_time_s
         if frame_time_s is not None:
             self.rates.add(frame_time_s, time_s)
@@ -161,6 +170,57 @@ class PassageController:
             self.pending = decision
             self.rates.forget_gap()
         return decision
+
+    def exposure_pose(self, frame_time_s: float, telemetry: Telemetry) -> Telemetry:
+        """``telemetry`` with the attitude and odometry position the vehicle had at ``frame_time_s`` (the
+        frame's exposure, 50-250 ms before the telemetry of now), interpolated in the history of the
+        telemetry the controller was given; ``telemetry`` itself when that time is not covered."""
+        self._remember(telemetry)
+        p = telemetry.position_ned_m
+        now = (telemetry.roll_rad, telemetry.pitch_rad, p[0], p[1], p[2], math.cos(telemetry.yaw_rad),
+               math.sin(telemetry.yaw_rad))
+        at = self.attitude.at(frame_time_s, now)
+        if at == now:
+            return telemetry
+        roll, pitch, x, y, z, c, s = at
+        return replace(telemetry, roll_rad=roll, pitch_rad=pitch, yaw_rad=math.atan2(s, c), position_ned_m=(x, y, z))
+
+    def corrected(self, telemetry: Telemetry) -> Telemetry:
+        """``telemetry`` with the odometry's height corrected by the range sensor inside the box (see
+        :meth:`_fix_height`): what the retrace is planned and flown on.  (Only there: the hold and the
+        approach to the exit keep the vehicle's own odometry, on which the exit's prediction is made.)"""
+        if self._dz_m == 0.0:
+            return telemetry
+        x, y, z = telemetry.position_ned_m
+        return replace(telemetry, position_ned_m=(x, y, z + self._dz_m))
+
+    def _fix_height(self, tel: Telemetry) -> None:
+        """Inside the box the range sensor sees the box's floor, ``box.height_m / 2 - wall_thickness_m``
+        below the entrance centre (the entrance is centred on the front face): the vehicle's true height
+        against the opening, where the odometry has drifted by its vertical bias since the entrance was
+        last seen (1 cm/s in the hard worlds: 15 cm after a blind move, a turn and a search, more than the
+        opening's vertical clearance).  The odometry's down coordinate is corrected by the difference.
+        Only readings over the floor (past the front wall, short of the back wall) and within
+        ``range_fix_max_m`` of what the odometry expects count (anything else is not the floor)."""
+        s, b = self.settings, self.config.box
+        if (not s.range_fix_inside or tel.height_m is None or self.entry.centre is None
+                or self.entry.axis_rad is None or self.phase not in (Phase.TURN, Phase.ALIGN_EXIT, Phase.RETRACE)):
+            return
+        x, y, z = tel.position_ned_m
+        along, _, _ = self.entry.along_and_off((x, y, z + self._dz_m))
+        margin = b.wall_thickness_m + s.range_fix_wall_margin_m
+        if not margin < along < b.depth_m - margin:
+            return
+        below_centre = (0.5 * b.height_m - b.wall_thickness_m) - tel.height_m  # true, down positive
+        dz = below_centre - (z - self.entry.centre[2])
+        if abs(dz) > s.range_fix_max_m:
+            return
+        if self._dz_fixed_s is None:
+            log.info("range sensor inside the box: the odometry's height is %+.1f cm off", dz * 100)
+            self._dz_m = dz
+        else:
+            self._dz_m += s.range_fix_gain * (dz - self._dz_m)
+        self._dz_fixed_s = tel.time_s
 
     def action_done(self, time_s: float) -> None:
         """The pending action finished."""
@@ -259,10 +319,26 @@ class PassageController:
         k = sched.gain_scale_yaw
         self.pid_yaw.gains = PidGains(g.yaw.kp * k, g.yaw.ki * k, g.yaw.kd * k)
         self.pid_yaw.derivative_tau_s = sched.derivative_tau_s
+        self._note_verdict(obs)
         u = obs.center_px[0] - self.config.camera.cx
         self._last_side = 1 if u > 0 else -1
         self._lost_since = None
         return e, f, sched
+
+    def _note_verdict(self, obs: WindowObservation) -> None:
+        """The multi-frame verdict of the entrance detection (``extra["confirmed"]``, ``["contradicted"]``,
+        :class:`companion.vision.confirm.EntranceConfirmer`): confirmed once latches (the confirmer itself
+        lets go while an aligned vehicle hovers: no motion, no proof), contradicted clears it."""
+        if obs.extra.get("contradicted"):
+            self._confirmed = False
+        elif obs.extra.get("confirmed"):
+            self._confirmed = True
+
+    def _committable(self, obs: WindowObservation) -> bool:
+        """ALIGN commits to ENTER only on an entrance the confirmer has confirmed (it stayed put in the
+        odometry frame while the vehicle moved); an observation with no verdict (no confirmer ran) is not
+        held back."""
+        return self._confirmed or not self.settings.commit_confirmed_only or "confirmed" not in obs.extra
 
     def _sight(self, e, t: float) -> None:
         """The entrance seen at level-frame errors ``e`` from the pose the frame was exposed at."""
@@ -312,6 +388,13 @@ class PassageController:
         vy = self.pid_y.update(y, t) - s.orbit_feedforward * wz * d
         cmd = BodyVelocity(vx, vy, self.pid_z.update(z, t), wz)
         aligned = self.filter.aligned(t, (th.y_t_m, th.z_t_m, th.psi_t_px), (th.d_t1_m, th.d_t2_m), sched)
+        if aligned and not self._committable(obs):
+            # aligned on an entrance not (yet) confirmed: keep aligning; coming on through the band (and
+            # backing out of it) is the motion the confirmer needs
+            if not self._waiting_confirmation:
+                log.info("aligned on an unconfirmed entrance at t=%.2f s: not entering yet", t)
+            self._waiting_confirmation = True
+            aligned = False
         self.info = TickInfo(Phase.ALIGN, y, z, psi, d, aligned)
         if aligned:
             # the row of the decision carries the filtered errors it was made on
@@ -435,10 +518,14 @@ class PassageController:
         seen = self.entry.last_seen_s if self.entry.last_seen_s is not None else t
         dist = self.entry.distance_to_centre(tel.position_ned_m) if self.entry.centre is not None else 0.0
         walk = s.odometry_drift_m_s * max(0.0, t - seen)
+        if self._dz_fixed_s is not None:  # the range sensor fixed the height since
+            walk_down = s.range_fix_error_m + s.odometry_drift_m_s * max(0.0, t - max(seen, self._dz_fixed_s))
+            return walk + s.odometry_yaw_error * math.pi * dist, min(walk, walk_down)
         return walk + s.odometry_yaw_error * math.pi * dist, walk
 
     def _plan_retrace(self, why: str, t: float, tel: Telemetry) -> bool:
         """Switch to RETRACE when the entry path can be flown back safely; False (nothing changed) if not."""
+        tel = self.corrected(tel)
         w, a = self.config.window, self.config.airframe
         lateral = 0.5 * (w.width_m - a.size_m)
         vertical = 0.5 * (w.height_m - a.height_m)
@@ -463,6 +550,7 @@ class PassageController:
         return self._land(None, tel, t)
 
     def _retrace(self, obs, tel, t) -> Decision:
+        tel = self.corrected(tel)
         if not self._legs:  # pragma: no cover - action_done ends the phase after the last leg
             return Velocity(HOVER)
         if not self._squared_up:
@@ -490,6 +578,11 @@ class PassageController:
         return Hold()
 
     # -- helpers -------------------------------------------------------------------------------------
+    def _remember(self, tel: Telemetry) -> None:
+        p = tel.position_ned_m
+        self.attitude.add(tel.time_s, tel.roll_rad, tel.pitch_rad, p[0], p[1], p[2], math.cos(tel.yaw_rad),
+                          math.sin(tel.yaw_rad))
+
     def _enter(self, phase: Phase, t: float) -> None:
         if phase is not self.phase or self.phase_started_s is None:
             log.info("phase %s -> %s at t=%.2f s", self.phase.value, phase.value, t)
@@ -498,6 +591,8 @@ class PassageController:
         self.phase_log.append((phase, t))
         self.info = TickInfo(phase)
         self.filter.reset()
+        if phase is Phase.SEARCH:  # what is found next may be another object: confirm it afresh
+            self._confirmed = self._waiting_confirmation = False
         self.search = None
         self._lost_since = None
         self._last_command = HOVER  # never replay a command of another phase

@@ -2,8 +2,11 @@
 
 :func:`search_plan` orders the search: it starts on the bearing where the entrance most likely is (the
 bearing at which it was last estimated, else the start's prior: the box is ahead of the start line), swings
-first to the side of the image it was last seen leaving by, then sweeps in yaw with a growing amplitude,
-and only then widens in height, each new height level sweeping again.  Every height target lies inside
+first to the side of the image it was last seen leaving by, by the first amplitude only; then the same
+narrow swing at other heights (an entrance ahead but above or below the view is likelier than one far
+to the side: a start 1.7 m up and 2.5 m from an entrance 0.7 m up has it below the view, and the wide
+yaw sweeps took the whole search time there), and only then the wider yaw sweeps, back at the present
+height.  Every height target lies inside
 the height window of :class:`HeightWindow`: never closer to the floor than the range sensor's margin
 and never far below the start height (re-acquiring an entrance never trades height for it).
 
@@ -82,16 +85,19 @@ def search_plan(current_yaw_rad: float, current_height_m: float | None, heights:
             out += [centre + first * a, centre - first * a]
         return out + [centre]
 
-    plan = [SearchTarget(wrap_angle(y), None) for y in sweep(amplitudes_rad)]
-    if current_height_m is not None:
-        seen: set[float] = {round(heights.clamp(current_height_m), 2)}
-        for dh in height_steps_m:
-            h = heights.clamp(current_height_m + dh)
-            if round(h, 2) in seen:
-                continue
-            seen.add(round(h, 2))
-            plan += [SearchTarget(wrap_angle(y), h) for y in sweep(amplitudes_rad[:2])]
-    return plan
+    near, wide = amplitudes_rad[:1], amplitudes_rad[1:]
+    plan = [SearchTarget(wrap_angle(y), None) for y in sweep(near)]
+    if current_height_m is None:
+        return plan + [SearchTarget(wrap_angle(y), None) for y in sweep(wide)[1:]]
+    home = heights.clamp(current_height_m)
+    seen: set[float] = {round(home, 2)}
+    for dh in height_steps_m:
+        h = heights.clamp(current_height_m + dh)
+        if round(h, 2) in seen:
+            continue
+        seen.add(round(h, 2))
+        plan += [SearchTarget(wrap_angle(y), h) for y in sweep(near)]
+    return plan + [SearchTarget(wrap_angle(y), home) for y in sweep(wide)]
 
 
 class SearchPattern:
