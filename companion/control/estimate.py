@@ -26,7 +26,9 @@ from __future__ import annotations
 import collections
 import math
 import statistics
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+
+from vehicles.base import Telemetry
 
 #: Period and latency assumed before the first frames are measured (the paper's 30 fps camera, 120 ms).
 DEFAULT_PERIOD_S = 1.0 / 30.0
@@ -158,6 +160,21 @@ class AttitudeHistory:
                 return tuple(p + a * (q - p) for p, q in zip(prev[1:], row[1:]))
             prev = row
         return tuple(rows[-1][1:])
+
+    def add_pose(self, tel: Telemetry) -> None:
+        """A telemetry row as (roll, pitch, x, y, z, cos yaw, sin yaw), the layout :meth:`pose_at` reads."""
+        p = tel.position_ned_m
+        self.add(tel.time_s, tel.roll_rad, tel.pitch_rad, p[0], p[1], p[2], math.cos(tel.yaw_rad), math.sin(tel.yaw_rad))
+
+    def pose_at(self, t: float, tel: Telemetry) -> Telemetry:
+        """``tel`` with the attitude and position of :meth:`add_pose` rows at ``t``; ``tel`` itself if not covered."""
+        p = tel.position_ned_m
+        now = (tel.roll_rad, tel.pitch_rad, p[0], p[1], p[2], math.cos(tel.yaw_rad), math.sin(tel.yaw_rad))
+        at = self.at(t, now)
+        if at == now:
+            return tel
+        roll, pitch, x, y, z, c, s = at
+        return replace(tel, roll_rad=roll, pitch_rad=pitch, yaw_rad=math.atan2(s, c), position_ned_m=(x, y, z))
 
 
 class _Track:

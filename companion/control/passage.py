@@ -27,10 +27,8 @@ when the exit is not found from inside)
 * EXIT: an odometry move out through the centre to ``exit_clearance_m`` beyond the entrance plane.
 * RETRACE (:mod:`companion.control.entry`): out along the entry line by odometry, unless the odometry
   may have drifted more than the opening's clearance: then (only then) land inside.
-* Inside the box (TURN, ALIGN_EXIT, RETRACE) the range sensor sees the box's floor, a known height below
-  the entrance centre: it corrects the odometry's height for the retrace
-  (:meth:`PassageController.corrected`), whose vertical bias otherwise walks the vehicle off the
-  opening's 11.5 cm of vertical clearance.
+* Inside the box the range sensor sees the box's floor, a known height below the entrance centre: it
+  corrects the odometry's height for the retrace (:mod:`companion.control.inside`).
 * LAND or HOLD (``config.end_action``).
 
 Gains, filter times, settling time and the approach gain are scheduled from the measured frame rate and
@@ -49,12 +47,13 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 from companion.config import MissionConfig, PidGains
 from companion.control.decisions import (INSIDE, Action, ControllerSettings, Decision, Hold, Land, Move,  # noqa: F401
                                         Outcome, Phase, Takeoff, TickInfo, Turn, Velocity)
 from companion.control.entry import EntryPath, level_delta
+from companion.control.inside import FloorHeightFix, hold_on_line, odometry_drift_m
 from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, Schedule, schedule
 from companion.control.pid import Pid
 from companion.control.search import HeightWindow, SearchPattern, search_plan
@@ -107,8 +106,7 @@ class PassageController:
         self._legs: list = []
         self._why_retrace = ""
         self._final_action_sent = False
-        self._dz_m = 0.0  # correction added to the odometry's down coordinate (range sensor inside the box)
-        self._dz_fixed_s: float | None = None  # when the range sensor last corrected it
+        self.height_fix = FloorHeightFix()
 
     # -- public --------------------------------------------------------------------------------------
     @property
@@ -141,8 +139,9 @@ class PassageController:
         if self.mission_started_s is None:
             self.mission_started_s = time_s
             self._enter(Phase.TAKEOFF, time_s)
-        self._fix_height(telemetry)
-        self._remember(telemetry)
+        if self.phase in (Phase.TURN, Phase.ALIGN_EXIT, Phase.RETRACE):
+            self.height_fix.update(telemetry, self.entry, self.config.box, self.settings)
+        self.attitude.add_pose(telemetry)
         self._frame_time_s = frame_time_s
         if frame_time_s is not None:
             self.rates.add(frame_time_s, time_s)
@@ -175,52 +174,14 @@ class PassageController:
         """``telemetry`` with the attitude and odometry position the vehicle had at ``frame_time_s`` (the
         frame's exposure, 50-250 ms before the telemetry of now), interpolated in the history of the
         telemetry the controller was given; ``telemetry`` itself when that time is not covered."""
-        self._remember(telemetry)
-        p = telemetry.position_ned_m
-        now = (telemetry.roll_rad, telemetry.pitch_rad, p[0], p[1], p[2], math.cos(telemetry.yaw_rad),
-               math.sin(telemetry.yaw_rad))
-        at = self.attitude.at(frame_time_s, now)
-        if at == now:
-            return telemetry
-        roll, pitch, x, y, z, c, s = at
-        return replace(telemetry, roll_rad=roll, pitch_rad=pitch, yaw_rad=math.atan2(s, c), position_ned_m=(x, y, z))
+        self.attitude.add_pose(telemetry)
+        return self.attitude.pose_at(frame_time_s, telemetry)
 
     def corrected(self, telemetry: Telemetry) -> Telemetry:
-        """``telemetry`` with the odometry's height corrected by the range sensor inside the box (see
-        :meth:`_fix_height`): what the retrace is planned and flown on.  (Only there: the hold and the
-        approach to the exit keep the vehicle's own odometry, on which the exit's prediction is made.)"""
-        if self._dz_m == 0.0:
-            return telemetry
-        x, y, z = telemetry.position_ned_m
-        return replace(telemetry, position_ned_m=(x, y, z + self._dz_m))
-
-    def _fix_height(self, tel: Telemetry) -> None:
-        """Inside the box the range sensor sees the box's floor, ``box.height_m / 2 - wall_thickness_m``
-        below the entrance centre (the entrance is centred on the front face): the vehicle's true height
-        against the opening, where the odometry has drifted by its vertical bias since the entrance was
-        last seen (1 cm/s in the hard worlds: 15 cm after a blind move, a turn and a search, more than the
-        opening's vertical clearance).  The odometry's down coordinate is corrected by the difference.
-        Only readings over the floor (past the front wall, short of the back wall) and within
-        ``range_fix_max_m`` of what the odometry expects count (anything else is not the floor)."""
-        s, b = self.settings, self.config.box
-        if (not s.range_fix_inside or tel.height_m is None or self.entry.centre is None
-                or self.entry.axis_rad is None or self.phase not in (Phase.TURN, Phase.ALIGN_EXIT, Phase.RETRACE)):
-            return
-        x, y, z = tel.position_ned_m
-        along, _, _ = self.entry.along_and_off((x, y, z + self._dz_m))
-        margin = b.wall_thickness_m + s.range_fix_wall_margin_m
-        if not margin < along < b.depth_m - margin:
-            return
-        below_centre = (0.5 * b.height_m - b.wall_thickness_m) - tel.height_m  # true, down positive
-        dz = below_centre - (z - self.entry.centre[2])
-        if abs(dz) > s.range_fix_max_m:
-            return
-        if self._dz_fixed_s is None:
-            log.info("range sensor inside the box: the odometry's height is %+.1f cm off", dz * 100)
-            self._dz_m = dz
-        else:
-            self._dz_m += s.range_fix_gain * (dz - self._dz_m)
-        self._dz_fixed_s = tel.time_s
+        """``telemetry`` with the odometry's height corrected by the box's floor
+        (:class:`companion.control.inside.FloorHeightFix`): what the retrace is planned and flown on (only
+        there: the hold and the approach to the exit keep the odometry the exit's prediction is made in)."""
+        return self.height_fix.corrected(telemetry)
 
     def action_done(self, time_s: float) -> None:
         """The pending action finished."""
@@ -445,16 +406,7 @@ class PassageController:
         return Move(f, r, d, s.enter_move_speed_m_s)  # briskly: the odometry drifts with time, not distance
 
     def _hold_inside(self, tel: Telemetry, yaw_rate_rad_s: float = 0.0) -> BodyVelocity:
-        """Hold position on the entry line (odometry), never drifting toward a wall while the exit is unseen."""
-        if self.entry.centre is None or self.entry.axis_rad is None:
-            return BodyVelocity(yaw_rate_rad_s=yaw_rate_rad_s)
-        along, _, _ = self.entry.along_and_off(tel.position_ned_m)
-        hi = self.config.box.depth_m - self.config.box.wall_thickness_m - self.config.airframe.radius_m - 0.1
-        target = self.entry.point(min(max(along, 0.3), hi))
-        f, r, d = level_delta(target, tel.position_ned_m, tel.yaw_rad)
-        k, vmax = self.settings.inside_hold_gain_per_s, self.settings.inside_hold_max_m_s
-        clip = lambda v: max(-vmax, min(vmax, k * v))  # noqa: E731
-        return BodyVelocity(clip(f), clip(r), clip(d), yaw_rate_rad_s)
+        return hold_on_line(self.entry, tel, self.config.box, self.config.airframe, self.settings, yaw_rate_rad_s)
 
     def _turn(self, obs, tel, t) -> Decision:
         if not self._recentred and self.entry.centre is not None and self.entry.axis_rad is not None:
@@ -512,16 +464,8 @@ class PassageController:
 
     # -- the way out without the exit in view ------------------------------------------------------------
     def odometry_drift_m(self, tel: Telemetry, t: float) -> tuple[float, float]:
-        """How far (lateral, vertical) the odometry may have drifted since the entrance was last seen: a
-        walk in time, and the turn's yaw-scale error over the distance to the entrance centre."""
-        s = self.settings
-        seen = self.entry.last_seen_s if self.entry.last_seen_s is not None else t
-        dist = self.entry.distance_to_centre(tel.position_ned_m) if self.entry.centre is not None else 0.0
-        walk = s.odometry_drift_m_s * max(0.0, t - seen)
-        if self._dz_fixed_s is not None:  # the range sensor fixed the height since
-            walk_down = s.range_fix_error_m + s.odometry_drift_m_s * max(0.0, t - max(seen, self._dz_fixed_s))
-            return walk + s.odometry_yaw_error * math.pi * dist, min(walk, walk_down)
-        return walk + s.odometry_yaw_error * math.pi * dist, walk
+        """How far (lateral, vertical) the odometry may have drifted (:func:`companion.control.inside.odometry_drift_m`)."""
+        return odometry_drift_m(self.entry, self.height_fix, self.settings, tel.position_ned_m, t)
 
     def _plan_retrace(self, why: str, t: float, tel: Telemetry) -> bool:
         """Switch to RETRACE when the entry path can be flown back safely; False (nothing changed) if not."""
@@ -578,11 +522,6 @@ class PassageController:
         return Hold()
 
     # -- helpers -------------------------------------------------------------------------------------
-    def _remember(self, tel: Telemetry) -> None:
-        p = tel.position_ned_m
-        self.attitude.add(tel.time_s, tel.roll_rad, tel.pitch_rad, p[0], p[1], p[2], math.cos(tel.yaw_rad),
-                          math.sin(tel.yaw_rad))
-
     def _enter(self, phase: Phase, t: float) -> None:
         if phase is not self.phase or self.phase_started_s is None:
             log.info("phase %s -> %s at t=%.2f s", self.phase.value, phase.value, t)

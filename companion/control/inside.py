@@ -1,0 +1,87 @@
+"""What the controller knows and does inside the box: the odometry's height fixed by the range sensor,
+holding on the entry line, and how far the odometry may have drifted since the entrance was last seen.
+
+Inside the box the downward range sensor sees the box's floor, ``box.height_m / 2 - wall_thickness_m``
+below the entrance centre (the entrance is centred on the front face, :class:`companion.config.Box`): the
+vehicle's true height against the opening, where the odometry has drifted by its vertical bias since the
+entrance was last seen (1 cm/s in the hard worlds: 15 cm after a blind move, a turn and a search, more
+than the opening's 11.5 cm of vertical clearance).  :class:`FloorHeightFix` keeps the difference as a
+correction of the odometry's down coordinate.  Pure, time passed in.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, replace
+
+from companion.config import Airframe, Box
+from companion.control.decisions import ControllerSettings
+from companion.control.entry import EntryPath, level_delta
+from vehicles.base import BodyVelocity, Telemetry
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class FloorHeightFix:
+    """The correction (m, added to the odometry's down coordinate) the box's floor gives, and when."""
+
+    dz_m: float = 0.0
+    fixed_s: float | None = None
+
+    def corrected(self, tel: Telemetry) -> Telemetry:
+        if self.dz_m == 0.0:
+            return tel
+        x, y, z = tel.position_ned_m
+        return replace(tel, position_ned_m=(x, y, z + self.dz_m))
+
+    def update(self, tel: Telemetry, entry: EntryPath, box: Box, s: ControllerSettings) -> None:
+        """One range reading inside the box.  Only readings over the floor (past the front wall, short of
+        the back wall) and within ``range_fix_max_m`` of what the odometry expects count (anything else is
+        not the floor: an open box, the stand, the ground)."""
+        if not s.range_fix_inside or tel.height_m is None or entry.centre is None or entry.axis_rad is None:
+            return
+        x, y, z = tel.position_ned_m
+        along, _, _ = entry.along_and_off((x, y, z + self.dz_m))
+        margin = box.wall_thickness_m + s.range_fix_wall_margin_m
+        if not margin < along < box.depth_m - margin:
+            return
+        below_centre = (0.5 * box.height_m - box.wall_thickness_m) - tel.height_m  # true, down positive
+        dz = below_centre - (z - entry.centre[2])
+        if abs(dz) > s.range_fix_max_m:
+            return
+        if self.fixed_s is None:
+            log.info("range sensor inside the box: the odometry's height is %+.1f cm off", dz * 100)
+            self.dz_m = dz
+        else:
+            self.dz_m += s.range_fix_gain * (dz - self.dz_m)
+        self.fixed_s = tel.time_s
+
+
+def hold_on_line(entry: EntryPath, tel: Telemetry, box: Box, airframe: Airframe, s: ControllerSettings,
+                 yaw_rate_rad_s: float = 0.0) -> BodyVelocity:
+    """Hold position on the entry line (odometry), never drifting toward a wall while the exit is unseen."""
+    if entry.centre is None or entry.axis_rad is None:
+        return BodyVelocity(yaw_rate_rad_s=yaw_rate_rad_s)
+    along, _, _ = entry.along_and_off(tel.position_ned_m)
+    hi = box.depth_m - box.wall_thickness_m - airframe.radius_m - 0.1
+    target = entry.point(min(max(along, 0.3), hi))
+    f, r, d = level_delta(target, tel.position_ned_m, tel.yaw_rad)
+    k, vmax = s.inside_hold_gain_per_s, s.inside_hold_max_m_s
+    clip = lambda v: max(-vmax, min(vmax, k * v))  # noqa: E731
+    return BodyVelocity(clip(f), clip(r), clip(d), yaw_rate_rad_s)
+
+
+def odometry_drift_m(entry: EntryPath, fix: FloorHeightFix, s: ControllerSettings, position_ned_m,
+                     t: float) -> tuple[float, float]:
+    """How far (lateral, vertical) the odometry may have drifted since the entrance was last seen: a walk
+    in time, and the turn's yaw-scale error over the distance to the entrance centre; vertically only since
+    the box's floor last fixed the height, when it did."""
+    seen = entry.last_seen_s if entry.last_seen_s is not None else t
+    dist = entry.distance_to_centre(position_ned_m) if entry.centre is not None else 0.0
+    walk = s.odometry_drift_m_s * max(0.0, t - seen)
+    lateral = walk + s.odometry_yaw_error * math.pi * dist
+    if fix.fixed_s is None:
+        return lateral, walk
+    return lateral, min(walk, s.range_fix_error_m + s.odometry_drift_m_s * max(0.0, t - max(seen, fix.fixed_s)))
