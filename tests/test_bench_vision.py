@@ -54,6 +54,13 @@ def test_bench_part2_sift_frame(benchmark, inside):
     assert obs is not None and np.hypot(*(np.array(obs.center_px) - seq[3].center_px)) < 1.0
 
 
+def test_bench_part2_dog_frame(benchmark, inside):
+    ref, seq = inside
+    loc = HomographyLocator(ref.image, ref.corners_px, track=False, features="dog")
+    obs = benchmark(loc.locate, seq[3].image)
+    assert obs is not None and np.hypot(*(np.array(obs.center_px) - seq[3].center_px)) < 1.0
+
+
 def test_bench_part2_tracked_sequence(benchmark, inside):
     ref, seq = inside
     loc = HomographyLocator(ref.image, ref.corners_px)

@@ -14,7 +14,9 @@ frame, and the centre error in pixels against the ground truth.
 * Part 2: a ``--frames``-long flight inside the box toward the exit (some frames partial), through
   :class:`~companion.vision.homography.HomographyLocator` as configured by default (SIFT key frames and
   Lucas-Kanade tracking in between), through the same locator with SIFT on every frame
-  (``track=False``), and through "the paper's plain way" (:func:`~companion.vision.homography.plain_locate`:
+  (``track=False``), with the fast features on every frame (``features="dog"``: DoG keypoints without
+  OpenCV's 2x upsampling, upright SIFT descriptors, :mod:`companion.vision.features`), and through "the
+  paper's plain way" (:func:`~companion.vision.homography.plain_locate`:
   SIFT on the reference and on the frame every frame, BF kNN + ratio test, RANSAC) on the same frames.
   The speed-up is plain median / fast median.
 
@@ -127,7 +129,8 @@ def measure(frames: int = 40, repeats: int = 3, seed: int = 0) -> dict:
         ref = world.render(S.REFERENCE_POSE, camera=camera)
         seq = S.inside_sequence(world, frames, seed=seed, camera=camera)
         part2: dict[str, object] = {"partial_frames": sum(not s.fully_visible for s in seq)}
-        for name, kw in (("tracked", {}), ("sift_only", {"track": False})):
+        for name, kw in (("tracked", {}), ("sift_only", {"track": False}),
+                         ("dog_only", {"track": False, "features": "dog"})):
             loc = HomographyLocator(ref.image, ref.corners_px, camera, window, **kw)
             loc.locate(seq[0].image)  # warm-up
             times, errs = [], []
@@ -157,6 +160,7 @@ def measure(frames: int = 40, repeats: int = 3, seed: int = 0) -> dict:
         part2["speedup"] = round(plain_ms / max(part2["tracked"]["median_ms"], 1e-6), 1)
         part2["speedup_mean"] = round(part2["plain"]["mean_ms"] / max(part2["tracked"]["mean_ms"], 1e-6), 1)
         part2["speedup_sift_only"] = round(plain_ms / max(part2["sift_only"]["median_ms"], 1e-6), 1)
+        part2["speedup_dog_only"] = round(plain_ms / max(part2["dog_only"]["median_ms"], 1e-6), 1)
     finally:
         cv2.setNumThreads(threads_before)
     meets = {"part1_ms": part1["median_ms"] <= TARGETS["part1_ms"],
@@ -194,7 +198,7 @@ def run(args) -> int:
           f"{pc['p90_ms']:7.2f}   {acc(pc)}, wrong {pc['wrong']}, false positives {pc['false_positives']}/"
           f"{pc['empty_frames']} empty frames")
     for name, label in (("tracked", "Part 2 (SIFT + LK)  "), ("sift_only", "Part 2 (SIFT only)  "),
-                        ("plain", "Part 2 plain way    ")):
+                        ("dog_only", "Part 2 (DoG + SIFT) "), ("plain", "Part 2 plain way    ")):
         d = p2[name]
         print(f"  {label} median {d['median_ms']:7.2f} ms  mean {d['mean_ms']:7.2f}  p90 {d['p90_ms']:7.2f}   "
               f"{acc(d)}")

@@ -10,6 +10,13 @@ centre.  Here:
 * live frames are downscaled by the same ``scale`` (area averaging), SIFT-described (``nfeatures``
   strongest), matched with kNN k=2 (brute force L2 for small sets, FLANN KD-tree for large ones) and the
   Lowe ratio test, and the homography is fitted with ``cv2.USAC_MAGSAC`` (or RANSAC);
+* ``features="dog"`` describes the reference and the frames with :mod:`companion.vision.features`
+  instead of OpenCV's SIFT detector: DoG keypoints from the image's own resolution (no 2x upsampling,
+  which is most of SIFT's time), a grid-bucketed budget, upright SIFT descriptors; about 40 % less time
+  per frame for 2-3 % fewer frames found on the tuning sets, so it is the option, not the default;
+* the inliers must pin the answer (:func:`projection_spread`: the 1-sigma of the projected centre and
+  of the opening's scale from the fit's covariance; gated for ``features="dog"``, reported as
+  ``extra["center_sigma_px"]`` / ``extra["depth_sigma"]`` always);
 * optionally (``roi=True``) SIFT runs on a crop around the last projected quad, with a fallback to the
   full frame when that fails;
 * optionally (``track=True``, the default) the inlier points are tracked with pyramidal Lucas-Kanade
@@ -51,6 +58,7 @@ from companion.errors import InvalidArgument, VisionInputError
 from companion.vision import quad as Q
 from companion.vision.checks import check_bgr, check_corners, check_quad
 from companion.vision.face import side_support
+from companion.vision.features import DOG_SETTINGS, FeatureSettings, describe
 from companion.vision.observation import WindowObservation
 from companion.vision.track import OpeningPrior, refine_on_edges, wall_points
 
@@ -108,6 +116,54 @@ def check_homography(h: np.ndarray | None, src: np.ndarray, dst: np.ndarray, inl
     return HomographyCheck(True, "", k, ratio, med, det, cond)
 
 
+def projection_spread(h: np.ndarray, src: np.ndarray, dst: np.ndarray, corners_ref: np.ndarray,
+                      min_sigma_px: float = 1.0) -> tuple[float, float]:
+    """How well the inliers pin what the answer is made of: the 1-sigma of the projected opening's centre
+    (px, largest axis) and of its scale (sqrt of its area, relative: the depth's relative 1-sigma), from
+    the covariance of the 8 homography parameters fitted to ``src`` -> ``dst`` (N x 2 inliers, full-res
+    px) with the inliers' RMS residual (at least ``min_sigma_px``) as their noise.
+
+    A homography fitted to a few matches bunched in one corner of the wall fits them to a pixel and still
+    puts the opening's far side, and so its centre and depth, where it likes: its spread says so."""
+    h = h / h[2, 2]
+    x, y = src[:, 0], src[:, 1]
+    w = h[2, 0] * x + h[2, 1] * y + 1.0
+    u = (h[0, 0] * x + h[0, 1] * y + h[0, 2]) / w
+    v = (h[1, 0] * x + h[1, 1] * y + h[1, 2]) / w
+    n = len(src)
+    j = np.zeros((2 * n, 8))
+    j[0::2, 0], j[0::2, 1], j[0::2, 2] = x / w, y / w, 1.0 / w
+    j[1::2, 3], j[1::2, 4], j[1::2, 5] = x / w, y / w, 1.0 / w
+    j[0::2, 6], j[0::2, 7] = -u * x / w, -u * y / w
+    j[1::2, 6], j[1::2, 7] = -v * x / w, -v * y / w
+    res = np.hypot(u - dst[:, 0], v - dst[:, 1])
+    sig = max(min_sigma_px, float(np.sqrt(np.mean(res ** 2))))
+    try:
+        cov = np.linalg.inv(j.T @ j) * sig * sig
+    except np.linalg.LinAlgError:
+        return float("inf"), float("inf")
+    hv = h.reshape(-1)[:8]
+    steps = np.where(np.arange(8) < 6, 1e-6 * np.maximum(1.0, np.abs(hv)), 1e-9)
+    params = np.vstack([hv, hv + np.diag(steps)])                       # 9 x 8: H and each nudge
+    hs = np.concatenate([params, np.ones((9, 1))], axis=1).reshape(9, 3, 3)
+    ch = np.column_stack([corners_ref, np.ones(4)]) @ hs.transpose(0, 2, 1)   # 9 x 4 x 3
+    c = ch[..., :2] / ch[..., 2:]
+    d1, d2 = c[:, 2] - c[:, 0], c[:, 3] - c[:, 1]
+    cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+    r = c[:, 1] - c[:, 0]
+    t = (r[:, 0] * d2[:, 1] - r[:, 1] * d2[:, 0]) / np.where(np.abs(cross) > 1e-12, cross, 1e-12)
+    centre = c[:, 0] + t[:, None] * d1                                     # the diagonals' intersection
+    f = np.column_stack([centre, np.sqrt(np.maximum(0.5 * np.abs(cross), 1e-9))])
+    f0 = f[0]
+    jf = ((f[1:] - f0) / steps[:, None]).T
+    cf = jf @ cov @ jf.T
+    if not np.all(np.isfinite(cf)):
+        return float("inf"), float("inf")
+    c_sig = float(np.sqrt(max(0.0, np.max(np.linalg.eigvalsh(cf[:2, :2])))))
+    d_sig = float(np.sqrt(max(0.0, cf[2, 2])) / f0[2])
+    return c_sig, d_sig
+
+
 def projected_quad_ok(corners: np.ndarray, camera: CameraModel, window: Window, *,
                       max_rect_error: float = 0.3, min_range_m: float = 0.25, max_range_m: float = 4.0) -> str:
     """'' if the projected reference corners form a plausible image of the entrance, else why not."""
@@ -149,7 +205,9 @@ class HomographyLocator:
     ``reference_corners_px``: 4 x 2, TL, TR, BR, BL of the opening in ``reference_bgr``.
 
     Tuning keywords: ``scale`` (0.5: SIFT on 240 x 180), ``nfeatures`` (live frame), ``ref_nfeatures``,
-    ``contrast_threshold``, ``n_octave_layers``, ``ratio`` (Lowe, 0.75), ``method`` ("magsac" | "ransac" |
+    ``contrast_threshold``, ``n_octave_layers``, ``features`` ("sift" | "dog") and ``dog`` (the budget
+    and layers of the DoG features), ``max_center_sigma_px`` / ``max_depth_sigma`` (the spread gate;
+    None: 5 px and 5 % for "dog", off for "sift"), ``ratio`` (Lowe, 0.75), ``method`` ("magsac" | "ransac" |
     "usac"), ``reproj_threshold_px`` (full-res px), ``min_inliers``, ``min_inlier_ratio``,
     ``max_median_error_px``, ``det_range``, ``max_condition``, ``max_rect_error``, ``mask_margin_px``
     (around the opening in the reference), ``matcher`` ("auto" | "bf" | "flann"; auto = BF up to
@@ -169,13 +227,20 @@ class HomographyLocator:
                  track: bool = True, keyframe_interval: int = 6, min_track_points: int = 30,
                  max_track_points: int = 120, normalise: bool = True, min_ref_features: int = 6,
                  min_inliers_strong: int = 6, edge_check: bool = True, verify_below: int = 20,
-                 verify_px: float = 4.0) -> None:
+                 verify_px: float = 4.0, features: str = "sift", dog: FeatureSettings = DOG_SETTINGS,
+                 max_center_sigma_px: float | None = None, max_depth_sigma: float | None = None) -> None:
         ref = check_bgr(reference_bgr, camera, what="reference image")
         corners = check_corners(reference_corners_px, what="reference_corners_px")
         if not 0.1 <= scale <= 1.0:
             raise InvalidArgument(f"scale must be in 0.1..1, got {scale!r}")
         if method not in _METHODS:
             raise InvalidArgument(f"method must be one of {sorted(_METHODS)}, got {method!r}")
+        if features not in ("dog", "sift"):
+            raise InvalidArgument(f"features must be 'dog' or 'sift', got {features!r}")
+        self.features = features
+        if features == "dog":  # its own budget and scale sampling (tuned), the other settings shared
+            nfeatures, n_octave_layers = dog.nfeatures, dog.n_octave_layers
+        self._compute_sift = cv2.SIFT_create(nOctaveLayers=int(n_octave_layers))
         if matcher not in ("auto", "bf", "flann"):
             raise InvalidArgument(f"matcher must be 'auto', 'bf' or 'flann', got {matcher!r}")
         self.camera, self.window = camera, window
@@ -190,6 +255,13 @@ class HomographyLocator:
         self.det_range = (float(det_range[0]), float(det_range[1]))
         self.max_condition = float(max_condition)
         self.max_rect_error = float(max_rect_error)
+        # the spread gate (projection_spread): on for the DoG features, whose fewer inliers let a
+        # homography extrapolate (on the tuning sets it removed 4 of 6 wrong answers for 5 right ones); off
+        # for OpenCV's SIFT, where it removed no wrong answer (the one there sat at 2.9 px) and 2 right ones
+        gate = features == "dog"
+        self.max_center_sigma_px = float(max_center_sigma_px if max_center_sigma_px is not None
+                                         else (5.0 if gate else math.inf))
+        self.max_depth_sigma = float(max_depth_sigma if max_depth_sigma is not None else (0.05 if gate else math.inf))
         self.roi, self.roi_margin = bool(roi), float(roi_margin)
         self.track, self.keyframe_interval = bool(track), max(1, int(keyframe_interval))
         self.min_track_points, self.max_track_points = int(min_track_points), int(max_track_points)
@@ -200,35 +272,41 @@ class HomographyLocator:
         # blotches and shapes at a contrast SIFT's threshold lets through
         self._clahe = cv2.createCLAHE(clipLimit=2.5, tileGridSize=(4, 4)) if normalise else None
         gray_ref = _to_gray(ref)
-        kps, desc = self._describe_reference(gray_ref, self.scale, mask_margin_px, int(ref_nfeatures),
-                                             int(n_octave_layers), float(contrast_threshold))
+        self._ref = self._reference_features(features, gray_ref, mask_margin_px, int(nfeatures), int(ref_nfeatures),
+                                             int(n_octave_layers), float(contrast_threshold), int(min_ref_features),
+                                             matcher, int(flann_above))
+        self.scale = self._ref.scale
+        self.ref_points, self.ref_desc, self.matcher_name = self._ref.points, self._ref.desc, self._ref.matcher_name
+        self._gray: np.ndarray | None = None
+        self.reset()
+
+    def _reference_features(self, kind: str, gray_ref: np.ndarray, margin_px: float, nfeatures: int,
+                            ref_nfeatures: int, layers: int, contrast: float, min_ref_features: int, matcher: str,
+                            flann_above: int) -> "_Features":
+        scale = self.scale
+        kps, desc = self._describe_reference(kind, gray_ref, scale, margin_px, ref_nfeatures, layers, contrast)
         n_feat = 0 if desc is None else len(kps)
-        if n_feat < min_ref_features and self.scale < 1.0:
+        if n_feat < min_ref_features and scale < 1.0:
             # short of texture at this scale: the full resolution and a lower contrast threshold (the live
             # frames follow: same scale, same budget per pixel)
-            k2, d2 = self._describe_reference(gray_ref, 1.0, mask_margin_px, 2 * int(ref_nfeatures),
-                                              int(n_octave_layers), float(contrast_threshold) / 2)
+            k2, d2 = self._describe_reference(kind, gray_ref, 1.0, margin_px, 2 * ref_nfeatures, layers, contrast / 2)
             if d2 is not None and len(k2) > n_feat:
                 kps, desc, n_feat = k2, d2, len(k2)
-                self.scale, nfeatures, contrast_threshold = 1.0, 2 * int(nfeatures), float(contrast_threshold) / 2
-        self._sift = cv2.SIFT_create(nfeatures=int(nfeatures), nOctaveLayers=int(n_octave_layers),
-                                     contrastThreshold=float(contrast_threshold))
+                scale, nfeatures, contrast = 1.0, 2 * nfeatures, contrast / 2
         if desc is None or n_feat < self.min_inliers_strong:
             raise VisionInputError(
                 f"the reference image has only {n_feat} usable SIFT features on the wall around the opening; "
                 f"at least {self.min_inliers_strong} are needed (more texture or light)")
-        self.ref_points = _kp_full(kps, self.scale)
-        self.ref_desc = desc.astype(np.float32)
-        use_flann = matcher == "flann" or (matcher == "auto" and len(kps) > flann_above)
-        if use_flann:
-            self._matcher = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 32})
+        use_flann = matcher == "flann" or (matcher == "auto" and n_feat > flann_above)
+        m = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 32}) if use_flann else cv2.BFMatcher(cv2.NORM_L2)
+        d = desc.astype(np.float32)
+        m.add([d])
+        m.train()
+        if kind == "dog":
+            live = FeatureSettings(nfeatures=nfeatures, contrast_threshold=contrast, n_octave_layers=layers)
         else:
-            self._matcher = cv2.BFMatcher(cv2.NORM_L2)
-        self._matcher.add([self.ref_desc])
-        self._matcher.train()
-        self.matcher_name = "flann" if use_flann else "bf"
-        self._gray: np.ndarray | None = None
-        self.reset()
+            live = cv2.SIFT_create(nfeatures=nfeatures, nOctaveLayers=layers, contrastThreshold=contrast)
+        return _Features(kind, scale, _kp_full(kps, scale), d, m, "flann" if use_flann else "bf", live)
 
     @classmethod
     def from_frame(cls, bgr: np.ndarray, corners_px: np.ndarray, camera: CameraModel = PAPER_CAMERA,
@@ -248,13 +326,11 @@ class HomographyLocator:
     def _prep(self, small: np.ndarray) -> np.ndarray:
         return self._clahe.apply(small) if self._clahe is not None else small
 
-    def _describe_reference(self, gray: np.ndarray, scale: float, margin_px: float, nfeatures: int,
+    def _describe_reference(self, kind: str, gray: np.ndarray, scale: float, margin_px: float, nfeatures: int,
                             n_octave_layers: int, contrast_threshold: float):
         """SIFT of the reference at ``scale`` with the opening masked out: grown by ``margin_px``, or, when
         negative, shrunk by it, which keeps the features on the opening's own corners and edges (on the
         wall's plane; on a plain wall the best there are)."""
-        sift = cv2.SIFT_create(nfeatures=nfeatures, nOctaveLayers=n_octave_layers,
-                               contrastThreshold=contrast_threshold)
         small = self._prep(_down(gray, scale))
         mask = np.full(small.shape, 255, np.uint8)
         c_small = (self.reference_corners + 0.5) * scale - 0.5
@@ -262,6 +338,11 @@ class HomographyLocator:
         grow = c_small + (c_small - centre) / (np.linalg.norm(c_small - centre, axis=1)[:, None] + 1e-9) \
             * margin_px * scale * math.sqrt(2)
         cv2.fillPoly(mask, [np.round(grow).astype(np.int32)], 0)
+        if kind == "dog":
+            return describe(small, FeatureSettings(nfeatures=nfeatures, contrast_threshold=contrast_threshold,
+                                                   n_octave_layers=n_octave_layers), mask, self._compute_sift)
+        sift = cv2.SIFT_create(nfeatures=nfeatures, nOctaveLayers=n_octave_layers,
+                               contrastThreshold=contrast_threshold)
         return sift.detectAndCompute(small, mask)
 
     def reset(self) -> None:
@@ -308,6 +389,7 @@ class HomographyLocator:
         return Q.make_observation(
             corners, self.camera, self.window, source="homography", confidence=conf, inliers=chk.inliers,
             extra={"inlier_ratio": chk.inlier_ratio, "median_error_px": chk.median_error_px,
+                   "center_sigma_px": self._spread[0], "depth_sigma": self._spread[1],
                    "h_det": chk.det, "h_condition": chk.condition, "tracked": 1.0 if mode == "track" else 0.0})
 
     def _edges_confirm(self, gray: np.ndarray, corners: np.ndarray) -> bool:
@@ -363,6 +445,11 @@ class HomographyLocator:
         h = h / h[2, 2]
         corners = cv2.perspectiveTransform(self.reference_corners.reshape(-1, 1, 2), h).reshape(4, 2)
         why = projected_quad_ok(corners, self.camera, self.window, max_rect_error=self.max_rect_error)
+        m = inl.reshape(-1).astype(bool)
+        self._spread = projection_spread(h, src[m], dst[m], self.reference_corners)
+        if not why and (self._spread[0] > self.max_center_sigma_px or self._spread[1] > self.max_depth_sigma):
+            why = (f"the inliers do not pin the opening (centre 1-sigma {self._spread[0]:.1f} px, depth "
+                   f"{100 * self._spread[1]:.1f} %)")
         if not why:
             why = self._edges_agree(corners, chk)
         if why:
@@ -424,31 +511,50 @@ class HomographyLocator:
         return (int(max(0, x0 - mx)), int(max(0, y0 - my)), int(min(w, x1 + mx + 1)), int(min(h, y1 + my + 1)))
 
     def _sift_in(self, gray: np.ndarray, box):
+        """The homography from the features of ``gray`` (or of its ``box`` crop) matched to the reference's."""
         if box is not None:
             x0, y0, x1, y1 = box
             if (x1 - x0) * (y1 - y0) > 0.8 * gray.size:  # the crop would not save anything
                 return None
-            small = self._prep(_down(gray[y0:y1, x0:x1], self.scale))
-            off = (x0 * self.scale, y0 * self.scale)
         else:
-            small, off = self._prep(_down(gray, self.scale)), (0.0, 0.0)
-        kps, desc = self._sift.detectAndCompute(small, None)
+            x0, y0, x1, y1 = 0, 0, gray.shape[1], gray.shape[0]
+        return self._match_in(gray[y0:y1, x0:x1], (x0, y0), self._ref)
+
+    def _match_in(self, crop: np.ndarray, origin: tuple[int, int], feat: "_Features"):
+        small = self._prep(_down(crop, feat.scale))
+        off = (origin[0] * feat.scale, origin[1] * feat.scale)
+        if feat.kind == "dog":
+            kps, desc = describe(small, feat.live, None, self._compute_sift)
+        else:
+            kps, desc = feat.live.detectAndCompute(small, None)
         if desc is None or len(kps) < self.min_inliers_strong:
             self.last_check = HomographyCheck(False, f"{0 if desc is None else len(kps)} features in the frame")
             return None
-        pairs = self._matcher.knnMatch(desc.astype(np.float32), k=2)
+        pairs = feat.matcher.knnMatch(desc.astype(np.float32), k=2)
         good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < self.ratio * p[1].distance]
+        pts = _kp_full(kps, feat.scale, off)
+        src = feat.points[[m.trainIdx for m in good]]
+        dst = pts[[m.queryIdx for m in good]]
         if good:
-            pts = _kp_full(kps, self.scale, off)
-            self._matches = (self.ref_points[[m.trainIdx for m in good]], pts[[m.queryIdx for m in good]])
+            self._matches = (src, dst)
         if len(good) < self.min_inliers_strong:
             self.last_check = HomographyCheck(False, f"{len(good)} matches pass the ratio test")
             return None
-        pts = _kp_full(kps, self.scale, off)
-        src = self.ref_points[[m.trainIdx for m in good]]
-        dst = pts[[m.queryIdx for m in good]]
-        self._matches = (src, dst)
         return self._finish(src, dst, self.reproj_threshold_px, "sift")
+
+
+@dataclass(frozen=True)
+class _Features:
+    """One kind of features of the reference: its points (full-res px), descriptors and matcher, and how
+    live frames are described to match them (the scale, and the settings or the OpenCV SIFT object)."""
+
+    kind: str
+    scale: float
+    points: np.ndarray
+    desc: np.ndarray
+    matcher: cv2.DescriptorMatcher
+    matcher_name: str
+    live: object
 
 
 def plain_locate(reference_gray: np.ndarray, reference_corners_px: np.ndarray, frame_gray: np.ndarray,
