@@ -78,6 +78,7 @@ class Candidate:
     confidence: float
     fill: float = 0.0          # (centre median - inside band) / (frame band - inside band): ~0 for the opening
     face: object = None        # FaceEvidence of the box face around it, when checked
+    prior: np.ndarray | None = None  # the opening predicted from the box face's outline (face-first)
 
 
 class WindowDetector:
@@ -107,7 +108,9 @@ class WindowDetector:
                  fallback: bool = True, good_confidence: float = 0.85,
                  coarse_slack_px: float = 8.0, rect_slack_px: float = 1.5, max_fill: float = 0.5,
                  box: Box | None = Box(), face_check: bool | None = None, min_face_sides: int = 2,
-                 face_band_frac: float = 0.02, weak_canny: tuple[float, float] = (10.0, 30.0)) -> None:
+                 face_band_frac: float = 0.02, weak_canny: tuple[float, float] = (10.0, 30.0),
+                 face_first: bool = True, face_first_contrast: float = 4.0,
+                 face_first_support: float = 0.2) -> None:
         if polarity not in _POLARITIES:
             raise InvalidArgument(f"polarity must be one of {_POLARITIES}, got {polarity!r}")
         if not 0.1 <= scale <= 1.0:
@@ -149,9 +152,18 @@ class WindowDetector:
         self._methods = ("canny", "threshold") if polarity == "dark" else ("canny", "threshold", "global")
         # when nothing passed: Canny at low thresholds (an opening whose inside is about as bright as the
         # face, lit like the room, has 5-18 grey levels of contrast; the usual thresholds see none of it)
+        # and then face-first: the box face's outline (a strong edge loop of the face's shape) predicts the
+        # opening, refined on its own faint edges and held to the prediction and to the whole face outline
         self._last_resort: tuple[str, ...] = ("weak",) if polarity == "dark" else ()
+        if polarity == "dark" and self.face_check and face_first:
+            self._last_resort += ("face",)
+        self._face_detector: WindowDetector | None = None
+        self._cache: dict | None = None
+        self.face_first_contrast = float(face_first_contrast)
+        self.face_first_support = float(face_first_support)
         self._grayf: np.ndarray | None = None
         self._kernel = np.ones((3, 3), np.uint8)
+        self._kernel5 = np.ones((5, 5), np.uint8)
         # shortest outline (in downscaled px) of an entrance at max range, with a margin for tilt
         w_min = camera.fx * window.width_m / self.max_range_m * self.scale
         h_min = camera.fy * window.height_m / self.max_range_m * self.scale
@@ -209,13 +221,37 @@ class WindowDetector:
         last fallback from inside, one Otsu threshold over the frame, for an opening whose
         inside is split in two by a strong edge (the horizon seen through it).
         """
+        if method == "face":
+            return self._face_quads(gray)
+        return self._quads_from(self._contours(gray, method))
+
+    def _contours(self, gray: np.ndarray, method: str) -> list[np.ndarray]:
+        """The outlines of one segmentation of ``gray`` (downscaled px); cached for the frame being
+        searched (the face-first last resort reuses the Canny ones)."""
+        cache = self._cache
+        if cache is not None and method in cache:
+            return cache[method]
         s = self.scale
-        small = gray if s == 1.0 else cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
-        small = cv2.GaussianBlur(small, (3, 3), 0)
+        small = cache.get("small") if cache is not None else None
+        if small is None:
+            small = gray if s == 1.0 else cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+            small = cv2.GaussianBlur(small, (3, 3), 0)
+            if cache is not None:
+                cache["small"] = small
         if method in ("canny", "weak"):
             lo_t, hi_t = (self.canny_low, self.canny_high) if method == "canny" else self.weak_canny
             edges = cv2.Canny(small, lo_t, hi_t, L2gradient=True)
+            if cache is not None:
+                cache[method + "_edges"] = edges
             edges = cv2.dilate(edges, self._kernel)
+            contours = list(cv2.findContours(edges, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)[0])
+        elif method == "face":
+            # the box face's outline: the Canny edges closed over wider gaps (where the stand or a print
+            # on the wall meets the face, the face's edge loop breaks and its inside leaks into the room)
+            edges = cache.get("canny_edges") if cache is not None else None
+            if edges is None:
+                edges = cv2.Canny(small, self.canny_low, self.canny_high, L2gradient=True)
+            edges = cv2.dilate(edges, self._kernel5)
             contours = list(cv2.findContours(edges, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)[0])
         elif method == "global":
             # One global (Otsu) threshold: an opening whose inside is two-toned (from inside the box, the
@@ -247,6 +283,14 @@ class WindowDetector:
                     mask = cv2.adaptiveThreshold(small, 255, cv2.ADAPTIVE_THRESH_MEAN_C, mode, block, c)
                     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
                     contours += list(cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)[0])
+        if cache is not None:
+            cache[method] = contours
+        return contours
+
+    def _quads_from(self, contours: list[np.ndarray]) -> list[np.ndarray]:
+        """The coarse quads (full-resolution px, TL, TR, BR, BL) of the outlines that may be the window:
+        length, area and aspect in range, at most ``max_candidates``, best rectangle fit first."""
+        s = self.scale
         lo, hi = self._min_len, self._max_len
         quads: list[tuple[float, np.ndarray]] = []
         bw_lo = self._min_len / 3.0
@@ -294,6 +338,29 @@ class WindowDetector:
                 break
         return kept
 
+    def _face_quads(self, gray: np.ndarray) -> list[np.ndarray]:
+        """Openings predicted from the box face: the Canny outlines of the face's shape (the edge loop of
+        the face against the room is strong even when the opening's is faint), each mapped to the opening
+        by the face plane's homography (the entrance centred on the face)."""
+        if self.box is None:
+            return []
+        fd = self._face_detector
+        if fd is None:
+            fd = self._face_detector = WindowDetector(
+                self.camera, Window(self.box.width_m, self.box.height_m), polarity="either", scale=self.scale,
+                min_range_m=self.min_range_m, max_range_m=self.max_range_m, max_rect_error=self.max_rect_error,
+                max_candidates=3, box=None, face_check=False, fallback=False, coarse_slack_px=self.coarse_slack_px)
+        fw, fh = self.box.width_m / 2.0, self.box.height_m / 2.0
+        face_m = np.array([[-fw, -fh], [fw, -fh], [fw, fh], [-fw, fh]], np.float32)
+        win_m = self.window.corners_m().reshape(-1, 1, 2)
+        out = []
+        for fq in fd._quads_from(self._contours(gray, "face")):
+            hgr = cv2.getPerspectiveTransform(face_m, fq.astype(np.float32))
+            q = cv2.perspectiveTransform(win_m, hgr).reshape(4, 2)
+            if np.all(np.isfinite(q)) and Q.is_convex_clockwise(q):
+                out.append(q)
+        return out
+
     @staticmethod
     def _hull_quads(hull: np.ndarray, area: float):
         """Quads for one outline, best guess first (a generator: the caller stops at a good one).
@@ -335,23 +402,36 @@ class WindowDetector:
         earlier segmentation already gave (the same outline) is not refined again."""
         grayf = gray.astype(np.float32) if grayf is None else grayf
         self._grayf = grayf
-        passes = self.refine_passes if passes is None else passes
+        self._cache = {}
+        try:
+            return self._search_stages(gray, grayf, self.refine_passes if passes is None else passes, best_only)
+        finally:
+            self._cache = None
+
+    def _search_stages(self, gray: np.ndarray, grayf: np.ndarray, passes: int,
+                       best_only: bool) -> list[Candidate]:
         pending: list[Candidate] = []
         tried: list[np.ndarray] = []
         for stage in (self._methods, self._last_resort):
             for method in stage:
+                prior = method == "face"
+                faced: list[np.ndarray] = []
                 for q in self.coarse_quads(gray, method):
-                    if any(np.abs(t - q).max() < 3.0 for t in tried):
+                    # a prediction from the face is held to other checks: refined even where a contour was
+                    seen = faced if prior else tried
+                    if any(np.abs(t - q).max() < 3.0 for t in seen):
                         continue
-                    tried.append(q)
-                    cand = self._refine(grayf, q, radius=max(4, int(math.ceil(3.0 / self.scale))))
-                    if cand is not None and (passes > 1 or not self._accept(cand, face=False)
-                                             and self._worth_again(cand, q)):
+                    seen.append(q)
+                    cand = self._refine(grayf, q, radius=max(4, int(math.ceil(3.0 / self.scale))), lenient=prior)
+                    if cand is not None and not prior and (passes > 1 or not self._accept(cand, face=False)
+                                                           and self._worth_again(cand, q)):
                         # a second, narrower pass from the refined corners (which may have moved by a few
                         # pixels from a coarse quad that a mark or a rounded corner pulled off)
                         again = self._refine(grayf, cand.corners, radius=3 if passes == 1 else 2)
                         if again is not None:
                             cand = again
+                    if cand is not None and prior:
+                        cand.prior = q
                     if cand is None or not self._accept(cand, face=False):
                         continue
                     if cand.confidence >= self.good_confidence and self._face_ok(cand):
@@ -419,12 +499,24 @@ class WindowDetector:
         return h >= cam.fy * win.height_m / (1.1 * self.max_range_m)
 
     def _accept(self, c: Candidate, face: bool = True) -> bool:
-        """Every check on a refined candidate; the box face's last, and only with ``face``."""
-        if c.support.min() < self.min_support or c.rect_error > self.rect_tolerance(c.corners):
+        """Every check on a refined candidate; the box face's last, and only with ``face``.
+
+        A face-first candidate (``c.prior``: predicted from the face's outline) may have one faint side
+        (support down to ``face_first_support``) and ``face_first_contrast`` grey levels, but must lie
+        where the face put it and have the whole face outline around it (:meth:`_face_ok`)."""
+        if c.prior is not None:
+            sup = np.sort(c.support)
+            if sup[0] < self.face_first_support or sup[2] < self.min_support:
+                return False
+            if np.abs(c.corners - c.prior).max() > max(4.0, 0.07 * Q.width_px(c.prior)):
+                return False
+        elif c.support.min() < self.min_support:
+            return False
+        if c.rect_error > self.rect_tolerance(c.corners):
             return False
         if not c.fill <= self.max_fill:  # light middle: a framed poster, not an opening
             return False
-        if abs(c.contrast) < self.min_contrast:
+        if abs(c.contrast) < (self.min_contrast if c.prior is None else self.face_first_contrast):
             return False
         if self.polarity == "dark" and c.contrast <= 0 or self.polarity == "bright" and c.contrast >= 0:
             return False
@@ -445,10 +537,15 @@ class WindowDetector:
         if c.face is None:
             c.face = face_evidence(self._grayf if self._bgr is None else self._bgr, c.corners, self.window,
                                    self.box, band_frac=self.face_band_frac)
+        if c.prior is not None:  # face-first: every side of the face in view, at least three
+            return c.face.visible >= 3 and c.face.supported == c.face.visible
         return c.face.ok(self.min_face_sides)
 
-    def _refine(self, grayf: np.ndarray, quad: np.ndarray, radius: int) -> Candidate | None:
+    def _refine(self, grayf: np.ndarray, quad: np.ndarray, radius: int, lenient: bool = False) -> Candidate | None:
         """Fit a line to each side from gradient peaks across it; corners = intersections of the lines.
+
+        ``lenient`` (a quad predicted from the box face): the weakest side may be supported down to
+        ``face_first_support``; the confidence then goes by the second weakest.
 
         All four sides are processed at once: ``_SAMPLES`` profiles per side, each ``2 * radius + 3``
         px long across the edge, sampled with one ``cv2.remap``.
@@ -524,7 +621,10 @@ class WindowDetector:
         # the middle of the quad (bilinear grid over the central half): an opening is dark all through,
         # a framed poster (dark frame, light middle) is light there
         tol = self.rect_tolerance(corners)
-        if support.min() < self.min_support or rect_err > tol:
+        sup = np.sort(support)
+        weak = sup[0] < self.min_support and not (lenient and sup[0] >= self.face_first_support
+                                                  and sup[2] >= self.min_support)
+        if weak or rect_err > tol:
             return Candidate(corners=corners, support=support, residual_px=res, rect_error=rect_err,
                              contrast=contrast, confidence=0.0, fill=float("nan"))
         gp = corners[0] * _G00 + corners[1] * _G10 + corners[2] * _G11 + corners[3] * _G01
@@ -534,7 +634,7 @@ class WindowDetector:
         inside = float(prof[:, :radius].mean())
         med = float(np.partition(mid.ravel(), mid.size // 2)[mid.size // 2])
         fill = (med - inside) / contrast if abs(contrast) > 1e-6 else 1.0
-        conf = (float(support.min()) * math.exp(-((rect_err / tol) ** 2))
+        conf = (float(sup[2] if lenient else sup[0]) * math.exp(-((rect_err / tol) ** 2))
                 * math.exp(-((res / 1.5) ** 2)))
         return Candidate(corners=corners, support=support, residual_px=res, rect_error=rect_err,
                          contrast=contrast, confidence=conf, fill=fill)
