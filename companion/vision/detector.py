@@ -349,12 +349,16 @@ class WindowDetector:
             fd = self._face_detector = WindowDetector(
                 self.camera, Window(self.box.width_m, self.box.height_m), polarity="either", scale=self.scale,
                 min_range_m=self.min_range_m, max_range_m=self.max_range_m, max_rect_error=self.max_rect_error,
-                max_candidates=3, box=None, face_check=False, fallback=False, coarse_slack_px=self.coarse_slack_px)
+                max_candidates=8, box=None, face_check=False, fallback=False, coarse_slack_px=self.coarse_slack_px)
         fw, fh = self.box.width_m / 2.0, self.box.height_m / 2.0
         face_m = np.array([[-fw, -fh], [fw, -fh], [fw, fh], [-fw, fh]], np.float32)
         win_m = self.window.corners_m().reshape(-1, 1, 2)
         out = []
         for fq in fd._quads_from(self._contours(gray, "face")):
+            if self._grayf is not None:  # the face's own edges, to a fraction of a pixel where they hold
+                fit = fd._refine(self._grayf, fq, radius=max(4, int(math.ceil(3.0 / self.scale))))
+                if fit is not None and fit.support.min() >= 0.5 and np.abs(fit.corners - fq).max() <= 8.0:
+                    fq = fit.corners
             hgr = cv2.getPerspectiveTransform(face_m, fq.astype(np.float32))
             q = cv2.perspectiveTransform(win_m, hgr).reshape(4, 2)
             if np.all(np.isfinite(q)) and Q.is_convex_clockwise(q):
@@ -514,7 +518,7 @@ class WindowDetector:
             return False
         if c.rect_error > self.rect_tolerance(c.corners):
             return False
-        if not c.fill <= self.max_fill:  # light middle: a framed poster, not an opening
+        if not c.fill <= (self.max_fill if c.prior is None else 0.8):  # light middle: a framed poster
             return False
         if abs(c.contrast) < (self.min_contrast if c.prior is None else self.face_first_contrast):
             return False
@@ -538,7 +542,7 @@ class WindowDetector:
             c.face = face_evidence(self._grayf if self._bgr is None else self._bgr, c.corners, self.window,
                                    self.box, band_frac=self.face_band_frac)
         if c.prior is not None:  # face-first: every side of the face in view, at least three
-            return c.face.visible >= 3 and c.face.supported == c.face.visible
+            return c.face.visible >= 3 and c.face.supported >= c.face.visible - 1
         return c.face.ok(self.min_face_sides)
 
     def _refine(self, grayf: np.ndarray, quad: np.ndarray, radius: int, lenient: bool = False) -> Candidate | None:
