@@ -38,7 +38,7 @@ def synthetic_part2():
 def test_part1_found_and_never_wrong_on_broadened_synthetic_frames(synthetic_part1):
     ours, plain = synthetic_part1["ours"], synthetic_part1["plain"]
     assert ours["frames"] == 50
-    assert ours["found_rate"] >= 0.88  # 47 of 50
+    assert ours["found_rate"] >= 0.94  # 48 of 50 (47 before the face-first pass)
     assert ours["wrong"] <= 1
     assert ours["found_rate"] > plain["found_rate"] and ours["wrong"] < plain["wrong"]
 
@@ -100,5 +100,5 @@ def test_low_contrast_opening_found_by_the_last_resort_pass():
         return sum(E._judge("part1", f, None if o is None else o.center_px, None if o is None else o.depth_m)
                    == "found" for f, o in zip(frames, obs))
 
-    with_pass, without = found(WindowDetector()), found(WindowDetector(weak_canny=(25.0, 70.0)))
+    with_pass, without = found(WindowDetector()), found(WindowDetector(weak_canny=(25.0, 70.0), face_first=False))
     assert with_pass >= 7 and without <= 4, (with_pass, without)  # 8 and 3 when written

@@ -203,3 +203,29 @@ def test_rejects_bad_tuning():
         WindowDetector(polarity="grey")
     with pytest.raises(ValueError):
         WindowDetector(scale=0.0)
+
+
+def test_face_first_finds_an_opening_lit_about_as_its_face():
+    """Tuning seed 171 of the broadened set: the interior shows ~13 grey levels across the outline, the
+    contours never close around it; the box face's outline predicts it and its faint edges confirm it."""
+    from sitl import broad as B
+
+    sc = B.part1_item(171).scene
+    assert WindowDetector(PAPER_CAMERA, Window(), face_first=False).detect(sc.image) is None
+    obs = WindowDetector(PAPER_CAMERA, Window()).detect(sc.image)
+    assert obs is not None and obs.extra.get("face_first") == 1.0
+    assert _center_error(obs, sc) <= 1.0
+    assert abs(obs.depth_m - sc.depth_m) <= 0.01 * sc.depth_m
+
+
+def test_face_first_adds_no_false_entrance_on_decoy_walls():
+    """Broadened empty frames (entrance-aspect decoys, prints, panels): the face-first pass answers on no
+    frame the contour stages did not already answer on (tuning seeds)."""
+    from sitl import broad as B
+
+    on, off = WindowDetector(PAPER_CAMERA, Window()), WindowDetector(PAPER_CAMERA, Window(), face_first=False)
+    extra = 0
+    for seed in range(100_000, 100_024):
+        img = B.empty_item(seed).scene.image
+        extra += on.detect(img) is not None and off.detect(img) is None
+    assert extra == 0

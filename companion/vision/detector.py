@@ -36,7 +36,14 @@ The paper's pipeline, made to hold up on real frames:
    or brighter, than their neighbourhood) and the best of both wins (``fallback=True``); a coarse quad
    already refined is not refined again; from inside, also one global (Otsu) threshold; from outside,
    when nothing passed, Canny once more at low thresholds (``weak_canny``: an opening whose inside is lit
-   about as the face shows 5-18 grey levels across its outline).
+   about as the face shows 5-18 grey levels across its outline);
+9. last, face-first (``face_first``): the box face's outline is a strong edge loop even when the
+   opening's is faint, so the Canny edges closed over 5 x 5 gaps give quads of the face's shape (refined
+   on their own edges where those hold), the face plane's homography puts the opening in each, and that
+   prediction is refined on the opening's edges with up to two faint sides (support down to
+   ``face_first_support``, ``face_first_contrast`` grey levels), then held to the prediction (7 % of the
+   width), to a middle up to 0.8 of the way to the frame's level, and to the face outline (three sides in
+   view at least, all of them but one found); such an answer has ``extra["face_first"]``.
 
 A flat printed rectangle of exactly the entrance's shape and polarity cannot be told from the opening in
 one frame; everything else (other aspect ratios, sizes outside ``min_range_m``..``max_range_m``, the
@@ -96,7 +103,9 @@ class WindowDetector:
     widening, px of height), ``max_fill`` (light-middle rejection), ``face_check`` / ``min_face_sides``
     / ``face_band_frac`` (the box face's outline around the opening: all sides of it in view but one, at
     least ``min_face_sides``, found in colour within ``face_band_frac`` of the face's diagonal of where
-    the opening puts it), ``weak_canny`` (the last-resort Canny thresholds).  Far limit: the width must fit
+    the opening puts it), ``weak_canny`` (the last-resort Canny thresholds), ``face_first`` /
+    ``face_first_contrast`` / ``face_first_support`` (the opening predicted from the face's outline when
+    nothing else passed; its faint sides' least support and contrast).  Far limit: the width must fit
     ``max_range_m``, or the height (which yaw does not shrink) ``1.1 * max_range_m``.
     """
 
@@ -206,6 +215,7 @@ class WindowDetector:
             partial=False,
             extra={"support_min": float(best.support.min()), "edge_residual_px": best.residual_px,
                    "rect_error": best.rect_error, "contrast": best.contrast,
+                   **({"face_first": 1.0} if best.prior is not None else {}),
                    **({"face_sides": float(best.face.supported), "face_sides_visible": float(best.face.visible)}
                       if best.face is not None else {})})
 
