@@ -1,0 +1,156 @@
+"""Sub-pixel refinement of a quad on its edges (Part 1): the sides' lines from gradient peaks across them.
+
+:func:`refine_quad` samples intensity profiles across each side of a coarse quad, finds the gradient peak
+of the expected polarity to a fraction of a pixel, fits a line to each side with outlier rejection and
+intersects adjacent lines for the corners; the fraction of profiles on each line is the side's support.
+The :class:`Candidate` it returns carries that evidence and a confidence (weakest support, rectangle
+error against :func:`rect_tolerance`, line residuals), which :class:`~companion.vision.WindowDetector`
+holds to its checks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from companion.config import CameraModel, Window
+from companion.vision import quad as Q
+
+
+@dataclass
+class Candidate:
+    """A refined quad and its evidence (for debugging and tests)."""
+
+    corners: np.ndarray
+    support: np.ndarray        # per side, fraction of profiles on the fitted line
+    residual_px: float         # RMS distance of the edge points to their side's line
+    rect_error: float
+    contrast: float            # frame band mean minus inside band mean (grey levels), signed
+    confidence: float
+    fill: float = 0.0          # (centre median - inside band) / (frame band - inside band): ~0 for the opening
+    face: object = None        # FaceEvidence of the box face around it, when checked
+    prior: np.ndarray | None = None  # the opening predicted from the box face's outline (face-first)
+
+
+def rect_tolerance(corners: np.ndarray, max_rect_error: float, rect_slack_px: float) -> float:
+    """Allowed rectangle error for a quad: ``max_rect_error`` plus ``rect_slack_px`` over its height in
+    pixels (the corners of a small, far entrance are good to a fraction of a pixel, which is several
+    per cent of its aspect)."""
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = corners.tolist()
+    h = 0.5 * (math.hypot(x2 - x1, y2 - y1) + math.hypot(x0 - x3, y0 - y3))
+    return max_rect_error + rect_slack_px / max(4.0, h)
+
+
+def refine_quad(grayf: np.ndarray, quad: np.ndarray, radius: int, *, camera: CameraModel, window: Window,
+            polarity: str, min_contrast: float, min_support: float, max_rect_error: float,
+            rect_slack_px: float, weak_support: float | None = None) -> Candidate | None:
+    """Fit a line to each side from gradient peaks across it; corners = intersections of the lines.
+
+    ``weak_support`` (a quad predicted from the box face): the two weakest sides may be supported down to
+    it; the confidence then goes by the third weakest.
+
+    All four sides are processed at once: ``_SAMPLES`` profiles per side, each ``2 * radius + 3``
+    px long across the edge, sampled with one ``cv2.remap``.
+    """
+    a = np.asarray(quad, np.float64).reshape(4, 2)
+    d = a[_NEXT] - a
+    length = np.hypot(d[:, 0], d[:, 1])
+    if length.min() < 4:
+        return None
+    d /= length[:, None]
+    n = d[:, ::-1] * _FLIP  # (d_y, -d_x): outward normals for clockwise order (v down)
+    offs = np.arange(-radius - 1, radius + 2, dtype=np.float64)
+    p = a[:, None, :] + (_T[None, :, None] * length[:, None, None]) * d[:, None, :]  # 4 x K x 2
+    mx = (p[:, :, 0, None] + offs[None, None, :] * n[:, None, None, 0]).reshape(-1, offs.size)
+    my = (p[:, :, 1, None] + offs[None, None, :] * n[:, None, None, 1]).reshape(-1, offs.size)
+    prof = cv2.remap(grayf, mx.astype(np.float32), my.astype(np.float32), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)
+    contrast = float(prof[:, -radius:].mean() - prof[:, :radius].mean())  # > 0: inside darker
+    if polarity == "dark":
+        sign = 1.0
+    elif polarity == "bright":
+        sign = -1.0
+    else:
+        sign = 1.0 if contrast >= 0 else -1.0
+    g = (0.5 * sign) * (prof[:, 2:] - prof[:, :-2])  # derivative along the outward normal
+    rows = np.arange(g.shape[0])
+    kmax = np.argmax(g, axis=1)
+    km = np.minimum(np.maximum(kmax, 1), g.shape[1] - 2)
+    y0, y1, y2 = g[rows, km - 1], g[rows, km], g[rows, km + 1]
+    den = y0 - 2.0 * y1 + y2
+    ok_den = (kmax == km) & (den < -1e-6)
+    frac = np.where(ok_den, 0.5 * (y0 - y2) / np.where(ok_den, den, -1.0), 0.0)
+    shift = (offs[1:-1][kmax] + np.minimum(np.maximum(frac, -0.5), 0.5)).reshape(4, _K)
+    w = (g[rows, kmax] >= max(3.0, 0.25 * min_contrast)).reshape(4, _K)
+    if (w.sum(axis=1) < 4).any():
+        return None
+    pts = p + shift[:, :, None] * n[:, None, :]  # 4 x K x 2 edge points
+    # fit, drop points > 2 px off, refit; inliers within 1 px.  The weighted moments of each side's
+    # points (1, x, y, xx, yy, xy) in one product per pass: these arrays are tiny, the calls are the cost
+    x, y = pts[:, :, 0], pts[:, :, 1]
+    feats = np.stack((np.ones_like(x), x, y, x * x, y * y, x * y), axis=2)  # 4 x K x 6
+    wf = w.astype(np.float64)
+    for thr in (2.0, 1.0):
+        mom = np.einsum("sk,skf->sf", wf, feats)
+        sw = mom[:, 0]
+        if sw.min() < 3:
+            return None
+        mx_, my_ = mom[:, 1] / sw, mom[:, 2] / sw
+        sxx = mom[:, 3] - sw * mx_ * mx_
+        syy = mom[:, 4] - sw * my_ * my_
+        sxy = mom[:, 5] - sw * mx_ * my_
+        th = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # direction of the line
+        ln = np.stack((-np.sin(th), np.cos(th)), axis=1)  # line normals
+        m = np.stack((mx_, my_), axis=1)
+        dist = np.abs((x - mx_[:, None]) * ln[:, 0, None] + (y - my_[:, None]) * ln[:, 1, None])
+        if thr == 2.0:
+            wf = wf * (dist <= thr)
+        else:
+            inl = (wf > 0) & (dist <= thr)
+    support = inl.sum(axis=1) / _K
+    res = float(np.sqrt((dist[inl] ** 2).mean())) if inl.any() else float("inf")
+    c = (ln * m).sum(axis=1)  # line i: ln_i . x = c_i
+    n0, c0 = ln[_PREV], c[_PREV]  # the previous side meets this side at corner i
+    det = n0[:, 0] * ln[:, 1] - n0[:, 1] * ln[:, 0]
+    if np.abs(det).min() < 1e-6:
+        return None
+    corners = np.empty((4, 2))
+    corners[:, 0] = (c0 * ln[:, 1] - n0[:, 1] * c) / det
+    corners[:, 1] = (n0[:, 0] * c - c0 * ln[:, 0]) / det
+    if not Q.is_convex_clockwise(corners):
+        return None
+    rect_err = Q.rectangle_error(corners, camera, window)
+    # the middle of the quad (bilinear grid over the central half): an opening is dark all through,
+    # a framed poster (dark frame, light middle) is light there
+    tol = rect_tolerance(corners, max_rect_error, rect_slack_px)
+    sup = np.sort(support)
+    lenient = weak_support is not None
+    weak = sup[0] < min_support and not (lenient and sup[0] >= weak_support and sup[2] >= min_support)
+    if weak or rect_err > tol:
+        return Candidate(corners=corners, support=support, residual_px=res, rect_error=rect_err,
+                         contrast=contrast, confidence=0.0, fill=float("nan"))
+    gp = corners[0] * _G00 + corners[1] * _G10 + corners[2] * _G11 + corners[3] * _G01
+    mid = cv2.remap(grayf, gp[:, 0].astype(np.float32).reshape(1, -1),
+                    gp[:, 1].astype(np.float32).reshape(1, -1), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_REPLICATE)
+    inside = float(prof[:, :radius].mean())
+    med = float(np.partition(mid.ravel(), mid.size // 2)[mid.size // 2])
+    fill = (med - inside) / contrast if abs(contrast) > 1e-6 else 1.0
+    conf = (float(sup[2] if lenient else sup[0]) * math.exp(-((rect_err / tol) ** 2))
+            * math.exp(-((res / 1.5) ** 2)))
+    return Candidate(corners=corners, support=support, residual_px=res, rect_error=rect_err,
+                     contrast=contrast, confidence=conf, fill=fill)
+
+
+#: Profiles per side and where along the side they are taken (clear of the corners).
+_K = 20
+_T = np.linspace(0.1, 0.9, _K)
+_NEXT = np.array([1, 2, 3, 0])
+_PREV = np.array([3, 0, 1, 2])
+_FLIP = np.array([1.0, -1.0])
+#: Bilinear weights of the corners (TL, TR, BR, BL) for a 7 x 5 grid over the quad's central half.
+_GU, _GV = (a.reshape(-1, 1) for a in np.meshgrid(np.linspace(0.25, 0.75, 7), np.linspace(0.25, 0.75, 5)))
+_G00, _G10, _G11, _G01 = (1 - _GU) * (1 - _GV), _GU * (1 - _GV), _GU * _GV, (1 - _GU) * _GV
