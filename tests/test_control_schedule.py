@@ -125,3 +125,12 @@ def test_exposure_pose_is_the_pose_the_frame_was_exposed_at():
     assert at.yaw_rad == pytest.approx(0.06)
     assert at.time_s == now.time_s  # the rest is the telemetry of now
     assert c.exposure_pose(-2.0, now) is now  # before the history: the pose of now
+
+
+def test_relaxed_limits_keep_the_paper_s_for_the_patience_then_grow_to_the_cap():
+    from companion.control.estimate import relaxed
+    lim, band = (0.015, 0.015, 6.0), (1.55, 1.65)
+    assert relaxed(lim, band, 19.0, 20.0, 20.0, 2.0) == (lim, pytest.approx(band))
+    (y, z, psi), (lo, hi) = relaxed(lim, band, 30.0, 20.0, 20.0, 2.0)
+    assert (y, z, psi) == pytest.approx((0.0225, 0.0225, 6.0)) and (lo, hi) == pytest.approx((1.525, 1.675))
+    assert relaxed(lim, band, 99.0, 20.0, 20.0, 2.0)[0][:2] == pytest.approx((0.03, 0.03))

@@ -156,6 +156,16 @@ def test_a_contradicted_entrance_is_not_entered_until_confirmed_again():
     assert c.phase is Phase.ENTER
 
 
+def test_align_that_dithers_past_the_thresholds_enters_after_the_patience_on_wider_ones():
+    c = started(Phase.ALIGN)
+    # 6 fps, the lateral error dithering +-2.5 cm (gusts): never inside the paper's 1.5 cm
+    dither = lambda t: observation(1.6, right_m=0.025 * math.sin(t * 2.1))  # noqa: E731
+    feed(c, dither, 2.2, 2.2 + 20.0, dt=1 / 6)
+    assert c.phase is Phase.ALIGN
+    feed(c, dither, 22.2, 60.0, dt=1 / 6)
+    assert c.phase is Phase.ENTER and c.phase_log[-1][1] < 2.2 + 40.0  # before the 60 s ALIGN timeout
+
+
 def test_yaw_threshold_blocks_entering():
     c = started(Phase.ALIGN)
     feed(c, observation(1.6, yaw_rad=math.radians(25)), 3.0, 4.0)

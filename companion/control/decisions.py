@@ -114,6 +114,9 @@ class ControllerSettings:
     entrance_gate_m: float = 0.3
     odometry_yaw_error: float = 0.02
     commit_confirmed_only: bool = True
+    align_patience_s: float = 20.0
+    align_relax_s: float = 20.0
+    align_relax_max: float = 2.0
     range_fix_inside: bool = True
     range_fix_wall_margin_m: float = 0.08
     range_fix_max_m: float = 0.3

@@ -164,7 +164,8 @@ class AttitudeHistory:
     def add_pose(self, tel: Telemetry) -> None:
         """A telemetry row as (roll, pitch, x, y, z, cos yaw, sin yaw), the layout :meth:`pose_at` reads."""
         p = tel.position_ned_m
-        self.add(tel.time_s, tel.roll_rad, tel.pitch_rad, p[0], p[1], p[2], math.cos(tel.yaw_rad), math.sin(tel.yaw_rad))
+        c, s = math.cos(tel.yaw_rad), math.sin(tel.yaw_rad)
+        self.add(tel.time_s, tel.roll_rad, tel.pitch_rad, p[0], p[1], p[2], c, s)
 
     def pose_at(self, t: float, tel: Telemetry) -> Telemetry:
         """``tel`` with the attitude and position of :meth:`add_pose` rows at ``t``; ``tel`` itself if not covered."""
@@ -287,3 +288,15 @@ class AlignmentFilter:
             if lim is not None and not (abs(val) < factor * lim and abs(val + rate * h) < factor * lim):
                 return False
         return True
+
+
+def relaxed(limits: tuple[float, float, float | None], band: tuple[float, float], waited_s: float,
+            patience_s: float, ramp_s: float, max_factor: float
+            ) -> tuple[tuple[float, float, float | None], tuple[float, float]]:
+    """The "aligned" limits after ``waited_s`` of trying: as given for ``patience_s``, then |Y|, |Z| and the
+    depth band's half-width growing linearly to ``max_factor`` times over ``ramp_s`` (the yaw limit stays).
+    At 5-8 fps in gusts the filtered errors dither across the paper's 1.5 cm for a minute; the visual servo
+    into the box corrects the rest, and the opening's clearance (15 / 11 cm) is ten times the threshold."""
+    k = 1.0 + (max_factor - 1.0) * min(1.0, max(0.0, (waited_s - patience_s) / ramp_s))
+    mid, half = 0.5 * (band[0] + band[1]), 0.5 * (band[1] - band[0])
+    return (k * limits[0], k * limits[1], limits[2]), (mid - k * half, mid + k * half)

@@ -54,7 +54,7 @@ from companion.control.decisions import (INSIDE, Action, ControllerSettings, Dec
                                         Outcome, Phase, Takeoff, TickInfo, Turn, Velocity)
 from companion.control.entry import EntryPath, level_delta
 from companion.control.inside import FloorHeightFix, hold_on_line, odometry_drift_m
-from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, Schedule, schedule
+from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, Schedule, relaxed, schedule
 from companion.control.pid import Pid
 from companion.control.search import HeightWindow, SearchPattern, search_plan
 from companion.errors import StateError
@@ -287,9 +287,8 @@ class PassageController:
         return e, f, sched
 
     def _note_verdict(self, obs: WindowObservation) -> None:
-        """The multi-frame verdict of the entrance detection (``extra["confirmed"]``, ``["contradicted"]``,
-        :class:`companion.vision.confirm.EntranceConfirmer`): confirmed once latches (the confirmer itself
-        lets go while an aligned vehicle hovers: no motion, no proof), contradicted clears it."""
+        """The confirmer's verdict (``extra["confirmed"]``, ``["contradicted"]``): confirmed once latches (the
+        confirmer lets go while an aligned vehicle hovers: no motion, no proof), contradicted clears it."""
         if obs.extra.get("contradicted"):
             self._confirmed = False
         elif obs.extra.get("confirmed"):
@@ -348,7 +347,9 @@ class PassageController:
         # centre while it squares up to it).
         vy = self.pid_y.update(y, t) - s.orbit_feedforward * wz * d
         cmd = BodyVelocity(vx, vy, self.pid_z.update(z, t), wz)
-        aligned = self.filter.aligned(t, (th.y_t_m, th.z_t_m, th.psi_t_px), (th.d_t1_m, th.d_t2_m), sched)
+        lim, band = relaxed((th.y_t_m, th.z_t_m, th.psi_t_px), (th.d_t1_m, th.d_t2_m), t - self.phase_started_s,
+                            s.align_patience_s, s.align_relax_s, s.align_relax_max)  # patience: see relaxed()
+        aligned = self.filter.aligned(t, lim, band, sched)
         if aligned and not self._committable(obs):
             # aligned on an entrance not (yet) confirmed: keep aligning; coming on through the band (and
             # backing out of it) is the motion the confirmer needs
@@ -464,7 +465,7 @@ class PassageController:
 
     # -- the way out without the exit in view ------------------------------------------------------------
     def odometry_drift_m(self, tel: Telemetry, t: float) -> tuple[float, float]:
-        """How far (lateral, vertical) the odometry may have drifted (:func:`companion.control.inside.odometry_drift_m`)."""
+        """How far (lateral, vertical) the odometry may have drifted (:func:`.inside.odometry_drift_m`)."""
         return odometry_drift_m(self.entry, self.height_fix, self.settings, tel.position_ned_m, t)
 
     def _plan_retrace(self, why: str, t: float, tel: Telemetry) -> bool:
@@ -530,8 +531,7 @@ class PassageController:
         self.phase_log.append((phase, t))
         self.info = TickInfo(phase)
         self.filter.reset()
-        if phase is Phase.SEARCH:  # what is found next may be another object: confirm it afresh
-            self._confirmed = self._waiting_confirmation = False
+        self._confirmed = self._confirmed and phase is not Phase.SEARCH  # another object may be found next
         self.search = None
         self._lost_since = None
         self._last_command = HOVER  # never replay a command of another phase
