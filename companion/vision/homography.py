@@ -15,8 +15,8 @@ centre.  Here:
   which is most of SIFT's time), a grid-bucketed budget, upright SIFT descriptors; about 40 % less time
   per frame for 2-3 % fewer frames found on the tuning sets, so it is the option, not the default;
 * the inliers must pin the answer (:func:`projection_spread`: the 1-sigma of the projected centre and
-  of the opening's scale from the fit's covariance; gated for ``features="dog"``, reported as
-  ``extra["center_sigma_px"]`` / ``extra["depth_sigma"]`` always);
+  of the opening's scale from the fit's covariance, reported as ``extra["center_sigma_px"]`` /
+  ``extra["depth_sigma"]``): a fit to matches bunched in one corner of the wall is refused;
 * optionally (``roi=True``) SIFT runs on a crop around the last projected quad, with a fallback to the
   full frame when that fails;
 * optionally (``track=True``, the default) the inlier points are tracked with pyramidal Lucas-Kanade
@@ -207,7 +207,7 @@ class HomographyLocator:
     Tuning keywords: ``scale`` (0.5: SIFT on 240 x 180), ``nfeatures`` (live frame), ``ref_nfeatures``,
     ``contrast_threshold``, ``n_octave_layers``, ``features`` ("sift" | "dog") and ``dog`` (the budget
     and layers of the DoG features), ``max_center_sigma_px`` / ``max_depth_sigma`` (the spread gate;
-    None: 5 px and 5 % for "dog", off for "sift"), ``ratio`` (Lowe, 0.75), ``method`` ("magsac" | "ransac" |
+    None: 5 px and 5 % for "dog", 2.8 px for "sift"), ``ratio`` (Lowe, 0.75), ``method`` ("magsac" | "ransac" |
     "usac"), ``reproj_threshold_px`` (full-res px), ``min_inliers``, ``min_inlier_ratio``,
     ``max_median_error_px``, ``det_range``, ``max_condition``, ``max_rect_error``, ``mask_margin_px``
     (around the opening in the reference), ``matcher`` ("auto" | "bf" | "flann"; auto = BF up to
@@ -255,13 +255,15 @@ class HomographyLocator:
         self.det_range = (float(det_range[0]), float(det_range[1]))
         self.max_condition = float(max_condition)
         self.max_rect_error = float(max_rect_error)
-        # the spread gate (projection_spread): on for the DoG features, whose fewer inliers let a
-        # homography extrapolate (on the tuning sets it removed 4 of 6 wrong answers for 5 right ones); off
-        # for OpenCV's SIFT, where it removed no wrong answer (the one there sat at 2.9 px) and 2 right ones
-        gate = features == "dog"
+        # the spread gate (projection_spread), tuned per kind on the tuning sets: the DoG features, whose
+        # fewer inliers let a homography extrapolate, 5 px and 5 % (4 of 6 wrong answers removed for 5 right
+        # ones); OpenCV's SIFT 2.8 px, no depth gate (its one wrong answer there, 25 inliers, sat at 2.9 px;
+        # with the motion prior the edges recover the frames it rejects: no frame lost)
+        dog_gate = features == "dog"
         self.max_center_sigma_px = float(max_center_sigma_px if max_center_sigma_px is not None
-                                         else (5.0 if gate else math.inf))
-        self.max_depth_sigma = float(max_depth_sigma if max_depth_sigma is not None else (0.05 if gate else math.inf))
+                                         else (5.0 if dog_gate else 2.8))
+        self.max_depth_sigma = float(max_depth_sigma if max_depth_sigma is not None
+                                     else (0.05 if dog_gate else math.inf))
         self.roi, self.roi_margin = bool(roi), float(roi_margin)
         self.track, self.keyframe_interval = bool(track), max(1, int(keyframe_interval))
         self.min_track_points, self.max_track_points = int(min_track_points), int(max_track_points)
