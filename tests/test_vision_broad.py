@@ -102,3 +102,21 @@ def test_low_contrast_opening_found_by_the_last_resort_pass():
 
     with_pass, without = found(WindowDetector()), found(WindowDetector(weak_canny=(25.0, 70.0), face_first=False))
     assert with_pass >= 7 and without <= 4, (with_pass, without)  # 8 and 3 when written
+
+
+def test_face_first_fit_moves_the_prediction_onto_faint_edges():
+    """Broadened SITL world 21 (a tuning world): the openings' edges are faint and the face-predicted
+    opening lands 4-5 px off; the shift-and-scale fit puts it on them, and the narrow refinement then
+    finds 3 of 10 to tolerance (none without the fit), with no wrong answer either way."""
+    from companion.vision.detector import WindowDetector
+
+    frames = V.sitl_set("part1", 1, 10, 21)
+
+    def judged(det):
+        obs = [det.detect(f.image) for f in frames]
+        return [E._judge("part1", f, None if o is None else o.center_px, None if o is None else o.depth_m)
+                for f, o in zip(frames, obs)]
+
+    on, off = judged(WindowDetector()), judged(WindowDetector(face_first_fit=False))
+    assert on.count("found") >= 3 and off.count("found") == 0, (on, off)
+    assert "wrong" not in on and "wrong" not in off

@@ -43,7 +43,11 @@ The paper's pipeline, made to hold up on real frames:
    prediction is refined on the opening's edges with up to two faint sides (support down to
    ``face_first_support``, ``face_first_contrast`` grey levels), then held to the prediction (7 % of the
    width), to a middle up to 0.8 of the way to the frame's level, and to the face outline (three sides in
-   view at least, all of them but one found); such an answer has ``extra["face_first"]``.
+   view at least, all of them but one found); when that refinement fails (the face outline seen at an
+   angle takes in the box's side wall and puts the prediction 4-9 px off), the prediction is first moved
+   onto the opening's edges by a shift and scale fitted on its four sides at once
+   (:func:`~companion.vision.refine.fit_shift_scale`) and refined again, narrowly, under the same checks;
+   such an answer has ``extra["face_first"]``.
 
 A flat printed rectangle of exactly the entrance's shape and polarity cannot be told from the opening in
 one frame; everything else (other aspect ratios, sizes outside ``min_range_m``..``max_range_m``, the
@@ -67,7 +71,7 @@ from companion.vision import quad as Q
 from companion.vision.checks import check_bgr
 from companion.vision.face import face_evidence
 from companion.vision.observation import WindowObservation
-from companion.vision.refine import Candidate, rect_tolerance, refine_quad
+from companion.vision.refine import Candidate, fit_shift_scale, rect_tolerance, refine_quad
 from companion.errors import InvalidArgument
 
 _POLARITIES = ("dark", "bright", "either")
@@ -90,8 +94,10 @@ class WindowDetector:
     least ``min_face_sides``, found in colour within ``face_band_frac`` of the face's diagonal of where
     the opening puts it), ``weak_canny`` (the last-resort Canny thresholds), ``face_first`` /
     ``face_first_contrast`` / ``face_first_support`` (the opening predicted from the face's outline when
-    nothing else passed; its faint sides' least support and contrast).  Far limit: the width must fit
-    ``max_range_m``, or the height (which yaw does not shrink) ``1.1 * max_range_m``.
+    nothing else passed; its faint sides' least support and contrast), ``face_first_fit`` (a prediction
+    whose refinement failed is moved onto the opening's edges by a fitted shift and scale and refined
+    again, narrowly).  Far limit: the width must fit ``max_range_m``, or the height (which yaw does not
+    shrink) ``1.1 * max_range_m``.
     """
 
     def __init__(self, camera: CameraModel = PAPER_CAMERA, window: Window = Window(), *,
@@ -104,7 +110,7 @@ class WindowDetector:
                  box: Box | None = Box(), face_check: bool | None = None, min_face_sides: int = 2,
                  face_band_frac: float = 0.02, weak_canny: tuple[float, float] = (10.0, 30.0),
                  face_first: bool = True, face_first_contrast: float = 4.0,
-                 face_first_support: float = 0.2) -> None:
+                 face_first_support: float = 0.2, face_first_fit: bool = True) -> None:
         if polarity not in _POLARITIES:
             raise InvalidArgument(f"polarity must be one of {_POLARITIES}, got {polarity!r}")
         if not 0.1 <= scale <= 1.0:
@@ -155,6 +161,7 @@ class WindowDetector:
         self._cache: dict | None = None
         self.face_first_contrast = float(face_first_contrast)
         self.face_first_support = float(face_first_support)
+        self.face_first_fit = bool(face_first_fit)
         self._grayf: np.ndarray | None = None
         self._kernel = np.ones((3, 3), np.uint8)
         self._kernel5 = np.ones((5, 5), np.uint8)
@@ -421,7 +428,8 @@ class WindowDetector:
                     if any(np.abs(t - q).max() < 3.0 for t in seen):
                         continue
                     seen.append(q)
-                    cand = self._refine(grayf, q, radius=max(4, int(math.ceil(3.0 / self.scale))), lenient=prior)
+                    radius = max(4, int(math.ceil(3.0 / self.scale)))
+                    cand = self._refine_prior(grayf, q, radius) if prior else self._refine(grayf, q, radius)
                     if cand is not None and not prior and (passes > 1 or not self._accept(cand, face=False)
                                                            and self._worth_again(cand, q)):
                         # a second, narrower pass from the refined corners (which may have moved by a few
@@ -429,8 +437,6 @@ class WindowDetector:
                         again = self._refine(grayf, cand.corners, radius=3 if passes == 1 else 2)
                         if again is not None:
                             cand = again
-                    if cand is not None and prior:
-                        cand.prior = q
                     if cand is None or not self._accept(cand, face=False):
                         continue
                     if cand.confidence >= self.good_confidence and self._face_ok(cand):
@@ -535,6 +541,29 @@ class WindowDetector:
         if c.prior is not None:  # face-first: every side of the face in view, at least three
             return c.face.visible >= 3 and c.face.supported >= c.face.visible - 1
         return c.face.ok(self.min_face_sides)
+
+    def _refine_prior(self, grayf: np.ndarray, q: np.ndarray, radius: int) -> Candidate | None:
+        """A face-first prediction ``q`` refined on the opening's edges (two sides may be faint); when that
+        fails, the prediction is first moved onto them by a shift and scale fitted on all four sides at once
+        (:func:`~companion.vision.refine.fit_shift_scale`, within the 7 % of the width it is held to: the
+        face outline seen at an angle takes in the box's side wall, so the prediction lands 4-9 px off and
+        the faint sides' own peaks are lost in texture), then refined again, narrowly."""
+        cand = self._refine(grayf, q, radius, lenient=True)
+        if cand is not None:
+            cand.prior = q
+            if self._accept(cand, face=False):
+                return cand
+        if not self.face_first_fit:
+            return cand
+        fit = fit_shift_scale(grayf, q, max_shift_px=max(4.0, 0.07 * Q.width_px(q)), max_scale=0.07,
+                              polarity=self.polarity)
+        if fit is None:
+            return cand
+        again = self._refine(grayf, fit[0], radius=2, lenient=True)
+        if again is None:
+            return cand
+        again.prior = q
+        return again
 
     def _refine(self, grayf: np.ndarray, quad: np.ndarray, radius: int, lenient: bool = False) -> Candidate | None:
         """:func:`~companion.vision.refine.refine_quad` with this detector's settings; ``lenient`` (a quad

@@ -154,3 +154,51 @@ _FLIP = np.array([1.0, -1.0])
 #: Bilinear weights of the corners (TL, TR, BR, BL) for a 7 x 5 grid over the quad's central half.
 _GU, _GV = (a.reshape(-1, 1) for a in np.meshgrid(np.linspace(0.25, 0.75, 7), np.linspace(0.25, 0.75, 5)))
 _G00, _G10, _G11, _G01 = (1 - _GU) * (1 - _GV), _GU * (1 - _GV), _GU * _GV, (1 - _GU) * _GV
+
+
+def fit_shift_scale(grayf: np.ndarray, quad: np.ndarray, *, max_shift_px: float, max_scale: float,
+                    polarity: str = "dark") -> tuple[np.ndarray, np.ndarray] | None:
+    """The shift and scale (about its centre) of a predicted ``quad`` (TL, TR, BR, BL, clockwise) that puts
+    its four sides on the strongest edges of ``polarity`` in ``grayf``: three parameters, scored on the
+    mean gradient across all four sides at once (a faint side on its own is lost in texture; four sides
+    held to the prediction's shape add up).  Returns (moved quad, mean gradient per side at it), or None.
+
+    A side's line moves along its normal by ``n . t + (s - 1) * dist``, ``dist`` the centre's distance to
+    it, whatever the point along it: the search is over per-side offsets of one sampled profile each.
+    """
+    a = np.asarray(quad, np.float64).reshape(4, 2)
+    d = a[_NEXT] - a
+    length = np.hypot(d[:, 0], d[:, 1])
+    if length.min() < 8:
+        return None
+    d /= length[:, None]
+    n = d[:, ::-1] * _FLIP  # outward normals
+    ctr = a.mean(axis=0)
+    dist = ((a - ctr) * n).sum(axis=1)  # centre to each side's line, along its outward normal
+    reach = max_shift_px + max_scale * float(dist.max()) + 2.0
+    r = int(math.ceil(reach)) + 1
+    offs = np.arange(-r, r + 1, dtype=np.float64)
+    p = a[:, None, :] + (_T[None, :, None] * length[:, None, None]) * d[:, None, :]  # 4 x K x 2
+    mx = (p[:, :, 0, None] + offs[None, None, :] * n[:, None, None, 0]).reshape(-1, offs.size)
+    my = (p[:, :, 1, None] + offs[None, None, :] * n[:, None, None, 1]).reshape(-1, offs.size)
+    prof = cv2.remap(grayf, mx.astype(np.float32), my.astype(np.float32), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE).reshape(4, _K, offs.size)
+    sign = -1.0 if polarity == "bright" else 1.0
+    gm = (0.5 * sign) * (prof[:, :, 2:] - prof[:, :, :-2]).mean(axis=1)  # 4 x (O - 2), at offs[1:-1]
+    step = 0.5
+    ts = np.arange(-max_shift_px, max_shift_px + 1e-9, step)
+    ss = 1.0 + np.arange(-max_scale, max_scale + 1e-9, 0.005)
+    tx, ty, sc = np.meshgrid(ts, ts, ss, indexing="ij")
+    delta = (tx[..., None] * n[:, 0] + ty[..., None] * n[:, 1] + (sc[..., None] - 1.0) * dist)  # .. x 4
+    pos = delta - offs[1]  # index into gm (offsets start at offs[1], 1 px apart)
+    i0 = np.clip(np.floor(pos).astype(int), 0, gm.shape[1] - 2)
+    fr = np.clip(pos - i0, 0.0, 1.0)
+    side = np.arange(4)
+    g_at = gm[side, i0] * (1.0 - fr) + gm[side, i0 + 1] * fr  # .. x 4
+    # the weakest side counts twice: four edges, not one strong one and texture
+    score = g_at.sum(axis=-1) + g_at.min(axis=-1)
+    k = np.unravel_index(int(np.argmax(score)), score.shape)
+    t = np.array([tx[k], ty[k]])
+    s = float(sc[k])
+    moved = ctr + s * (a - ctr) + t
+    return moved, g_at[k]
