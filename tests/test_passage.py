@@ -265,6 +265,20 @@ def test_back_off_and_search_never_trade_height_for_the_entrance():
         assert d.command.down_m_s <= 0.0
 
 
+def test_backing_off_stops_at_the_start_line_and_searches_from_there():
+    c = started(Phase.ALIGN)  # the search began at the origin, heading north (TEL)
+    assert c.start_line is not None and c.settings.back_off_behind_start_m == pytest.approx(0.5)
+    c.step(None, telemetry(3.0, position_ned_m=(-0.3, 0.0, -1.0)), 3.0)
+    back = c.step(None, telemetry(4.6, position_ned_m=(-0.3, 0.0, -1.0)), 4.6)
+    assert isinstance(back, Move) and back.forward_m == pytest.approx(-0.2)  # only to 0.5 m behind the start
+    c.action_done(6.0)
+    c.step(observation(2.0), TEL, 6.1)
+    assert c.phase is Phase.ALIGN
+    c.step(None, telemetry(6.2, position_ned_m=(-0.5, 0.0, -1.0)), 6.2)
+    d = c.step(None, telemetry(7.8, position_ned_m=(-0.5, 0.0, -1.0)), 7.8)  # on the limit: no move back
+    assert isinstance(d, Velocity) and d.command == HOVER and c.phase is Phase.SEARCH
+
+
 def test_lost_too_often_lands():
     c = started(Phase.ALIGN)
     t = 3.0

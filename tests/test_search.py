@@ -62,3 +62,21 @@ def test_pattern_turns_toward_each_target_and_dwells_before_the_next():
         assert h >= 0.7 - 0.02
         t += 0.05
     assert p.done and t < 120.0
+
+
+def test_start_line_bounds_backing_off_behind_the_start():
+    """Backing off never takes the vehicle more than ``behind_m`` behind where the search began, along the
+    start heading (random-7-22: eight 0.4 m back-offs at 14-45 deg walked it 2.9 m into the wall behind)."""
+    from companion.control.search import StartLine
+
+    line = StartLine.at(telemetry(0.0, position_ned_m=(1.0, 2.0, -1.0), yaw_rad=0.0), behind_m=0.5)
+    at = lambda n, e, yaw: telemetry(0.0, position_ned_m=(n, e, -1.0), yaw_rad=yaw)  # noqa: E731
+    assert line.back_off_m(at(1.0, 2.0, 0.0), 0.4) == pytest.approx(0.4)       # at the start: the full move
+    assert line.back_off_m(at(0.7, 2.0, 0.0), 0.4) == pytest.approx(0.2)       # 0.3 m behind: 0.2 m left
+    assert line.back_off_m(at(0.5, 2.0, 0.0), 0.4) == pytest.approx(0.0)       # on the limit: none
+    assert line.back_off_m(at(0.2, 2.0, 0.0), 0.4) == pytest.approx(0.0)       # beyond it (drift): none
+    # yawed 60 deg, backing off 1 m loses 0.5 m of the start line: 0.2 m behind, 0.3 m left -> 0.6 m
+    assert line.back_off_m(at(0.8, 2.0, math.radians(60)), 1.0) == pytest.approx(0.6)
+    # sideways from the start (yaw 90 deg) or facing back toward it: backing off loses nothing
+    assert line.back_off_m(at(0.5, 2.0, math.radians(90)), 0.4) == pytest.approx(0.4)
+    assert line.back_off_m(at(0.5, 2.0, math.pi), 0.4) == pytest.approx(0.4)

@@ -91,6 +91,7 @@ class ControllerSettings:
     search_above_start_m: float = 0.8
     lost_back_off_after_s: float = 1.5
     back_off_m: float = 0.4
+    back_off_behind_start_m: float = 0.5
     max_reacquire: int = 8
     enter_speed_m_s: float = 0.5
     enter_move_speed_m_s: float = 0.5

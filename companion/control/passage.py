@@ -1,7 +1,6 @@
 """The passage phase machine: the paper's two flow charts as one pure, time-stepped controller.
 
-TAKEOFF -> SEARCH -> ALIGN -> ENTER -> TURN -> ALIGN_EXIT -> EXIT -> LAND | HOLD  (RETRACE: the way out
-when the exit is not found from inside)
+TAKEOFF -> SEARCH -> ALIGN -> ENTER -> TURN -> ALIGN_EXIT -> EXIT -> LAND | HOLD  (or RETRACE out)
 
 * SEARCH (:mod:`companion.control.search`): entrance not in view: hover for ``search_hold_s``, then look
   where it most likely is (the bearing it was last estimated at, else the start heading; first toward the
@@ -18,29 +17,25 @@ when the exit is not found from inside)
   stopping forward motion when pushed off the line), then, once the entrance is closer than
   ``enter_blind_depth_m`` or out of view, an odometry move to the turning point inside the box (the
   middle of the box's free depth), computed from the entrance centre estimated in the odometry frame.
-* TURN: turn by pi on odometry to face the exit.  (The heading offset to the entrance normal from
-  solvePnP is not added: at 1.6 m its two-fold IPPE ambiguity makes it wrong by +-5..8 deg about as often
-  as it helps.)
+* TURN: turn by pi on odometry to face the exit (not by solvePnP's normal: IPPE's ambiguity at 1.6 m).
 * ALIGN_EXIT (Part 2, Eq. 15): PID on Y_e, Z_e from the homography estimate, depth into (D_t3, D_t4);
   no yaw control inside the box (as the paper).  Exit not seen: hold position, then search in place
   (a small yaw swing about the exit heading), then RETRACE.
 * EXIT: an odometry move out through the centre to ``exit_clearance_m`` beyond the entrance plane.
 * RETRACE (:mod:`companion.control.entry`): out along the entry line by odometry, unless the odometry
   may have drifted more than the opening's clearance: then (only then) land inside.
-* Inside the box the range sensor sees the box's floor, a known height below the entrance centre: it
-  corrects the odometry's height for the retrace (:mod:`companion.control.inside`).
-* LAND or HOLD (``config.end_action``).
+* Inside, the range sensor sees the box floor: it corrects the retrace's height (:mod:`.inside`).  Then
+  LAND or HOLD (``config.end_action``).
 
 Gains, filter times, settling time and the approach gain are scheduled from the measured frame rate and
 latency (:func:`companion.control.estimate.schedule`).  Failsafes: target lost outside (keep the last
 lateral command without forward motion for a grace time, hover, then back off within the height window
-and search again), per-phase and whole-mission timeouts (inside the box: retrace), and vehicle errors:
-every failure ends in LAND, never in a vehicle left moving.
+and never more than ``back_off_behind_start_m`` behind the start, and search again), per-phase and
+whole-mission timeouts (inside the box: retrace), and vehicle errors: every failure ends in LAND.
 
-The controller is pure: :meth:`PassageController.step` takes (observation, telemetry, time, and the
-frame's exposure time) and returns what to do; actions (take-off, moves, turns, landing) are executed by
-the caller, which reports back with :meth:`PassageController.action_done` or
-:meth:`PassageController.action_failed`.
+The controller is pure: :meth:`PassageController.step` takes (observation, telemetry, time, the frame's
+exposure time) and returns what to do; the caller executes actions (take-off, moves, turns, landing) and
+reports back with :meth:`PassageController.action_done` or :meth:`PassageController.action_failed`.
 """
 
 from __future__ import annotations
@@ -56,7 +51,7 @@ from companion.control.entry import EntryPath, level_delta
 from companion.control.inside import FloorHeightFix, hold_on_line, odometry_drift_m
 from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, Schedule, relaxed, schedule
 from companion.control.pid import Pid
-from companion.control.search import HeightWindow, SearchPattern, search_plan
+from companion.control.search import HeightWindow, SearchPattern, StartLine, search_plan
 from companion.errors import StateError
 from companion.geometry import target_errors
 from companion.vision.observation import WindowObservation
@@ -89,6 +84,7 @@ class PassageController:
         self.filter = AlignmentFilter()
         self.entry = EntryPath()
         self.heights: HeightWindow | None = None
+        self.start_line: StartLine | None = None
         self.search: SearchPattern | None = None
         self.reacquired = 0
         self.outliers = 0
@@ -239,6 +235,7 @@ class PassageController:
             start_h = tel.height_m if tel.height_m is not None else -tel.position_ned_m[2]
             self.heights = HeightWindow.around(start_h, s.floor_margin_m, s.search_below_start_m,
                                                s.search_above_start_m)
+            self.start_line = StartLine.at(tel, s.back_off_behind_start_m)
         if obs is not None:
             self._enter(Phase.ALIGN, t)
             return self._align(obs, tel, t)
@@ -328,8 +325,12 @@ class PassageController:
                     return self._land(obs, tel, t)
                 self.reacquired += 1
                 down = self.heights.guard_move(0.0, tel.height_m) if self.heights else 0.0
-                log.warning("entrance lost for %.1f s: backing off %.2f m and searching again", lost, s.back_off_m)
-                return Move(-s.back_off_m, 0.0, down, self.config.limits.move_speed_m_s)
+                back = self.start_line.back_off_m(tel, s.back_off_m) if self.start_line else s.back_off_m
+                log.warning("entrance lost for %.1f s: backing off %.2f m and searching again", lost, back)
+                if back < 0.05 and abs(down) < 0.05:  # at the start line's limit: search from here
+                    self._enter(Phase.SEARCH, t)
+                    return Velocity(HOVER)
+                return Move(-back, 0.0, down, self.config.limits.move_speed_m_s)
             return Velocity(self._coast(lost, tel))
         seen = self._observe(obs, tel, t)
         if seen is None:
@@ -342,9 +343,8 @@ class PassageController:
             # lined up: keep coming at a walking pace and decide in the band without stopping
             vx = max(vx, s.through_band_m_s)
         wz = self.pid_yaw.update(psi, t)
-        # Yawing by w turns the line of sight by -w: sliding sideways by -w D keeps the entrance where it
-        # is in the image, so the yaw and lateral loops stop fighting (the vehicle orbits the entrance
-        # centre while it squares up to it).
+        # Yawing by w turns the line of sight by -w: sliding sideways by -w D keeps the entrance in place in
+        # the image, so the yaw and lateral loops stop fighting (the vehicle orbits the entrance centre).
         vy = self.pid_y.update(y, t) - s.orbit_feedforward * wz * d
         cmd = BodyVelocity(vx, vy, self.pid_z.update(z, t), wz)
         lim, band = relaxed((th.y_t_m, th.z_t_m, th.psi_t_px), (th.d_t1_m, th.d_t2_m), t - self.phase_started_s,

@@ -60,6 +60,32 @@ class HeightWindow:
 
 
 @dataclass(frozen=True)
+class StartLine:
+    """Where the search began (world NED, m) and the heading then.  Backing off to re-acquire a lost
+    entrance never takes the vehicle more than ``behind_m`` behind that point along that heading: the room
+    behind the start is unknown (a wall, the pilot), and eight back-offs of 0.4 m had walked a vehicle
+    into the wall behind it."""
+
+    north_m: float
+    east_m: float
+    yaw_rad: float
+    behind_m: float
+
+    @staticmethod
+    def at(tel: Telemetry, behind_m: float) -> "StartLine":
+        return StartLine(tel.position_ned_m[0], tel.position_ned_m[1], tel.yaw_rad, behind_m)
+
+    def back_off_m(self, tel: Telemetry, want_m: float) -> float:
+        """How far (0 .. ``want_m``) the vehicle may back off along its present heading."""
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        ahead = (tel.position_ned_m[0] - self.north_m) * c + (tel.position_ned_m[1] - self.east_m) * s
+        per_m = math.cos(wrap_angle(tel.yaw_rad - self.yaw_rad))  # start-line metres lost per metre backed
+        if per_m <= 1e-3:
+            return want_m
+        return min(want_m, max(0.0, (ahead + self.behind_m) / per_m))
+
+
+@dataclass(frozen=True)
 class SearchTarget:
     yaw_rad: float      # odometry yaw to point at
     height_m: float | None  # height above the floor to hold (None: keep the present height)
