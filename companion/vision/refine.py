@@ -55,13 +55,10 @@ def refine_quad(grayf: np.ndarray, quad: np.ndarray, radius: int, *, camera: Cam
     All four sides are processed at once: ``_SAMPLES`` profiles per side, each ``2 * radius + 3``
     px long across the edge, sampled with one ``cv2.remap``.
     """
-    a = np.asarray(quad, np.float64).reshape(4, 2)
-    d = a[_NEXT] - a
-    length = np.hypot(d[:, 0], d[:, 1])
-    if length.min() < 4:
+    sides = _sides(quad, 4.0)
+    if sides is None:
         return None
-    d /= length[:, None]
-    n = d[:, ::-1] * _FLIP  # (d_y, -d_x): outward normals for clockwise order (v down)
+    a, d, length, n = sides
     offs = np.arange(-radius - 1, radius + 2, dtype=np.float64)
     p = a[:, None, :] + (_T[None, :, None] * length[:, None, None]) * d[:, None, :]  # 4 x K x 2
     mx = (p[:, :, 0, None] + offs[None, None, :] * n[:, None, None, 0]).reshape(-1, offs.size)
@@ -156,6 +153,18 @@ _GU, _GV = (a.reshape(-1, 1) for a in np.meshgrid(np.linspace(0.25, 0.75, 7), np
 _G00, _G10, _G11, _G01 = (1 - _GU) * (1 - _GV), _GU * (1 - _GV), _GU * _GV, (1 - _GU) * _GV
 
 
+def _sides(quad: np.ndarray, min_length_px: float):
+    """A quad's corners (4 x 2), its sides' unit directions, lengths and outward normals ((d_y, -d_x) for
+    clockwise order, v down); None when a side is shorter than ``min_length_px``."""
+    a = np.asarray(quad, np.float64).reshape(4, 2)
+    d = a[_NEXT] - a
+    length = np.hypot(d[:, 0], d[:, 1])
+    if length.min() < min_length_px:
+        return None
+    d /= length[:, None]
+    return a, d, length, d[:, ::-1] * _FLIP
+
+
 def fit_shift_scale(grayf: np.ndarray, quad: np.ndarray, *, max_shift_px: float, max_scale: float,
                     polarity: str = "dark") -> tuple[np.ndarray, np.ndarray] | None:
     """The shift and scale (about its centre) of a predicted ``quad`` (TL, TR, BR, BL, clockwise) that puts
@@ -166,13 +175,10 @@ def fit_shift_scale(grayf: np.ndarray, quad: np.ndarray, *, max_shift_px: float,
     A side's line moves along its normal by ``n . t + (s - 1) * dist``, ``dist`` the centre's distance to
     it, whatever the point along it: the search is over per-side offsets of one sampled profile each.
     """
-    a = np.asarray(quad, np.float64).reshape(4, 2)
-    d = a[_NEXT] - a
-    length = np.hypot(d[:, 0], d[:, 1])
-    if length.min() < 8:
+    sides = _sides(quad, 8.0)
+    if sides is None:
         return None
-    d /= length[:, None]
-    n = d[:, ::-1] * _FLIP  # outward normals
+    a, d, length, n = sides
     ctr = a.mean(axis=0)
     dist = ((a - ctr) * n).sum(axis=1)  # centre to each side's line, along its outward normal
     reach = max_shift_px + max_scale * float(dist.max()) + 2.0
