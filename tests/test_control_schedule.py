@@ -116,15 +116,18 @@ def test_exposure_pose_is_the_pose_the_frame_was_exposed_at():
 
     c = PassageController(MissionConfig())
     # flying north at 0.5 m/s, yawing at 0.2 rad/s, telemetry every 50 ms
-    for k in range(10):
+    for k in range(9):  # the telemetry step() was given (it records each)
         t = 0.05 * k
-        c.exposure_pose(t, telemetry(t, position_ned_m=(0.5 * t, 0.0, -1.0), yaw_rad=0.2 * t))
+        c.attitude.add_pose(telemetry(t, position_ned_m=(0.5 * t, 0.0, -1.0), yaw_rad=0.2 * t))
     now = telemetry(0.5, position_ned_m=(0.25, 0.0, -1.0), yaw_rad=0.1)
     at = c.exposure_pose(0.3, now)  # a frame exposed 200 ms ago
     assert at.position_ned_m == pytest.approx((0.15, 0.0, -1.0))
     assert at.yaw_rad == pytest.approx(0.06)
     assert at.time_s == now.time_s  # the rest is the telemetry of now
     assert c.exposure_pose(-2.0, now) is now  # before the history: the pose of now
+    # between the last recorded row (0.40 s) and now: interpolated toward now, which is not recorded
+    assert c.exposure_pose(0.45, now).position_ned_m == pytest.approx((0.225, 0.0, -1.0))
+    assert c.attitude.at(0.45, (None,)) == (None,)
 
 
 def test_relaxed_limits_keep_the_paper_s_for_the_patience_then_grow_to_the_cap():

@@ -143,10 +143,16 @@ class AttitudeHistory:
         while self._rows and self._rows[0][0] < t - self.horizon_s:
             self._rows.popleft()
 
-    def at(self, t: float, default: tuple[float, ...]) -> tuple[float, ...]:
+    def at(self, t: float, default: tuple[float, ...], newest: tuple[float, ...] | None = None) -> tuple[float, ...]:
         """The values at ``t``, interpolated; ``default`` when ``t`` is outside the history or in a gap of
-        more than ``max_gap_s`` between two rows (a move or turn ran there: no straight line between)."""
-        rows = self._rows
+        more than ``max_gap_s`` between two rows (a move or turn ran there: no straight line between).
+        ``newest`` (time first, as :meth:`add` takes it): a row read as the history's last when it is newer
+        than the last one, without being added."""
+        rows: collections.deque[tuple[float, ...]] | list[tuple[float, ...]] = self._rows
+        if newest is not None and (not rows or newest[0] > rows[-1][0]):
+            rows = [*self._rows, newest]
+            while rows and rows[0][0] < newest[0] - self.horizon_s:
+                rows.pop(0)
         if not rows or t > rows[-1][0] + 1e-6 or t < rows[0][0] - 1e-6:
             return default
         prev = rows[0]
@@ -161,17 +167,20 @@ class AttitudeHistory:
             prev = row
         return tuple(rows[-1][1:])
 
+    @staticmethod
+    def _pose_row(tel: Telemetry) -> tuple[float, ...]:
+        p = tel.position_ned_m
+        return (tel.roll_rad, tel.pitch_rad, p[0], p[1], p[2], math.cos(tel.yaw_rad), math.sin(tel.yaw_rad))
+
     def add_pose(self, tel: Telemetry) -> None:
         """A telemetry row as (roll, pitch, x, y, z, cos yaw, sin yaw), the layout :meth:`pose_at` reads."""
-        p = tel.position_ned_m
-        c, s = math.cos(tel.yaw_rad), math.sin(tel.yaw_rad)
-        self.add(tel.time_s, tel.roll_rad, tel.pitch_rad, p[0], p[1], p[2], c, s)
+        self.add(tel.time_s, *self._pose_row(tel))
 
     def pose_at(self, t: float, tel: Telemetry) -> Telemetry:
-        """``tel`` with the attitude and position of :meth:`add_pose` rows at ``t``; ``tel`` itself if not covered."""
-        p = tel.position_ned_m
-        now = (tel.roll_rad, tel.pitch_rad, p[0], p[1], p[2], math.cos(tel.yaw_rad), math.sin(tel.yaw_rad))
-        at = self.at(t, now)
+        """``tel`` with the attitude and position of :meth:`add_pose` rows at ``t`` (``tel`` read as the newest
+        row, not added); ``tel`` itself if not covered."""
+        now = self._pose_row(tel)
+        at = self.at(t, now, (tel.time_s, *now))
         if at == now:
             return tel
         roll, pitch, x, y, z, c, s = at

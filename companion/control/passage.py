@@ -169,8 +169,8 @@ class PassageController:
     def exposure_pose(self, frame_time_s: float, telemetry: Telemetry) -> Telemetry:
         """``telemetry`` with the attitude and odometry position the vehicle had at ``frame_time_s`` (the
         frame's exposure, 50-250 ms before the telemetry of now), interpolated in the history of the
-        telemetry the controller was given; ``telemetry`` itself when that time is not covered."""
-        self.attitude.add_pose(telemetry)
+        telemetry the controller was given and ``telemetry`` (read as its newest row, not added: :meth:`step`
+        records the telemetry it decides on); ``telemetry`` itself when that time is not covered."""
         return self.attitude.pose_at(frame_time_s, telemetry)
 
     def corrected(self, telemetry: Telemetry) -> Telemetry:
@@ -261,11 +261,9 @@ class PassageController:
         """Errors of one observation through the filter, the scheduled PIDs and the entrance estimate;
         None when the observation disagrees with the track (a lone false detection: treated as unseen)."""
         sched = self.schedule
-        p = tel.position_ned_m
-        now = (tel.roll_rad, tel.pitch_rad, p[0], p[1], p[2], math.cos(tel.yaw_rad), math.sin(tel.yaw_rad))
-        roll, pitch, x, y, z, c, s = now if self._frame_time_s is None else self.attitude.at(self._frame_time_s, now)
-        self._seen_from = ((x, y, z), math.atan2(s, c))  # the pose the frame was exposed at
-        e = target_errors(obs.center_px, obs.depth_m, self.config.camera, roll, pitch)
+        pose = tel if self._frame_time_s is None else self.attitude.pose_at(self._frame_time_s, tel)
+        self._seen_from = (pose.position_ned_m, pose.yaw_rad)  # the pose the frame was exposed at
+        e = target_errors(obs.center_px, obs.depth_m, self.config.camera, pose.roll_rad, pose.pitch_rad)
         if not self.filter.plausible(e.right_m, e.down_m, obs.depth_m, t) or not self._where_it_was(e):
             self.outliers += 1
             return None
