@@ -107,7 +107,8 @@ def test_low_contrast_opening_found_by_the_last_resort_pass():
 def test_face_first_fit_moves_the_prediction_onto_faint_edges():
     """Broadened SITL world 21 (a tuning world): the openings' edges are faint and the face-predicted
     opening lands 4-5 px off; the shift-and-scale fit puts it on them, and the narrow refinement then
-    finds 3 of 10 to tolerance (none without the fit), with no wrong answer either way."""
+    finds 4 of 10 to tolerance (1 without the fit: the face outline from the plain Canny contours puts
+    that one close enough), with no wrong answer either way."""
     from companion.vision.detector import WindowDetector
 
     frames = V.sitl_set("part1", 1, 10, 21)
@@ -118,5 +119,5 @@ def test_face_first_fit_moves_the_prediction_onto_faint_edges():
                 for f, o in zip(frames, obs)]
 
     on, off = judged(WindowDetector()), judged(WindowDetector(face_first_fit=False))
-    assert on.count("found") >= 3 and off.count("found") == 0, (on, off)
+    assert on.count("found") >= 4 and off.count("found") <= 1, (on, off)
     assert "wrong" not in on and "wrong" not in off

@@ -37,17 +37,20 @@ The paper's pipeline, made to hold up on real frames:
    already refined is not refined again; from inside, also one global (Otsu) threshold; from outside,
    when nothing passed, Canny once more at low thresholds (``weak_canny``: an opening whose inside is lit
    about as the face shows 5-18 grey levels across its outline);
-9. last, face-first (``face_first``): the box face's outline is a strong edge loop even when the
-   opening's is faint, so the Canny edges closed over 5 x 5 gaps give quads of the face's shape (refined
-   on their own edges where those hold), the face plane's homography puts the opening in each, and that
-   prediction is refined on the opening's edges with up to two faint sides (support down to
-   ``face_first_support``, ``face_first_contrast`` grey levels), then held to the prediction (7 % of the
-   width), to a middle up to 0.8 of the way to the frame's level, and to the face outline (three sides in
-   view at least, all of them but one found); when that refinement fails (the face outline seen at an
-   angle takes in the box's side wall and puts the prediction 4-9 px off), the prediction is first moved
-   onto the opening's edges by a shift and scale fitted on its four sides at once
-   (:func:`~companion.vision.refine.fit_shift_scale`) and refined again, narrowly, under the same checks;
-   such an answer has ``extra["face_first"]``.
+9. last, face-first (``face_first``): the box face's outline is a strong edge loop even when the opening's
+   is faint, so the Canny edges closed over 5 x 5 gaps, and the plain Canny contours (where the opening's
+   own edges touch the face's loop and split its inside under the wider closing), give quads of the face's
+   shape; only those whose predicted opening is darker in its middle than the face around it by
+   ``face_first_contrast`` (:func:`~companion.vision.face.face_ring_contrast`, two masked means: a
+   face-shaped panel or print on a wall has none) go on, refined on their own edges where those hold; the face
+   plane's homography puts the opening in each, and that prediction is refined on the opening's edges with
+   up to two faint sides (support down to ``face_first_support``, ``face_first_contrast`` grey levels),
+   then held to the prediction (``face_first_dev``, 7 % of the width), to a middle up to 0.8 of the way to
+   the frame's level, and to the face outline (three sides in view at least, all of them but one found);
+   when that refinement fails (the face outline seen at an angle takes in the box's side wall and puts the
+   prediction 4-9 px off), the prediction is first moved onto the opening's edges by a shift and scale
+   fitted on its four sides at once (:func:`~companion.vision.refine.fit_shift_scale`) and refined again,
+   narrowly, under the same checks; such an answer has ``extra["face_first"]``.
 
 A flat printed rectangle of exactly the entrance's shape and polarity cannot be told from the opening in
 one frame; everything else (other aspect ratios, sizes outside ``min_range_m``..``max_range_m``, the
@@ -69,7 +72,7 @@ import numpy as np
 from companion.config import PAPER_CAMERA, Box, CameraModel, Window
 from companion.vision import quad as Q
 from companion.vision.checks import check_bgr
-from companion.vision.face import face_evidence
+from companion.vision.face import face_evidence, face_ring_contrast
 from companion.vision.observation import WindowObservation
 from companion.vision.refine import Candidate, fit_shift_scale, rect_tolerance, refine_quad
 from companion.errors import InvalidArgument
@@ -96,8 +99,9 @@ class WindowDetector:
     ``face_first_contrast`` / ``face_first_support`` (the opening predicted from the face's outline when
     nothing else passed; its faint sides' least support and contrast), ``face_first_fit`` (a prediction
     whose refinement failed is moved onto the opening's edges by a fitted shift and scale and refined
-    again, narrowly).  Far limit: the width must fit ``max_range_m``, or the height (which yaw does not
-    shrink) ``1.1 * max_range_m``.
+    again, narrowly), ``face_first_dev`` (how far, as a fraction of its width, a face-first answer may lie
+    from its prediction; the fit's shift range too).  Far limit: the width must fit ``max_range_m``, or
+    the height (which yaw does not shrink) ``1.1 * max_range_m``.
     """
 
     def __init__(self, camera: CameraModel = PAPER_CAMERA, window: Window = Window(), *,
@@ -110,7 +114,8 @@ class WindowDetector:
                  box: Box | None = Box(), face_check: bool | None = None, min_face_sides: int = 2,
                  face_band_frac: float = 0.02, weak_canny: tuple[float, float] = (10.0, 30.0),
                  face_first: bool = True, face_first_contrast: float = 4.0,
-                 face_first_support: float = 0.2, face_first_fit: bool = True) -> None:
+                 face_first_support: float = 0.2, face_first_fit: bool = True,
+                 face_first_dev: float = 0.07) -> None:
         if polarity not in _POLARITIES:
             raise InvalidArgument(f"polarity must be one of {_POLARITIES}, got {polarity!r}")
         if not 0.1 <= scale <= 1.0:
@@ -162,6 +167,7 @@ class WindowDetector:
         self.face_first_contrast = float(face_first_contrast)
         self.face_first_support = float(face_first_support)
         self.face_first_fit = bool(face_first_fit)
+        self.face_first_dev = float(face_first_dev)
         self._grayf: np.ndarray | None = None
         self._kernel = np.ones((3, 3), np.uint8)
         self._kernel5 = np.ones((5, 5), np.uint8)
@@ -356,7 +362,13 @@ class WindowDetector:
         face_m = np.array([[-fw, -fh], [fw, -fh], [fw, fh], [-fw, fh]], np.float32)
         win_m = self.window.corners_m().reshape(-1, 1, 2)
         out = []
-        for fq in fd._quads_from(self._contours(gray, "face")):
+        small = self._cache.get("small") if self._cache is not None else None
+        for fq in fd._quads_from(self._contours(gray, "face") + self._contours(gray, "canny")):
+            # cheap first: an opening darker in the middle than the face around it (a panel or print of
+            # the face's shape on a wall has none), before any edge search
+            if small is not None and face_ring_contrast(small, fq, self.window, self.box,
+                                                        scale=self.scale) < self.face_first_contrast:
+                continue
             if self._grayf is not None:  # the face's own edges, to a fraction of a pixel where they hold
                 fit = fd._refine(self._grayf, fq, radius=max(4, int(math.ceil(3.0 / self.scale))))
                 if fit is not None and fit.support.min() >= 0.5 and np.abs(fit.corners - fq).max() <= 8.0:
@@ -509,7 +521,7 @@ class WindowDetector:
             sup = np.sort(c.support)
             if sup[0] < self.face_first_support or sup[2] < self.min_support:
                 return False
-            if np.abs(c.corners - c.prior).max() > max(4.0, 0.07 * Q.width_px(c.prior)):
+            if np.abs(c.corners - c.prior).max() > max(4.0, self.face_first_dev * Q.width_px(c.prior)):
                 return False
         elif c.support.min() < self.min_support:
             return False
@@ -545,9 +557,9 @@ class WindowDetector:
     def _refine_prior(self, grayf: np.ndarray, q: np.ndarray, radius: int) -> Candidate | None:
         """A face-first prediction ``q`` refined on the opening's edges (two sides may be faint); when that
         fails, the prediction is first moved onto them by a shift and scale fitted on all four sides at once
-        (:func:`~companion.vision.refine.fit_shift_scale`, within the 7 % of the width it is held to: the
-        face outline seen at an angle takes in the box's side wall, so the prediction lands 4-9 px off and
-        the faint sides' own peaks are lost in texture), then refined again, narrowly."""
+        (:func:`~companion.vision.refine.fit_shift_scale`, within the ``face_first_dev`` of the width it is
+        held to: the face outline seen at an angle takes in the box's side wall, so the prediction lands
+        4-9 px off and the faint sides' own peaks are lost in texture), then refined again, narrowly."""
         cand = self._refine(grayf, q, radius, lenient=True)
         if cand is not None:
             cand.prior = q
@@ -555,7 +567,7 @@ class WindowDetector:
                 return cand
         if not self.face_first_fit:
             return cand
-        fit = fit_shift_scale(grayf, q, max_shift_px=max(4.0, 0.07 * Q.width_px(q)), max_scale=0.07,
+        fit = fit_shift_scale(grayf, q, max_shift_px=max(4.0, self.face_first_dev * Q.width_px(q)), max_scale=0.07,
                               polarity=self.polarity)
         if fit is None:
             return cand

@@ -134,3 +134,33 @@ def face_evidence(image: np.ndarray, corners: np.ndarray, window: Window, box: B
                        min_visible=min_visible)
     seen = [x for x in res if x is not None]
     return FaceEvidence(len(seen), sum(ok for _f, ok in seen), tuple(f for f, _ok in seen))
+
+
+def face_ring_contrast(small: np.ndarray, face_quad_px: np.ndarray, window: Window, box: Box, *,
+                       scale: float) -> float:
+    """How much darker the middle of the opening is than the face around it, in grey levels of ``small``
+    (the frame downscaled by ``scale``), for a box face whose outline is ``face_quad_px`` (TL, TR, BR, BL,
+    full-resolution px): the face plane's homography puts the opening's central half (0.7 of its width
+    and height) and the ring of face between 1.3 x the opening and 0.9 of the way to the face's edges.
+
+    A cheap region test (two filled polygons and two masked means) that goes before any edge search on a
+    face-first prediction: a panel, frame or print of the face's shape on a wall has no darker middle."""
+    fw, fh = box.width_m / 2.0, box.height_m / 2.0
+    ww, wh = window.width_m / 2.0, window.height_m / 2.0
+    face_m = np.array([[-fw, -fh], [fw, -fh], [fw, fh], [-fw, fh]], np.float32)
+    hgr = cv2.getPerspectiveTransform(face_m, np.asarray(face_quad_px, np.float32).reshape(4, 2))
+    off = 0.5 * scale - 0.5
+    to_small = np.array([[scale, 0.0, off], [0.0, scale, off], [0.0, 0.0, 1.0]]) @ hgr
+
+    def poly(half_w: float, half_h: float) -> np.ndarray:
+        pts = np.array([[-half_w, -half_h], [half_w, -half_h], [half_w, half_h], [-half_w, half_h]])
+        return np.round(cv2.perspectiveTransform(pts.reshape(-1, 1, 2), to_small)).astype(np.int32).reshape(4, 2)
+
+    inner = np.zeros(small.shape[:2], np.uint8)
+    cv2.fillConvexPoly(inner, poly(0.7 * ww, 0.7 * wh), 1)
+    ring = np.zeros_like(inner)
+    cv2.fillConvexPoly(ring, poly(fw - 0.1 * (fw - ww), fh - 0.1 * (fh - wh)), 1)
+    cv2.fillConvexPoly(ring, poly(ww + 0.3 * (fw - ww), wh + 0.3 * (fh - wh)), 0)
+    if not inner.any() or not ring.any():
+        return 0.0
+    return float(cv2.mean(small, ring)[0] - cv2.mean(small, inner)[0])

@@ -191,18 +191,29 @@ def fit_shift_scale(grayf: np.ndarray, quad: np.ndarray, *, max_shift_px: float,
                      borderMode=cv2.BORDER_REPLICATE).reshape(4, _K, offs.size)
     sign = -1.0 if polarity == "bright" else 1.0
     gm = (0.5 * sign) * (prof[:, :, 2:] - prof[:, :, :-2]).mean(axis=1)  # 4 x (O - 2), at offs[1:-1]
-    step = 0.5
-    ts = np.arange(-max_shift_px, max_shift_px + 1e-9, step)
-    ss = 1.0 + np.arange(-max_scale, max_scale + 1e-9, 0.005)
-    tx, ty, sc = np.meshgrid(ts, ts, ss, indexing="ij")
-    delta = (tx[..., None] * n[:, 0] + ty[..., None] * n[:, 1] + (sc[..., None] - 1.0) * dist)  # .. x 4
-    pos = delta - offs[1]  # index into gm (offsets start at offs[1], 1 px apart)
-    i0 = np.clip(np.floor(pos).astype(int), 0, gm.shape[1] - 2)
-    fr = np.clip(pos - i0, 0.0, 1.0)
     side = np.arange(4)
-    g_at = gm[side, i0] * (1.0 - fr) + gm[side, i0 + 1] * fr  # .. x 4
-    # the weakest side counts twice: four edges, not one strong one and texture
-    score = g_at.sum(axis=-1) + g_at.min(axis=-1)
+
+    def scores(tx: np.ndarray, ty: np.ndarray, sc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        delta = tx[..., None] * n[:, 0] + ty[..., None] * n[:, 1] + (sc[..., None] - 1.0) * dist  # .. x 4
+        pos = delta - offs[1]  # index into gm (offsets start at offs[1], 1 px apart)
+        i0 = np.clip(np.floor(pos).astype(int), 0, gm.shape[1] - 2)
+        fr = np.clip(pos - i0, 0.0, 1.0)
+        g_at = gm[side, i0] * (1.0 - fr) + gm[side, i0 + 1] * fr  # .. x 4
+        # the weakest side counts twice: four edges, not one strong one and texture
+        return g_at.sum(axis=-1) + g_at.min(axis=-1), g_at
+
+    # coarse to fine: 1 px and 1 % steps over the whole range, then 0.5 px and 0.5 % around the best
+    ts = np.arange(-max_shift_px, max_shift_px + 1e-9, 1.0)
+    ss = 1.0 + np.arange(-max_scale, max_scale + 1e-9, 0.01)
+    grid = np.meshgrid(ts, ts, ss, indexing="ij")
+    score, _ = scores(*grid)
+    k = np.unravel_index(int(np.argmax(score)), score.shape)
+    t0, s0 = np.array([grid[0][k], grid[1][k]]), float(grid[2][k])
+    fine_t, fine_s = np.arange(-1.0, 1.0 + 1e-9, 0.5), np.arange(-0.01, 0.01 + 1e-9, 0.005)
+    tx, ty, sc = np.meshgrid(np.clip(t0[0] + fine_t, -max_shift_px, max_shift_px),
+                             np.clip(t0[1] + fine_t, -max_shift_px, max_shift_px),
+                             np.clip(s0 + fine_s, 1.0 - max_scale, 1.0 + max_scale), indexing="ij")
+    score, g_at = scores(tx, ty, sc)
     k = np.unravel_index(int(np.argmax(score)), score.shape)
     t = np.array([tx[k], ty[k]])
     s = float(sc[k])
