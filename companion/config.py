@@ -213,6 +213,9 @@ class Timeouts:
     lost_hold_after_s: float = 0.5
     lost_abort_after_s: float = 5.0
     mission_s: float = 180.0
+    #: SEARCH and ALIGN together, back-offs and re-acquisitions included (each restarts its phase's
+    #: timer): an entrance not reached in this time outside is given up on
+    outside_s: float = 75.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

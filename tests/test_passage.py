@@ -1,6 +1,7 @@
 """The phase machine on scripted observations: every transition and every failsafe."""
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -129,7 +130,6 @@ def test_enter_servo_then_blind_move_to_the_middle_of_the_box():
 
 def verdict(obs, confirmed: bool, contradicted: bool = False):
     """``obs`` with the confirmer's verdict, as the mission hands it on (companion.vision.confirm)."""
-    from dataclasses import replace
     return replace(obs, extra={**obs.extra, "confirmed": float(confirmed), "contradicted": float(contradicted)})
 
 
@@ -154,6 +154,27 @@ def test_a_contradicted_entrance_is_not_entered_until_confirmed_again():
     assert c.phase is Phase.ALIGN
     feed(c, verdict(observation(1.6), confirmed=True), 5.0, 6.0)
     assert c.phase is Phase.ENTER
+
+
+def test_enter_does_not_steer_on_a_contradicted_entrance():
+    def entering() -> PassageController:
+        c = started(Phase.ALIGN)
+        feed(c, verdict(observation(1.6), confirmed=True), 2.2, 3.5)
+        assert c.phase is Phase.ENTER
+        return c
+
+    aside = lambda t: verdict(observation(1.3, right_m=0.1), confirmed=False, contradicted=True)  # noqa: E731
+    c = entering()
+    d = c.step(aside(3.6), TEL, 3.6, frame_time_s=3.48)
+    # straight on at the servo's last pace, nothing steered toward the contradicted detection
+    assert isinstance(d, Velocity) and d.command.right_m_s == 0.0 and d.command.yaw_rate_rad_s == 0.0
+    d, _ = feed(c, aside, 3.63, 5.0)
+    # then blind, on the estimate ALIGN committed to (dead ahead at 1.6 m), not 10 cm aside
+    assert isinstance(d, Move) and abs(d.right_m) < 0.01 and c.entry.centre[1] == pytest.approx(0.0, abs=0.01)
+    # the same detection not contradicted is steered on
+    c = entering()
+    d = c.step(verdict(observation(1.3, right_m=0.1), confirmed=True), TEL, 3.6, frame_time_s=3.48)
+    assert isinstance(d, Velocity) and d.command.right_m_s > 0.05
 
 
 def test_align_that_dithers_past_the_thresholds_enters_after_the_patience_on_wider_ones():
@@ -235,15 +256,80 @@ def test_turn_is_half_a_turn_whatever_pnp_says():
     assert turn.rate_rad_s == pytest.approx(math.radians(90))
 
 
-def test_lost_entrance_grace_then_hover_then_back_off_and_search():
-    c = started(Phase.ALIGN)
-    c.step(observation(2.5, right_m=0.2), TEL, 3.0)
+def test_entrance_lost_near_grace_then_hover_then_back_off_and_search():
+    c = started(Phase.SEARCH)
+    c.step(observation(1.8, right_m=0.2), TEL, 3.0)  # near: under ControllerSettings.close_in_beyond_m
     d = c.step(None, TEL, 3.1)  # inside the grace period: keep the lateral command, no forward
     assert d.command.forward_m_s == 0.0 and d.command.right_m_s > 0.1
     assert c.step(None, TEL, 3.7).command == HOVER  # after lost_hold_after_s
     back = c.step(None, TEL, 3.1 + 1.51)  # ControllerSettings.lost_back_off_after_s
     assert isinstance(back, Move) and back.forward_m == pytest.approx(-0.4)
     c.action_done(10.0)
+    assert c.phase is Phase.SEARCH
+
+
+def test_entrance_lost_far_closes_in_toward_it_within_its_budgets_then_searches_there():
+    c = started(Phase.SEARCH)
+    s = c.settings
+    assert (s.close_in_beyond_m, s.close_in_step_m, s.close_in_stop_m) == pytest.approx((2.0, 0.5, 2.1))
+    start = telemetry(2.05, height_m=1.0)
+    c.heights = None
+    c.step(None, start, 2.05)  # the height window: 0.7 .. 1.8 m
+    # Glimpses 3.2 m ahead, 0.4 m to the right, 0.3 m below, then nothing: lost far away.
+    for k in range(3):
+        c.step(observation(3.2, right_m=0.4, down_m=0.3), telemetry(2.2 + k / 30, height_m=1.0), 2.2 + k / 30)
+    assert c.phase is Phase.ALIGN and c.entry.sightings == 3
+    c.step(None, telemetry(2.4, height_m=1.0), 2.4)
+    move = c.step(None, telemetry(4.0, height_m=1.0), 4.0)
+    # toward it, not away: 0.5 m along the line to it (3.2, 0.4, 0.3) from the origin
+    assert isinstance(move, Move) and move.speed_m_s == pytest.approx(s.close_in_speed_m_s)
+    k = 0.5 / math.hypot(3.2, 0.4)
+    assert (move.forward_m, move.right_m, move.down_m) == pytest.approx((3.2 * k, 0.4 * k, 0.3 * k), abs=0.02)
+    c.action_done(6.0)
+    assert c.phase is Phase.SEARCH
+    # the search looks toward it: a bearing of atan(0.4 / 2.7) from the new place
+    here = telemetry(6.1, position_ned_m=(move.forward_m, move.right_m, move.down_m), height_m=0.95)
+    c.step(None, here, 6.1)
+    c.step(None, here, 6.7)
+    assert c.search.plan[0].yaw_rad == pytest.approx(math.atan2(0.4 - move.right_m, 3.2 - move.forward_m), abs=0.02)
+    # Seen again 2.5 m away and lost: closing in stops 2.1 m from it (0.4 m of the 0.5 m step).
+    at = (3.2 - 2.5, 0.4, 0.3)
+    for k in range(3):
+        c.step(observation(2.5), telemetry(7.0 + k / 30, position_ned_m=at, height_m=0.7), 7.0 + k / 30)
+    c.step(None, telemetry(7.2, position_ned_m=at, height_m=0.7), 7.2)
+    move = c.step(None, telemetry(8.8, position_ned_m=at, height_m=0.7), 8.8)
+    assert isinstance(move, Move) and move.forward_m == pytest.approx(0.4, abs=0.02) and abs(move.right_m) < 0.02
+    c.action_done(10.0)
+    # Lost far again at the stop distance: no move at all (neither closer nor back): search from there.
+    at = (3.2 - 2.1, 0.4, 0.3)
+    for k in range(3):
+        c.step(observation(2.1), telemetry(11.0 + k / 30, position_ned_m=at, height_m=0.7), 11.0 + k / 30)
+    c.step(None, telemetry(11.2, position_ned_m=at, height_m=0.7), 11.2)
+    d = c.step(None, telemetry(12.8, position_ned_m=at, height_m=0.7), 12.8)
+    assert isinstance(d, Velocity) and d.command == HOVER and c.phase is Phase.SEARCH
+    assert c.closed_in_m == pytest.approx(0.9, abs=0.03)
+
+
+def test_closing_in_never_descends_under_the_height_window_nor_exceeds_its_budget():
+    c = started(Phase.SEARCH)
+    c.heights = None
+    c.step(None, telemetry(2.05, height_m=0.8), 2.05)  # window 0.5 .. 1.6 m
+    t, x = 2.2, 0.0
+    moves = []
+    for _ in range(5):
+        tel = telemetry(t, position_ned_m=(x, 0.0, 0.0), height_m=0.6)
+        for k in range(3):  # a lure that keeps 4 m ahead, 1 m below: the budget ends the chase
+            c.step(observation(4.0, down_m=1.0), replace(tel, time_s=t + k / 30), t + k / 30)
+        c.step(None, tel, t + 0.2)
+        d = c.step(None, tel, t + 1.8)
+        if not isinstance(d, Move):
+            break
+        assert d.down_m <= 0.6 - 0.5 + 1e-9  # never below the window's low edge (0.5 m)
+        moves.append(d)
+        c.action_done(t + 3.0)
+        x += d.forward_m
+        t += 4.0
+    assert sum(m.forward_m for m in moves) == pytest.approx(c.settings.close_in_budget_m, abs=0.02)
     assert c.phase is Phase.SEARCH
 
 
@@ -414,14 +500,47 @@ def test_align_exit_timeout_inside_retraces_instead_of_landing():
     assert t == pytest.approx(14.0 + CFG.timeouts.align_exit_s, abs=0.15)
 
 
+def test_align_exit_held_off_the_thresholds_exits_after_the_patience_on_wider_ones():
+    c = walk_to_align_exit()
+    tel = inside_telemetry(14.1, c, 0.6)
+    # 6 fps, the exit held 2.2 cm to the side (gusts against the lateral loop): outside the paper's 1.5 cm
+    off = observation(0.83, right_m=0.022, source="homography")
+    feed(c, off, 14.1, 14.0 + 20.0, dt=1 / 6, tel=tel)
+    assert c.phase is Phase.ALIGN_EXIT
+    d, t = feed(c, off, 34.0, 14.0 + CFG.timeouts.align_exit_s + 1.0, dt=1 / 6, tel=tel)
+    # out by the exit once the limit has grown past 2.2 cm (x 1.47 after 29 s), well before the retrace
+    assert c.phase is Phase.EXIT and isinstance(d, Move) and 14.0 + 29.0 < t < 14.0 + 33.0
+
+
 def test_align_timeout_and_mission_timeout():
     c = started(Phase.ALIGN)
     d = c.step(observation(3.0), TEL, 2.1 + CFG.timeouts.align_s + 0.1)
     assert isinstance(d, Land) and "ALIGN took longer" in c.outcome.reason
     c2 = started(Phase.SEARCH)
+    c2.config = replace(CFG, timeouts=replace(CFG.timeouts, outside_s=CFG.timeouts.mission_s + 10.0))
     c2.step(observation(3.0), TEL, 10.0)
     d2 = c2.step(observation(3.0), TEL, CFG.timeouts.mission_s + 1.0)
     assert isinstance(d2, Land) and "mission" in c2.outcome.reason
+
+
+def test_outside_budget_ends_a_flight_that_keeps_losing_the_entrance():
+    c = started(Phase.SEARCH)  # outside since t = 2.0
+    assert CFG.timeouts.outside_s == pytest.approx(75.0)
+    t = 2.1
+    while c.phase in (Phase.SEARCH, Phase.ALIGN):
+        # each cycle: 20 s of searching, a sighting 1.8 m away, lost, a back-off: every phase under its timeout
+        assert c.step(None, TEL, t).__class__ is Velocity
+        t += 20.0
+        d = c.step(observation(1.8), TEL, t)
+        if c.phase is Phase.ALIGN:
+            c.step(None, TEL, t + 0.1)
+            d = c.step(None, TEL, t + 1.7)
+            assert isinstance(d, Move) and d.forward_m < 0
+            c.action_done(t + 2.5)
+            t += 2.6
+    assert isinstance(d, Land) and c.phase is Phase.LAND and not c.outcome.success
+    assert "outside_s = 75 s" in c.outcome.reason and c.reacquired < c.settings.max_reacquire
+    assert 2.0 + 75.0 < t < 2.0 + 75.0 + 23.0
 
 
 def test_failed_action_lands():

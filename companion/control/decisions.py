@@ -93,6 +93,12 @@ class ControllerSettings:
     back_off_m: float = 0.4
     back_off_behind_start_m: float = 0.5
     max_reacquire: int = 8
+    close_in_beyond_m: float = 2.0
+    close_in_min_sightings: int = 2
+    close_in_step_m: float = 0.5
+    close_in_stop_m: float = 2.1
+    close_in_budget_m: float = 1.5
+    close_in_speed_m_s: float = 0.3
     enter_speed_m_s: float = 0.5
     enter_move_speed_m_s: float = 0.5
     through_band_m_s: float = 0.2

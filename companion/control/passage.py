@@ -73,6 +73,7 @@ class PassageController:
         self.phase = Phase.TAKEOFF
         self.phase_started_s: float | None = None
         self.mission_started_s: float | None = None
+        self.outside_started_s: float | None = None
         self.outcome: Outcome | None = None
         self.pending: Action | None = None
         self.phase_log: list[tuple[Phase, float]] = []
@@ -87,6 +88,7 @@ class PassageController:
         self.start_line: StartLine | None = None
         self.search: SearchPattern | None = None
         self.reacquired = 0
+        self.closed_in_m = 0.0
         self.outliers = 0
         self._lost_since: float | None = None
         self._last_command = HOVER
@@ -146,6 +148,9 @@ class PassageController:
                        time_s, telemetry)
         elif self.outcome is None and self._phase_timed_out(time_s):
             self._fail(f"{self.phase.value} took longer than its timeout", time_s, telemetry)
+        elif self.outcome is None and self._outside_timed_out(time_s):
+            self._fail(f"entrance not reached in timeouts.outside_s = {self.config.timeouts.outside_s:g} s "
+                       f"outside ({self.reacquired} re-acquisitions)", time_s, telemetry)
         handler = {
             Phase.TAKEOFF: self._takeoff,
             Phase.SEARCH: self._search,
@@ -188,6 +193,7 @@ class PassageController:
             return
         end = Phase.LAND if self.config.end_action == "land" else Phase.HOLD
         if self.phase is Phase.TAKEOFF:
+            self.outside_started_s = time_s
             self._enter(Phase.SEARCH, time_s)
         elif self.phase is Phase.ENTER:
             self._enter(Phase.TURN, time_s)
@@ -322,13 +328,7 @@ class PassageController:
                     self._fail(f"entrance lost during alignment {self.reacquired + 1} times", t, tel)
                     return self._land(obs, tel, t)
                 self.reacquired += 1
-                down = self.heights.guard_move(0.0, tel.height_m) if self.heights else 0.0
-                back = self.start_line.back_off_m(tel, s.back_off_m) if self.start_line else s.back_off_m
-                log.warning("entrance lost for %.1f s: backing off %.2f m and searching again", lost, back)
-                if back < 0.05 and abs(down) < 0.05:  # at the start line's limit: search from here
-                    self._enter(Phase.SEARCH, t)
-                    return Velocity(HOVER)
-                return Move(-back, 0.0, down, self.config.limits.move_speed_m_s)
+                return self._reacquire(lost, tel, t)
             return Velocity(self._coast(lost, tel))
         seen = self._observe(obs, tel, t)
         if seen is None:
@@ -366,6 +366,49 @@ class PassageController:
             return decision
         return Velocity(self._limit(cmd))
 
+    def _lost_far(self) -> bool:
+        """The entrance was lost far away (filtered depth above ``close_in_beyond_m``) and is placed in the
+        odometry frame (``close_in_min_sightings`` sightings or more): it went out of view by missed
+        detections, not by the vehicle's being too close or too far off-centre."""
+        s, depth = self.settings, self.filter.value.depth_m
+        return (depth is not None and depth > s.close_in_beyond_m and self.entry.centre is not None
+                and self.entry.sightings >= s.close_in_min_sightings)
+
+    def _reacquire(self, lost_s: float, tel: Telemetry, t: float) -> Decision:
+        """The entrance lost for the back-off time in ALIGN: re-acquire it.
+
+        Lost far away (:meth:`_lost_far`; Part 1 sees a dim-lit opening only near or in glimpses): never
+        away from it.  Close in along the line toward its estimated place by up to ``close_in_step_m``,
+        never nearer than ``close_in_stop_m`` to it, at most ``close_in_budget_m`` in all, inside the
+        height window; then search there (toward it: :func:`search_plan` starts on its bearing).  Lost
+        near (it left the view by being too close or off-centre): back off ``back_off_m``, no further than
+        the start line allows, and search.  With no move left, search from where it is."""
+        s = self.settings
+        if self._lost_far():
+            c, p = self.entry.centre, tel.position_ned_m
+            dist = math.dist(c[:2], p[:2])
+            step = min(s.close_in_step_m, dist - s.close_in_stop_m, s.close_in_budget_m - self.closed_in_m)
+            if step >= 0.05:
+                self.closed_in_m += step
+                k = step / dist
+                target = (p[0] + k * (c[0] - p[0]), p[1] + k * (c[1] - p[1]), p[2] + k * (c[2] - p[2]))
+                f, r, d = level_delta(target, p, tel.yaw_rad)
+                down = self.heights.guard_move(d, tel.height_m) if self.heights else min(d, 0.0)
+                log.warning("entrance lost for %.1f s %.1f m away: closing in %.2f m toward it (%.2f of %.2f m) "
+                            "and searching there", lost_s, dist, step, self.closed_in_m, s.close_in_budget_m)
+                return Move(f, r, down, s.close_in_speed_m_s)
+            log.warning("entrance lost for %.1f s %.1f m away: no closing in left, searching from here",
+                        lost_s, dist)
+            self._enter(Phase.SEARCH, t)
+            return Velocity(HOVER)
+        down = self.heights.guard_move(0.0, tel.height_m) if self.heights else 0.0
+        back = self.start_line.back_off_m(tel, s.back_off_m) if self.start_line else s.back_off_m
+        log.warning("entrance lost for %.1f s: backing off %.2f m and searching again", lost_s, back)
+        if back < 0.05 and abs(down) < 0.05:  # at the start line's limit: search from here
+            self._enter(Phase.SEARCH, t)
+            return Velocity(HOVER)
+        return Move(-back, 0.0, down, self.config.limits.move_speed_m_s)
+
     # -- into the box ----------------------------------------------------------------------------------
     def _turn_point_m(self) -> float:
         """Distance past the entrance plane to turn at: the middle of the box's free depth."""
@@ -375,6 +418,10 @@ class PassageController:
 
     def _enter_box(self, obs, tel, t) -> Decision:
         s, th = self.settings, self.config.thresholds
+        if obs is not None and obs.extra.get("contradicted"):
+            # the confirmer places this detection away from the entrance it tracked: not steered on (a
+            # frame without the entrance); the blind move goes on the estimate ALIGN committed to
+            obs = None
         if not self._blind and obs is not None and obs.depth_m > s.enter_blind_depth_m:
             seen = self._observe(obs, tel, t)
             if seen is None:
@@ -446,7 +493,11 @@ class PassageController:
         y, z, d = e.right_m, e.down_m, obs.depth_m
         vx = self._approach_speed(f.depth_m, th.d_t3_m, th.d_t4_m, abs(f.y_m), abs(f.z_m), sched)
         cmd = BodyVelocity(vx, self.pid_y.update(y, t), self.pid_z.update(z, t), 0.0)
-        aligned = self.filter.aligned(t, (th.y_t_m, th.z_t_m, None), (th.d_t3_m, th.d_t4_m), sched)
+        # the same patience as ALIGN's (see relaxed()): at 5-8 fps the errors dither across 1.5 cm until the
+        # phase times out into the retrace; the exit move's clearance is ten times the threshold
+        lim, band = relaxed((th.y_t_m, th.z_t_m, None), (th.d_t3_m, th.d_t4_m), t - self.phase_started_s,
+                            s.align_patience_s, s.align_relax_s, s.align_relax_max)
+        aligned = self.filter.aligned(t, lim, band, sched)
         self.info = TickInfo(Phase.ALIGN_EXIT, y, z, None, d, aligned)
         if aligned:
             self._exit = (e.forward_m, f.y_m, f.z_m)
@@ -555,6 +606,12 @@ class PassageController:
                  Phase.ENTER: to.enter_s, Phase.TURN: to.turn_s, Phase.ALIGN_EXIT: to.align_exit_s,
                  Phase.EXIT: to.exit_s}.get(self.phase)
         return limit is not None and t - self.phase_started_s > limit
+
+    def _outside_timed_out(self, t: float) -> bool:
+        """SEARCH and ALIGN together (re-acquisitions restart their timers, not this) used up
+        ``timeouts.outside_s``."""
+        return (self.phase in (Phase.SEARCH, Phase.ALIGN) and self.outside_started_s is not None
+                and t - self.outside_started_s > self.config.timeouts.outside_s)
 
     def _lost(self, t: float) -> float:
         if self._lost_since is None:
