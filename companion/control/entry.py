@@ -65,6 +65,17 @@ class EntryPath:
         self.sightings += 1
         self.last_seen_s = t
 
+    def explains(self, position: Vec3, yaw_rad: float, level_errors: Vec3, gate_m: float) -> bool:
+        """A detection at ``level_errors`` (forward, right, down) from ``position``, ``yaw_rad`` lies within
+        ``gate_m`` plus a quarter of its range of the estimated centre (True while none is known).  The
+        allowance grows with the range: the odometry's drift and the depth's error grow with it."""
+        if self.centre is None:
+            return True
+        f, r, d = level_errors
+        dx, dy = rot_z2(yaw_rad, f, r)
+        miss = math.dist((position[0] + dx, position[1] + dy, position[2] + d), self.centre)
+        return miss < gate_m + 0.25 * f
+
     def begin(self, position: Vec3) -> None:
         """The vehicle sets off from ``position`` toward the entrance: fix the line."""
         assert self.centre is not None

@@ -12,14 +12,15 @@ TAKEOFF -> SEARCH -> ALIGN -> ENTER -> TURN -> ALIGN_EXIT -> EXIT -> LAND | HOLD
   decided on the filtered errors and their trend (:class:`companion.control.estimate.AlignmentFilter`):
   inside the paper's thresholds, and still inside one dead time ahead, for a settling time; and it commits
   only to an entrance the multi-frame confirmer has confirmed (``obs.extra["confirmed"]`` seen since the
-  search found it, not ``["contradicted"]`` since).
+  search found it, not ``["contradicted"]`` since); after ``align_patience_s`` the limits widen (relaxed()).
 * ENTER: a visual servo while the entrance is in view (forward at ``enter_speed_m_s``, PID on Y_e and Z_e,
-  stopping forward motion when pushed off the line), then, once the entrance is closer than
+  stopping forward motion when pushed off the line; a contradicted detection is not steered on), then,
+  once the entrance is closer than
   ``enter_blind_depth_m`` or out of view, an odometry move to the turning point inside the box (the
   middle of the box's free depth), computed from the entrance centre estimated in the odometry frame.
 * TURN: turn by pi on odometry to face the exit (not by solvePnP's normal: IPPE's ambiguity at 1.6 m).
 * ALIGN_EXIT (Part 2, Eq. 15): PID on Y_e, Z_e from the homography estimate, depth into (D_t3, D_t4);
-  no yaw control inside the box (as the paper).  Exit not seen: hold position, then search in place
+  no yaw control inside the box (as the paper); ALIGN's patience.  Exit not seen: hold position, then search in place
   (a small yaw swing about the exit heading), then RETRACE.
 * EXIT: an odometry move out through the centre to ``exit_clearance_m`` beyond the entrance plane.
 * RETRACE (:mod:`companion.control.entry`): out along the entry line by odometry, unless the odometry
@@ -28,10 +29,10 @@ TAKEOFF -> SEARCH -> ALIGN -> ENTER -> TURN -> ALIGN_EXIT -> EXIT -> LAND | HOLD
   LAND or HOLD (``config.end_action``).
 
 Gains, filter times, settling time and the approach gain are scheduled from the measured frame rate and
-latency (:func:`companion.control.estimate.schedule`).  Failsafes: target lost outside (keep the last
-lateral command without forward motion for a grace time, hover, then back off within the height window
-and never more than ``back_off_behind_start_m`` behind the start, and search again), per-phase and
-whole-mission timeouts (inside the box: retrace), and vehicle errors: every failure ends in LAND.
+latency (:func:`companion.control.estimate.schedule`).  Failsafes: target lost outside (the last lateral
+command without forward motion for a grace time, hover, then close in on it if it was lost far away, else
+back off (:mod:`.reacquire`), and search again), per-phase timeouts, ``timeouts.outside_s`` for SEARCH
+and ALIGN together, the mission's (inside the box: retrace), vehicle errors: every failure ends in LAND.
 
 The controller is pure: :meth:`PassageController.step` takes (observation, telemetry, time, the frame's
 exposure time) and returns what to do; the caller executes actions (take-off, moves, turns, landing) and
@@ -45,12 +46,14 @@ import math
 from dataclasses import dataclass, field
 
 from companion.config import MissionConfig, PidGains
+from companion.control.approach import approach_speed, coast
 from companion.control.decisions import (INSIDE, Action, ControllerSettings, Decision, Hold, Land, Move,  # noqa: F401
                                         Outcome, Phase, Takeoff, TickInfo, Turn, Velocity)
 from companion.control.entry import EntryPath, level_delta
 from companion.control.inside import FloorHeightFix, hold_on_line, odometry_drift_m
 from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, Schedule, relaxed, schedule
 from companion.control.pid import Pid
+from companion.control.reacquire import back_off, close_in, lost_far
 from companion.control.search import HeightWindow, SearchPattern, StartLine, search_plan
 from companion.errors import StateError
 from companion.geometry import target_errors
@@ -148,7 +151,8 @@ class PassageController:
                        time_s, telemetry)
         elif self.outcome is None and self._phase_timed_out(time_s):
             self._fail(f"{self.phase.value} took longer than its timeout", time_s, telemetry)
-        elif self.outcome is None and self._outside_timed_out(time_s):
+        elif self.outcome is None and self.phase in (Phase.SEARCH, Phase.ALIGN) and self.outside_started_s \
+                is not None and time_s - self.outside_started_s > self.config.timeouts.outside_s:  # re-acquired or not
             self._fail(f"entrance not reached in timeouts.outside_s = {self.config.timeouts.outside_s:g} s "
                        f"outside ({self.reacquired} re-acquisitions)", time_s, telemetry)
         handler = {
@@ -307,17 +311,10 @@ class PassageController:
         self.entry.sight(position, yaw, (e.forward_m, e.right_m, e.down_m), t)
 
     def _where_it_was(self, e) -> bool:
-        """The entrance does not move: once its place in the odometry frame is known from enough
-        sightings, a detection far from it (a poster on a wall) is not the entrance, however often it is
-        seen.  The allowance grows with the odometry's possible drift since the last sighting."""
-        c = self.entry.centre
-        if c is None or self.entry.sightings < self.settings.entrance_fix_sightings:
-            return True
-        p, yaw = self._seen_from
-        dx, dy = math.cos(yaw) * e.forward_m - math.sin(yaw) * e.right_m, \
-            math.sin(yaw) * e.forward_m + math.cos(yaw) * e.right_m
-        miss = math.dist((p[0] + dx, p[1] + dy, p[2] + e.down_m), c)
-        return miss < self.settings.entrance_gate_m + 0.25 * e.forward_m
+        """Once the entrance's place is known from enough sightings, a detection far from it (a poster on a
+        wall) is not the entrance, however often it is seen (:meth:`.entry.EntryPath.explains`)."""
+        return self.entry.sightings < self.settings.entrance_fix_sightings or self.entry.explains(
+            *self._seen_from, (e.forward_m, e.right_m, e.down_m), self.settings.entrance_gate_m)
 
     def _align(self, obs, tel, t) -> Decision:
         th, s = self.config.thresholds, self.settings
@@ -336,7 +333,8 @@ class PassageController:
         e, f, sched = seen
         self._sight(e, t)
         y, z, psi, d = e.right_m, e.down_m, obs.yaw_error_px, obs.depth_m
-        vx = self._approach_speed(f.depth_m, th.d_t1_m, th.d_t2_m, abs(f.y_m), abs(f.z_m), sched)
+        vx = approach_speed(f.depth_m, (th.d_t1_m, th.d_t2_m), abs(f.y_m), abs(f.z_m), sched.approach_gain_per_s,
+                            self.config.limits.forward_speed_m_s, s)
         if th.d_t1_m < f.depth_m and self.filter.lined_up((th.y_t_m, th.z_t_m, th.psi_t_px), sched, 1.5):
             # lined up: keep coming at a walking pace and decide in the band without stopping
             vx = max(vx, s.through_band_m_s)
@@ -366,48 +364,27 @@ class PassageController:
             return decision
         return Velocity(self._limit(cmd))
 
-    def _lost_far(self) -> bool:
-        """The entrance was lost far away (filtered depth above ``close_in_beyond_m``) and is placed in the
-        odometry frame (``close_in_min_sightings`` sightings or more): it went out of view by missed
-        detections, not by the vehicle's being too close or too far off-centre."""
-        s, depth = self.settings, self.filter.value.depth_m
-        return (depth is not None and depth > s.close_in_beyond_m and self.entry.centre is not None
-                and self.entry.sightings >= s.close_in_min_sightings)
-
     def _reacquire(self, lost_s: float, tel: Telemetry, t: float) -> Decision:
-        """The entrance lost for the back-off time in ALIGN: re-acquire it.
-
-        Lost far away (:meth:`_lost_far`; Part 1 sees a dim-lit opening only near or in glimpses): never
-        away from it.  Close in along the line toward its estimated place by up to ``close_in_step_m``,
-        never nearer than ``close_in_stop_m`` to it, at most ``close_in_budget_m`` in all, inside the
-        height window; then search there (toward it: :func:`search_plan` starts on its bearing).  Lost
-        near (it left the view by being too close or off-centre): back off ``back_off_m``, no further than
-        the start line allows, and search.  With no move left, search from where it is."""
-        s = self.settings
-        if self._lost_far():
-            c, p = self.entry.centre, tel.position_ned_m
-            dist = math.dist(c[:2], p[:2])
-            step = min(s.close_in_step_m, dist - s.close_in_stop_m, s.close_in_budget_m - self.closed_in_m)
-            if step >= 0.05:
-                self.closed_in_m += step
-                k = step / dist
-                target = (p[0] + k * (c[0] - p[0]), p[1] + k * (c[1] - p[1]), p[2] + k * (c[2] - p[2]))
-                f, r, d = level_delta(target, p, tel.yaw_rad)
-                down = self.heights.guard_move(d, tel.height_m) if self.heights else min(d, 0.0)
-                log.warning("entrance lost for %.1f s %.1f m away: closing in %.2f m toward it (%.2f of %.2f m) "
-                            "and searching there", lost_s, dist, step, self.closed_in_m, s.close_in_budget_m)
-                return Move(f, r, down, s.close_in_speed_m_s)
-            log.warning("entrance lost for %.1f s %.1f m away: no closing in left, searching from here",
-                        lost_s, dist)
+        """The entrance lost for the back-off time in ALIGN: close in on it when it was lost far away, else
+        back off (:mod:`companion.control.reacquire`); with no move left, search from here."""
+        s, centre = self.settings, self.entry.centre
+        if centre is not None and lost_far(self.filter.value.depth_m, self.entry, s):
+            move = close_in(centre, tel, self.heights, s, self.closed_in_m)
+            if move is not None:
+                self.closed_in_m += move[1]
+                log.warning("entrance lost for %.1f s far away: closing in %.2f m toward it (%.2f of %.2f m)",
+                            lost_s, move[1], self.closed_in_m, s.close_in_budget_m)
+                return Move(*move[0], s.close_in_speed_m_s)
+            log.warning("entrance lost for %.1f s far away, no closing in left: searching from here", lost_s)
             self._enter(Phase.SEARCH, t)
             return Velocity(HOVER)
-        down = self.heights.guard_move(0.0, tel.height_m) if self.heights else 0.0
-        back = self.start_line.back_off_m(tel, s.back_off_m) if self.start_line else s.back_off_m
-        log.warning("entrance lost for %.1f s: backing off %.2f m and searching again", lost_s, back)
-        if back < 0.05 and abs(down) < 0.05:  # at the start line's limit: search from here
+        back = back_off(tel, self.heights, self.start_line, s)
+        log.warning("entrance lost for %.1f s: backing off %.2f m and searching again", lost_s,
+                    0.0 if back is None else -back[0])
+        if back is None:  # at the start line's limit: search from here
             self._enter(Phase.SEARCH, t)
             return Velocity(HOVER)
-        return Move(-back, 0.0, down, self.config.limits.move_speed_m_s)
+        return Move(*back, self.config.limits.move_speed_m_s)
 
     # -- into the box ----------------------------------------------------------------------------------
     def _turn_point_m(self) -> float:
@@ -491,7 +468,8 @@ class PassageController:
         # (the retrace then starts from a fresh fix).
         self._sight(e, t)
         y, z, d = e.right_m, e.down_m, obs.depth_m
-        vx = self._approach_speed(f.depth_m, th.d_t3_m, th.d_t4_m, abs(f.y_m), abs(f.z_m), sched)
+        vx = approach_speed(f.depth_m, (th.d_t3_m, th.d_t4_m), abs(f.y_m), abs(f.z_m), sched.approach_gain_per_s,
+                            self.config.limits.forward_speed_m_s, s)
         cmd = BodyVelocity(vx, self.pid_y.update(y, t), self.pid_z.update(z, t), 0.0)
         # the same patience as ALIGN's (see relaxed()): at 5-8 fps the errors dither across 1.5 cm until the
         # phase times out into the retrace; the exit move's clearance is ten times the threshold
@@ -513,17 +491,13 @@ class PassageController:
         return Move(fwd + out, right, down, self.settings.exit_speed_m_s)
 
     # -- the way out without the exit in view ------------------------------------------------------------
-    def odometry_drift_m(self, tel: Telemetry, t: float) -> tuple[float, float]:
-        """How far (lateral, vertical) the odometry may have drifted (:func:`.inside.odometry_drift_m`)."""
-        return odometry_drift_m(self.entry, self.height_fix, self.settings, tel.position_ned_m, t)
-
     def _plan_retrace(self, why: str, t: float, tel: Telemetry) -> bool:
         """Switch to RETRACE when the entry path can be flown back safely; False (nothing changed) if not."""
         tel = self.corrected(tel)
         w, a = self.config.window, self.config.airframe
         lateral = 0.5 * (w.width_m - a.size_m)
         vertical = 0.5 * (w.height_m - a.height_m)
-        drift_lat, drift_vert = self.odometry_drift_m(tel, t)
+        drift_lat, drift_vert = odometry_drift_m(self.entry, self.height_fix, self.settings, tel.position_ned_m, t)
         legs = self.entry.retrace(tel.position_ned_m, self.settings.exit_clearance_m + a.radius_m,
                                   lateral, vertical, drift_lat, drift_vert)
         if legs is None:
@@ -607,12 +581,6 @@ class PassageController:
                  Phase.EXIT: to.exit_s}.get(self.phase)
         return limit is not None and t - self.phase_started_s > limit
 
-    def _outside_timed_out(self, t: float) -> bool:
-        """SEARCH and ALIGN together (re-acquisitions restart their timers, not this) used up
-        ``timeouts.outside_s``."""
-        return (self.phase in (Phase.SEARCH, Phase.ALIGN) and self.outside_started_s is not None
-                and t - self.outside_started_s > self.config.timeouts.outside_s)
-
     def _lost(self, t: float) -> float:
         if self._lost_since is None:
             self._lost_since = t
@@ -621,33 +589,8 @@ class PassageController:
         return lost
 
     def _coast(self, lost_s: float, tel: Telemetry, inside: bool = False) -> BodyVelocity:
-        """During the grace time keep the last lateral/vertical command without going forward; then hover.
-        Outside, the vertical command never takes the vehicle under the height window."""
-        if lost_s < self.config.timeouts.lost_hold_after_s:
-            c = self._last_command
-            cmd = BodyVelocity(min(0.0, c.forward_m_s), c.right_m_s, c.down_m_s, 0.0)
-        else:
-            cmd = HOVER
-        if not inside and self.heights is not None:
-            cmd = BodyVelocity(cmd.forward_m_s, cmd.right_m_s, self.heights.guard(cmd.down_m_s, tel.height_m), 0.0)
-        return cmd
-
-    def _approach_speed(self, d: float, lo: float, hi: float, y_abs: float, z_abs: float,
-                        sched: Schedule) -> float:
-        """Forward speed towards the middle of the band (lo, hi): proportional to the depth error (the gain
-        scheduled on the dead time), at most C, at least ``min_approach_m_s`` while outside the band by
-        more than its width, backwards if too close."""
-        s = self.settings
-        c = self.config.limits.forward_speed_m_s
-        mid = 0.5 * (lo + hi)
-        v = sched.approach_gain_per_s * (d - mid)
-        if abs(d - mid) > 1.5 * (hi - lo):
-            v = math.copysign(max(s.min_approach_m_s, abs(v)), v)
-        v = max(-c, min(c, v))
-        if v > 0:  # approach slowly while far off the centre line, so the entrance stays in view
-            off = max(y_abs, z_abs) / s.slow_when_off_by_m
-            v *= min(1.0, max(0.25, 1.0 - off))
-        return v
+        return coast(self._last_command, lost_s < self.config.timeouts.lost_hold_after_s,
+                     None if inside else self.heights, tel.height_m)
 
     def _limit(self, cmd: BodyVelocity) -> BodyVelocity:
         lim = self.config.limits
