@@ -258,7 +258,8 @@ def test_turn_is_half_a_turn_whatever_pnp_says():
 
 def test_entrance_lost_near_grace_then_hover_then_back_off_and_search():
     c = started(Phase.SEARCH)
-    c.step(observation(1.8, right_m=0.2), TEL, 3.0)  # near: under ControllerSettings.close_in_beyond_m
+    # near (under ControllerSettings.close_in_beyond_m) and off-centre (168 px): it left the view by the side
+    c.step(observation(1.8, right_m=0.65), TEL, 3.0)
     d = c.step(None, TEL, 3.1)  # inside the grace period: keep the lateral command, no forward
     assert d.command.forward_m_s == 0.0 and d.command.right_m_s > 0.1
     assert c.step(None, TEL, 3.7).command == HOVER  # after lost_hold_after_s
@@ -333,13 +334,29 @@ def test_closing_in_never_descends_under_the_height_window_nor_exceeds_its_budge
     assert c.phase is Phase.SEARCH
 
 
+def test_entrance_missed_centred_and_not_too_close_is_searched_for_from_where_it_was():
+    c = started(Phase.SEARCH)
+    assert c.settings.lost_edge_fraction == pytest.approx(0.3)
+    # glimpses 1.8 m away, 5 cm aside (13 px): the detector missed it, the vehicle did not lose it
+    c.step(observation(1.8, right_m=0.05), TEL, 3.0)
+    c.step(None, TEL, 3.1)
+    d = c.step(None, TEL, 3.1 + 1.51)
+    assert isinstance(d, Velocity) and d.command == HOVER and c.phase is Phase.SEARCH  # no back-off
+    assert c.reacquired == 1
+    # closer than D_t1 (1.55 m), centred: it left the view by being too close: back off
+    c.step(observation(1.45, right_m=0.05), TEL, 5.0)
+    c.step(None, TEL, 5.1)
+    d = c.step(None, TEL, 5.1 + 1.51)
+    assert isinstance(d, Move) and d.forward_m == pytest.approx(-0.4)
+
+
 def test_back_off_and_search_never_trade_height_for_the_entrance():
     c = started(Phase.SEARCH)
     low = telemetry(2.1, height_m=0.2)  # under the 0.3 m floor margin
     c.heights = None
     c.step(None, telemetry(2.05, height_m=1.0), 2.05)  # the start height is taken on the first search tick
     assert c.heights.low_m == pytest.approx(0.7) and c.heights.floor_margin_m == pytest.approx(0.3)
-    c.step(observation(2.5, down_m=0.3), telemetry(2.2, height_m=1.0), 2.2)  # entrance seen low, then lost
+    c.step(observation(1.8, right_m=0.65, down_m=0.3), telemetry(2.2, height_m=1.0), 2.2)  # seen low, aside, lost
     assert c.phase is Phase.ALIGN
     coast = c.step(None, low, 2.3)
     assert coast.command.down_m_s < 0  # climbing back over the floor margin, whatever the last command was
@@ -352,13 +369,14 @@ def test_back_off_and_search_never_trade_height_for_the_entrance():
 
 
 def test_backing_off_stops_at_the_start_line_and_searches_from_there():
-    c = started(Phase.ALIGN)  # the search began at the origin, heading north (TEL)
+    c = started(Phase.SEARCH)  # the search began at the origin, heading north (TEL)
+    c.step(observation(1.8, right_m=0.65), TEL, 2.1)  # seen near and aside, then lost
     assert c.start_line is not None and c.settings.back_off_behind_start_m == pytest.approx(0.5)
     c.step(None, telemetry(3.0, position_ned_m=(-0.3, 0.0, -1.0)), 3.0)
     back = c.step(None, telemetry(4.6, position_ned_m=(-0.3, 0.0, -1.0)), 4.6)
     assert isinstance(back, Move) and back.forward_m == pytest.approx(-0.2)  # only to 0.5 m behind the start
     c.action_done(6.0)
-    c.step(observation(2.0), TEL, 6.1)
+    c.step(observation(1.8, right_m=0.65), TEL, 6.1)
     assert c.phase is Phase.ALIGN
     c.step(None, telemetry(6.2, position_ned_m=(-0.5, 0.0, -1.0)), 6.2)
     d = c.step(None, telemetry(7.8, position_ned_m=(-0.5, 0.0, -1.0)), 7.8)  # on the limit: no move back
@@ -366,7 +384,8 @@ def test_backing_off_stops_at_the_start_line_and_searches_from_there():
 
 
 def test_lost_too_often_lands():
-    c = started(Phase.ALIGN)
+    c = started(Phase.SEARCH)
+    c.step(observation(1.8, right_m=0.65), TEL, 2.1)
     t = 3.0
     n = c.settings.max_reacquire
     assert n == 8
@@ -375,7 +394,7 @@ def test_lost_too_often_lands():
         back = c.step(None, TEL, t + 1.6)
         assert isinstance(back, Move)
         c.action_done(t + 3.0)
-        c.step(observation(2.0), TEL, t + 3.1)
+        c.step(observation(1.8, right_m=0.65), TEL, t + 3.1)
         assert c.phase is Phase.ALIGN
         t += 4.0
     c.step(None, TEL, t)
@@ -531,7 +550,7 @@ def test_outside_budget_ends_a_flight_that_keeps_losing_the_entrance():
         # each cycle: 20 s of searching, a sighting 1.8 m away, lost, a back-off: every phase under its timeout
         assert c.step(None, TEL, t).__class__ is Velocity
         t += 20.0
-        d = c.step(observation(1.8), TEL, t)
+        d = c.step(observation(1.8, right_m=0.65), TEL, t)
         if c.phase is Phase.ALIGN:
             c.step(None, TEL, t + 0.1)
             d = c.step(None, TEL, t + 1.7)

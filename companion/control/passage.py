@@ -53,7 +53,7 @@ from companion.control.entry import EntryPath, level_delta
 from companion.control.inside import FloorHeightFix, hold_on_line, odometry_drift_m
 from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, Schedule, relaxed, schedule
 from companion.control.pid import Pid
-from companion.control.reacquire import back_off, close_in, lost_far
+from companion.control.reacquire import back_off, close_in, how_lost
 from companion.control.search import HeightWindow, SearchPattern, StartLine, search_plan
 from companion.errors import StateError
 from companion.geometry import target_errors
@@ -96,6 +96,7 @@ class PassageController:
         self._lost_since: float | None = None
         self._last_command = HOVER
         self._last_side = 0
+        self._last_seen_px: tuple[float, float] | None = None
         self._confirmed = False
         self._waiting_confirmation = False
         self._blind = False
@@ -286,8 +287,8 @@ class PassageController:
         self.pid_yaw.gains = PidGains(g.yaw.kp * k, g.yaw.ki * k, g.yaw.kd * k)
         self.pid_yaw.derivative_tau_s = sched.derivative_tau_s
         self._note_verdict(obs)
-        u = obs.center_px[0] - self.config.camera.cx
-        self._last_side = 1 if u > 0 else -1
+        self._last_seen_px = obs.center_px
+        self._last_side = 1 if obs.center_px[0] > self.config.camera.cx else -1
         self._lost_since = None
         return e, f, sched
 
@@ -365,26 +366,25 @@ class PassageController:
         return Velocity(self._limit(cmd))
 
     def _reacquire(self, lost_s: float, tel: Telemetry, t: float) -> Decision:
-        """The entrance lost for the back-off time in ALIGN: close in on it when it was lost far away, else
-        back off (:mod:`companion.control.reacquire`); with no move left, search from here."""
+        """The entrance lost for the back-off time in ALIGN: close in on it when it was lost far away, back
+        off when it left the view near, search from here when it was missed or no move is left
+        (:mod:`companion.control.reacquire`)."""
         s, centre = self.settings, self.entry.centre
-        if centre is not None and lost_far(self.filter.value.depth_m, self.entry, s):
+        how = how_lost(self.filter.value.depth_m, self._last_seen_px, self.entry, self.config.camera,
+                       self.config.thresholds.d_t1_m, s)
+        if how == "far" and centre is not None:
             move = close_in(centre, tel, self.heights, s, self.closed_in_m)
             if move is not None:
                 self.closed_in_m += move[1]
                 log.warning("entrance lost for %.1f s far away: closing in %.2f m toward it (%.2f of %.2f m)",
                             lost_s, move[1], self.closed_in_m, s.close_in_budget_m)
                 return Move(*move[0], s.close_in_speed_m_s)
-            log.warning("entrance lost for %.1f s far away, no closing in left: searching from here", lost_s)
-            self._enter(Phase.SEARCH, t)
-            return Velocity(HOVER)
-        back = back_off(tel, self.heights, self.start_line, s)
-        log.warning("entrance lost for %.1f s: backing off %.2f m and searching again", lost_s,
-                    0.0 if back is None else -back[0])
-        if back is None:  # at the start line's limit: search from here
-            self._enter(Phase.SEARCH, t)
-            return Velocity(HOVER)
-        return Move(*back, self.config.limits.move_speed_m_s)
+        elif how == "near" and (back := back_off(tel, self.heights, self.start_line, s)) is not None:
+            log.warning("entrance lost for %.1f s near: backing off %.2f m and searching again", lost_s, -back[0])
+            return Move(*back, self.config.limits.move_speed_m_s)
+        log.warning("entrance lost for %.1f s (%s), no move to make: searching from here", lost_s, how)
+        self._enter(Phase.SEARCH, t)
+        return Velocity(HOVER)
 
     # -- into the box ----------------------------------------------------------------------------------
     def _turn_point_m(self) -> float:

@@ -8,15 +8,18 @@ The vehicle closes in instead, along the line toward the entrance's odometry est
 ``close_in_step_m``, never nearer than ``close_in_stop_m`` to it and at most ``close_in_budget_m`` in all,
 inside the height window; then it searches there (the search starts on the bearing to the estimate).
 
-An entrance lost *near* left the view by the vehicle's being too close or off-centre: back off
-``back_off_m`` along the present heading, no further behind the start than :class:`.search.StartLine`
-allows.  With no move left either way, the vehicle searches from where it is.  Pure, no state.
+An entrance lost *near* left the view by the vehicle's being too close (under D_t1) or off-centre (its
+centre last seen near the image's border): back off ``back_off_m`` along the present heading, no further
+behind the start than :class:`.search.StartLine` allows.  An entrance lost centred and not too close was
+*missed* by the detector (glimpses at 3-8 fps): the vehicle searches from where it is, as it does with no
+move left either way.  Pure, no state.
 """
 
 from __future__ import annotations
 
 import math
 
+from companion.config import CameraModel
 from companion.control.decisions import ControllerSettings
 from companion.control.entry import EntryPath, Vec3, level_delta
 from companion.control.search import HeightWindow, StartLine
@@ -26,10 +29,19 @@ from vehicles.base import Telemetry
 MIN_MOVE_M = 0.05
 
 
-def lost_far(depth_m: float | None, entry: EntryPath, s: ControllerSettings) -> bool:
-    """The entrance was lost far away and is placed well enough to close in on (see the module)."""
-    return (depth_m is not None and depth_m > s.close_in_beyond_m and entry.centre is not None
-            and entry.sightings >= s.close_in_min_sightings)
+def how_lost(depth_m: float | None, centre_px: tuple[float, float] | None, entry: EntryPath,
+             camera: CameraModel, too_close_m: float, s: ControllerSettings) -> str:
+    """How the entrance went out of view: ``far`` (lost far away and placed well enough to close in on),
+    ``near`` (it left the view: closer than ``too_close_m``, or last seen with its centre in the outer
+    ``lost_edge_fraction`` of the image: too far off-centre) or ``missed`` (centred and not too close:
+    missed detections, nothing to move for)."""
+    if depth_m is not None and depth_m > s.close_in_beyond_m and entry.centre is not None \
+            and entry.sightings >= s.close_in_min_sightings:
+        return "far"
+    if depth_m is None or centre_px is None or depth_m < too_close_m:
+        return "near"
+    off = max(abs(centre_px[0] - camera.cx) / camera.width, abs(centre_px[1] - camera.cy) / camera.height)
+    return "near" if off > s.lost_edge_fraction else "missed"
 
 
 def close_in(centre: Vec3, tel: Telemetry, heights: HeightWindow | None, s: ControllerSettings,
