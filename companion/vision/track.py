@@ -140,6 +140,7 @@ class _Side:
 
 
 _T = np.linspace(0.06, 0.94, 28)
+_BORDER_PX = 5.0  # edge points this close to the frame's border are not used
 
 
 def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera: CameraModel, search_px: float,
@@ -158,8 +159,10 @@ def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera
     h, w = grayf.shape
     r = int(math.ceil(search_px)) + 4
     offs = np.arange(-r, r + 1, dtype=np.float64)
+    # a profile counts where the side itself is in view (3 px either side of it); the part of its search
+    # range beyond the frame samples the border replicated, flat, so no edge is found there
     inside = np.ones(len(p), bool)
-    for e in (p + r * n, p - r * n):
+    for e in (p + 3 * n, p - 3 * n):
         inside &= (e[:, 0] >= 1) & (e[:, 0] <= w - 2) & (e[:, 1] >= 1) & (e[:, 1] <= h - 2)
     if inside.sum() < 8 or inside.sum() * ln / len(p) < 25:
         return None, "out of view"
@@ -201,6 +204,8 @@ def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera
     sign = int(np.sign(np.sum(sg[ok]))) or 1
     purity = float(np.mean(sg[ok] == sign)) if ok.any() else 0.0
     e = p + off[:, None] * n[None, :]
+    # an edge at the frame's own border (its last columns or rows) is not the opening's
+    ok &= (e[:, 0] >= _BORDER_PX) & (e[:, 0] <= w - 1 - _BORDER_PX) & (e[:, 1] >= _BORDER_PX) & (e[:, 1] <= h - 1 - _BORDER_PX)
     if ok.sum() < max(6, min_fraction * len(p)):
         return None, f"edge on {ok.sum()} of {len(p)} profiles"
     e, pts3 = e[ok], pts3[ok]
