@@ -228,7 +228,9 @@ class HomographyLocator:
                  max_track_points: int = 120, normalise: bool = True, min_ref_features: int = 6,
                  min_inliers_strong: int = 6, edge_check: bool = True, verify_below: int = 20,
                  verify_px: float = 4.0, features: str = "sift", dog: FeatureSettings = DOG_SETTINGS,
-                 max_center_sigma_px: float | None = None, max_depth_sigma: float | None = None) -> None:
+                 max_center_sigma_px: float | None = None, max_depth_sigma: float | None = None,
+                 guided: bool = True, guided_sigmas: float = 2.5, guided_max_px: float = 120.0,
+                 guided_ratio: float = 0.8, guided_refine_px: float = 15.0) -> None:
         ref = check_bgr(reference_bgr, camera, what="reference image")
         corners = check_corners(reference_corners_px, what="reference_corners_px")
         if not 0.1 <= scale <= 1.0:
@@ -270,6 +272,9 @@ class HomographyLocator:
         self.min_inliers_strong = min(int(min_inliers_strong), self.min_inliers)
         self.edge_check = bool(edge_check)
         self.verify_below, self.verify_px = int(verify_below), float(verify_px)
+        self.guided, self.guided_sigmas, self.guided_max_px = bool(guided), float(guided_sigmas), float(guided_max_px)
+        self.guided_ratio, self.guided_refine_px = float(guided_ratio), float(guided_refine_px)
+        self._guide: tuple[np.ndarray, float] | None = None
         # contrast normalisation (CLAHE) of every image SIFT sees: a dim, plain interior keeps its few
         # blotches and shapes at a contrast SIFT's threshold lets through
         self._clahe = cv2.createCLAHE(clipLimit=2.5, tileGridSize=(4, 4)) if normalise else None
@@ -308,7 +313,10 @@ class HomographyLocator:
             live = FeatureSettings(nfeatures=nfeatures, contrast_threshold=contrast, n_octave_layers=layers)
         else:
             live = cv2.SIFT_create(nfeatures=nfeatures, nOctaveLayers=layers, contrastThreshold=contrast)
-        return _Features(kind, scale, _kp_full(kps, scale), d, m, "flann" if use_flann else "bf", live)
+        pts = _kp_full(kps, scale)
+        same = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1)) <= 2.0
+        return _Features(kind, scale, pts, d, m, "flann" if use_flann else "bf", live,
+                         np.einsum("ij,ij->i", d, d), same)
 
     @classmethod
     def from_frame(cls, bgr: np.ndarray, corners_px: np.ndarray, camera: CameraModel = PAPER_CAMERA,
@@ -367,6 +375,7 @@ class HomographyLocator:
         gray = _to_gray(img)
         self._gray = gray.astype(np.float32) if self.edge_check or self.min_inliers_strong < self.min_inliers else None
         self._matches = None
+        self._guide = self._prediction(prior) if (prior is not None and self.guided) else None
         result = None
         if self.track and self._trk_cur is not None and self._since_key < self.keyframe_interval:
             result = self._from_tracks(gray)
@@ -393,6 +402,65 @@ class HomographyLocator:
             extra={"inlier_ratio": chk.inlier_ratio, "median_error_px": chk.median_error_px,
                    "center_sigma_px": self._spread[0], "depth_sigma": self._spread[1],
                    "h_det": chk.det, "h_condition": chk.condition, "tracked": 1.0 if mode == "track" else 0.0})
+
+    def _prediction(self, prior: OpeningPrior) -> tuple[np.ndarray, float] | None:
+        """The reference -> frame homography the prior predicts and the gate radius (px) around it."""
+        pc = prior.corners_px(self.camera, self.window)
+        if not np.all(np.isfinite(pc)):
+            return None
+        h = Q.plane_homography(pc, self.window) @ np.linalg.inv(Q.plane_homography(self.reference_corners, self.window))
+        z = max(0.1, float(prior.tvec_m[2]))
+        sigma_px = self.camera.fx * (prior.sigma_t_m / z + prior.sigma_r_rad)
+        return h, min(self.guided_max_px, self.guided_sigmas * sigma_px)
+
+    def _guided_matches(self, desc: np.ndarray, pts: np.ndarray, feat: "_Features") -> tuple[np.ndarray, np.ndarray]:
+        """Matches guided by the prediction: each frame feature is matched (nearest and second nearest,
+        ratio test) only among the reference features the prediction puts within the gate; then the
+        common shift those matches agree on (the odometry's error, mostly a shift of the whole view) is
+        applied and the matching redone in a gate of ``guided_refine_px``, where a plain wall's few,
+        ambiguous descriptors have few rivals."""
+        h, radius = self._guide
+        pred = cv2.perspectiveTransform(feat.points.reshape(-1, 1, 2), h).reshape(-1, 2)
+        dd = (np.einsum("ij,ij->i", desc, desc)[:, None] + feat.sq[None, :] - 2.0 * desc @ feat.desc.T)
+        sep = pts[:, None, :] - pred[None, :, :]
+        d2 = np.einsum("ijk,ijk->ij", sep, sep)
+        wide = d2 <= radius * radius
+        i, j = self._ratio_in_gate(dd, wide, wide, feat)
+        if len(i) >= 3 and self.guided_refine_px > 0:
+            offs = pts[i] - pred[j]
+            near = np.hypot(*(offs[:, None, :] - offs[None, :, :]).transpose(2, 0, 1)) <= 0.5 * self.guided_refine_px
+            votes = near.sum(axis=1)
+            k = int(np.argmax(votes))
+            if votes[k] >= 3:
+                shift = offs[near[k]].mean(axis=0)
+                sep2 = sep - shift[None, None, :]
+                d2b = np.einsum("ijk,ijk->ij", sep2, sep2)
+                i, j = self._ratio_in_gate(dd, d2b <= self.guided_refine_px ** 2, d2b <= radius * radius, feat)
+        # with the plain ratio test's matches (whole reference), which a wrong prediction cannot bias
+        everywhere = np.ones_like(wide)
+        i0, j0 = self._ratio_in_gate(dd, everywhere, everywhere, feat)
+        extra = ~np.isin(i, i0) & ~np.isin(j, j0)
+        self._plain_matches = (feat.points[j0], pts[i0])
+        i, j = np.concatenate([i0, i[extra]]), np.concatenate([j0, j[extra]])
+        return feat.points[j], pts[i]
+
+    def _ratio_in_gate(self, dd: np.ndarray, gate: np.ndarray, rivals: np.ndarray,
+                       feat: "_Features") -> tuple[np.ndarray, np.ndarray]:
+        """Per row of squared descriptor distances ``dd``, the nearest column within ``gate`` when it passes
+        the ratio test against the nearest other column within ``rivals`` (columns at the same reference
+        place, SIFT's duplicates of other orientations, are not rivals; no rival, no match); (rows, cols)."""
+        d = np.where(gate, dd, np.inf)
+        j = np.argmin(d, axis=1)
+        best = d[np.arange(len(d)), j]
+        r = np.where(rivals & ~feat.same_place[j], dd, np.inf)
+        second = r.min(axis=1)
+        ok = np.isfinite(best) & np.isfinite(second) & (best < (self.guided_ratio ** 2) * second)
+        # one reference feature matched by several frame features: keep the closest
+        rows = np.nonzero(ok)[0]
+        order = rows[np.argsort(best[rows], kind="stable")]
+        _, first = np.unique(j[order], return_index=True)
+        rows = np.sort(order[first])
+        return rows, j[rows]
 
     def _edges_confirm(self, gray: np.ndarray, corners: np.ndarray) -> bool:
         """A homography of few inliers, checked on the opening's edges: the opening refined on them from
@@ -532,15 +600,21 @@ class HomographyLocator:
         if desc is None or len(kps) < self.min_inliers_strong:
             self.last_check = HomographyCheck(False, f"{0 if desc is None else len(kps)} features in the frame")
             return None
-        pairs = feat.matcher.knnMatch(desc.astype(np.float32), k=2)
-        good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < self.ratio * p[1].distance]
         pts = _kp_full(kps, feat.scale, off)
-        src = feat.points[[m.trainIdx for m in good]]
-        dst = pts[[m.queryIdx for m in good]]
-        if good:
-            self._matches = (src, dst)
-        if len(good) < self.min_inliers_strong:
-            self.last_check = HomographyCheck(False, f"{len(good)} matches pass the ratio test")
+        self._plain_matches = None
+        if self._guide is not None:
+            src, dst = self._guided_matches(desc.astype(np.float32), pts, feat)
+        else:
+            pairs = feat.matcher.knnMatch(desc.astype(np.float32), k=2)
+            good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < self.ratio * p[1].distance]
+            src = feat.points[[m.trainIdx for m in good]]
+            dst = pts[[m.queryIdx for m in good]]
+        if len(src):
+            # the edges' fit gets the plain ratio test's matches: two guided ones agreeing by chance with a
+            # wrong range would pin it there (a wrong answer on the tuning sets)
+            self._matches = (src, dst) if self._plain_matches is None else self._plain_matches
+        if len(src) < self.min_inliers_strong:
+            self.last_check = HomographyCheck(False, f"{len(src)} matches pass the ratio test")
             return None
         return self._finish(src, dst, self.reproj_threshold_px, "sift")
 
@@ -557,6 +631,9 @@ class _Features:
     matcher: cv2.DescriptorMatcher
     matcher_name: str
     live: object
+
+    sq: np.ndarray          # squared norms of the descriptors (distances by one matrix product)
+    same_place: np.ndarray  # M x M: features within 2 px of each other (SIFT's orientation duplicates)
 
 
 def plain_locate(reference_gray: np.ndarray, reference_corners_px: np.ndarray, frame_gray: np.ndarray,
