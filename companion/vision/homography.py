@@ -13,7 +13,13 @@ centre.  Here:
 * ``features="dog"`` describes the reference and the frames with :mod:`companion.vision.features`
   instead of OpenCV's SIFT detector: DoG keypoints from the image's own resolution (no 2x upsampling,
   which is most of SIFT's time), a grid-bucketed budget, upright SIFT descriptors; about 40 % less time
-  per frame for 2-3 % fewer frames found on the tuning sets, so it is the option, not the default;
+  per frame for 2-3 % fewer frames found on the tuning sets when a frame is located alone.
+  ``features="auto"`` uses OpenCV's SIFT on a frame located alone and the DoG features on a frame with a
+  prior, whose guided matches make up for their fewer points (as many found on the tuning sets, a third
+  less time) but not always for their distinctiveness (one confident wrong answer on a held-out test
+  frame): the option, not the default;
+* given a prior, matches are guided by it (:mod:`companion.vision.guided`: each frame feature matched
+  among the reference features the prediction puts near it, beside the plain ratio test's);
 * the inliers must pin the answer (:func:`projection_spread`: the 1-sigma of the projected centre and
   of the opening's scale from the fit's covariance, reported as ``extra["center_sigma_px"]`` /
   ``extra["depth_sigma"]``): a fit to matches bunched in one corner of the wall is refused;
@@ -59,124 +65,12 @@ from companion.vision import quad as Q
 from companion.vision.checks import check_bgr, check_corners, check_quad
 from companion.vision.face import side_support
 from companion.vision.features import DOG_SETTINGS, FeatureSettings, describe
+from companion.vision.guided import guided_matches, predicted_homography
+from companion.vision.homography_checks import HomographyCheck, check_homography, projected_quad_ok, projection_spread
 from companion.vision.observation import WindowObservation
 from companion.vision.track import OpeningPrior, refine_on_edges, wall_points
 
 _METHODS = {"magsac": cv2.USAC_MAGSAC, "ransac": cv2.RANSAC, "usac": cv2.USAC_DEFAULT}
-
-
-@dataclass
-class HomographyCheck:
-    """Outcome of :func:`check_homography`: ``ok`` and, if not, the first ``reason`` it failed."""
-
-    ok: bool
-    reason: str = ""
-    inliers: int = 0
-    inlier_ratio: float = 0.0
-    median_error_px: float = float("inf")
-    det: float = 0.0
-    condition: float = float("inf")
-
-
-def normalised_condition(h: np.ndarray, width: int, height: int) -> float:
-    """Condition number (sigma_1 / sigma_3) of H expressed in coordinates scaled to about [-1, 1]."""
-    s = 2.0 / max(width, height)
-    t = np.array([[s, 0, -s * width / 2], [0, s, -s * height / 2], [0, 0, 1.0]])
-    hn = t @ h @ np.linalg.inv(t)
-    sv = np.linalg.svd(hn, compute_uv=False)
-    return float(sv[0] / sv[2]) if sv[2] > 0 else float("inf")
-
-
-def check_homography(h: np.ndarray | None, src: np.ndarray, dst: np.ndarray, inlier_mask: np.ndarray | None,
-                     camera: CameraModel, *, min_inliers: int = 15, min_inlier_ratio: float = 0.3,
-                     max_median_error_px: float = 2.0, det_range: tuple[float, float] = (0.1, 10.0),
-                     max_condition: float = 1e4) -> HomographyCheck:
-    """Validate a reference -> frame homography fitted to ``src`` -> ``dst`` (N x 2, full-res px)."""
-    if h is None or not np.all(np.isfinite(h)) or abs(h[2, 2]) < 1e-12:
-        return HomographyCheck(False, "no homography")
-    h = h / h[2, 2]
-    n = len(src)
-    inl = np.ones(n, bool) if inlier_mask is None else np.asarray(inlier_mask).reshape(-1).astype(bool)
-    k = int(inl.sum())
-    ratio = k / n if n else 0.0
-    if k < min_inliers:
-        return HomographyCheck(False, f"{k} inliers < {min_inliers}", k, ratio)
-    if ratio < min_inlier_ratio:
-        return HomographyCheck(False, f"inlier ratio {ratio:.2f} < {min_inlier_ratio}", k, ratio)
-    p = cv2.perspectiveTransform(src[inl].reshape(-1, 1, 2).astype(np.float64), h).reshape(-1, 2)
-    med = float(np.median(np.hypot(*(p - dst[inl]).T)))
-    if med > max_median_error_px:
-        return HomographyCheck(False, f"median reprojection error {med:.2f} px", k, ratio, med)
-    det = float(np.linalg.det(h[:2, :2]))
-    if not det_range[0] <= det <= det_range[1]:
-        return HomographyCheck(False, f"det(H[:2,:2]) = {det:.3g} outside {det_range}", k, ratio, med, det)
-    cond = normalised_condition(h, camera.width, camera.height)
-    if cond > max_condition:
-        return HomographyCheck(False, f"condition number {cond:.3g}", k, ratio, med, det, cond)
-    return HomographyCheck(True, "", k, ratio, med, det, cond)
-
-
-def projection_spread(h: np.ndarray, src: np.ndarray, dst: np.ndarray, corners_ref: np.ndarray,
-                      min_sigma_px: float = 1.0) -> tuple[float, float]:
-    """How well the inliers pin what the answer is made of: the 1-sigma of the projected opening's centre
-    (px, largest axis) and of its scale (sqrt of its area, relative: the depth's relative 1-sigma), from
-    the covariance of the 8 homography parameters fitted to ``src`` -> ``dst`` (N x 2 inliers, full-res
-    px) with the inliers' RMS residual (at least ``min_sigma_px``) as their noise.
-
-    A homography fitted to a few matches bunched in one corner of the wall fits them to a pixel and still
-    puts the opening's far side, and so its centre and depth, where it likes: its spread says so."""
-    h = h / h[2, 2]
-    x, y = src[:, 0], src[:, 1]
-    w = h[2, 0] * x + h[2, 1] * y + 1.0
-    u = (h[0, 0] * x + h[0, 1] * y + h[0, 2]) / w
-    v = (h[1, 0] * x + h[1, 1] * y + h[1, 2]) / w
-    n = len(src)
-    j = np.zeros((2 * n, 8))
-    j[0::2, 0], j[0::2, 1], j[0::2, 2] = x / w, y / w, 1.0 / w
-    j[1::2, 3], j[1::2, 4], j[1::2, 5] = x / w, y / w, 1.0 / w
-    j[0::2, 6], j[0::2, 7] = -u * x / w, -u * y / w
-    j[1::2, 6], j[1::2, 7] = -v * x / w, -v * y / w
-    res = np.hypot(u - dst[:, 0], v - dst[:, 1])
-    sig = max(min_sigma_px, float(np.sqrt(np.mean(res ** 2))))
-    try:
-        cov = np.linalg.inv(j.T @ j) * sig * sig
-    except np.linalg.LinAlgError:
-        return float("inf"), float("inf")
-    hv = h.reshape(-1)[:8]
-    steps = np.where(np.arange(8) < 6, 1e-6 * np.maximum(1.0, np.abs(hv)), 1e-9)
-    params = np.vstack([hv, hv + np.diag(steps)])                       # 9 x 8: H and each nudge
-    hs = np.concatenate([params, np.ones((9, 1))], axis=1).reshape(9, 3, 3)
-    ch = np.column_stack([corners_ref, np.ones(4)]) @ hs.transpose(0, 2, 1)   # 9 x 4 x 3
-    c = ch[..., :2] / ch[..., 2:]
-    d1, d2 = c[:, 2] - c[:, 0], c[:, 3] - c[:, 1]
-    cross = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
-    r = c[:, 1] - c[:, 0]
-    t = (r[:, 0] * d2[:, 1] - r[:, 1] * d2[:, 0]) / np.where(np.abs(cross) > 1e-12, cross, 1e-12)
-    centre = c[:, 0] + t[:, None] * d1                                     # the diagonals' intersection
-    f = np.column_stack([centre, np.sqrt(np.maximum(0.5 * np.abs(cross), 1e-9))])
-    f0 = f[0]
-    jf = ((f[1:] - f0) / steps[:, None]).T
-    cf = jf @ cov @ jf.T
-    if not np.all(np.isfinite(cf)):
-        return float("inf"), float("inf")
-    c_sig = float(np.sqrt(max(0.0, np.max(np.linalg.eigvalsh(cf[:2, :2])))))
-    d_sig = float(np.sqrt(max(0.0, cf[2, 2])) / f0[2])
-    return c_sig, d_sig
-
-
-def projected_quad_ok(corners: np.ndarray, camera: CameraModel, window: Window, *,
-                      max_rect_error: float = 0.3, min_range_m: float = 0.25, max_range_m: float = 4.0) -> str:
-    """'' if the projected reference corners form a plausible image of the entrance, else why not."""
-    if not np.all(np.isfinite(corners)):
-        return "projected corners not finite"
-    if not Q.quad_shape_ok(corners, 30.0, 150.0, 4.0):
-        return "projected quad not convex/clockwise or angles outside 30..150 deg"
-    if not Q.plausible_size(corners, camera, window, min_range_m, max_range_m):
-        return "projected quad of implausible size"
-    err = Q.rectangle_error(corners, camera, window)
-    if err > max_rect_error:
-        return f"projected quad is not the entrance's shape (rectangle error {err:.2f})"
-    return ""
 
 
 def _to_gray(bgr: np.ndarray) -> np.ndarray:
@@ -205,7 +99,7 @@ class HomographyLocator:
     ``reference_corners_px``: 4 x 2, TL, TR, BR, BL of the opening in ``reference_bgr``.
 
     Tuning keywords: ``scale`` (0.5: SIFT on 240 x 180), ``nfeatures`` (live frame), ``ref_nfeatures``,
-    ``contrast_threshold``, ``n_octave_layers``, ``features`` ("sift" | "dog") and ``dog`` (the budget
+    ``contrast_threshold``, ``n_octave_layers``, ``features`` ("auto" | "sift" | "dog") and ``dog`` (the budget
     and layers of the DoG features), ``max_center_sigma_px`` / ``max_depth_sigma`` (the spread gate;
     None: 5 px and 5 % for "dog", 2.8 px for "sift"), ``ratio`` (Lowe, 0.75), ``method`` ("magsac" | "ransac" |
     "usac"), ``reproj_threshold_px`` (full-res px), ``min_inliers``, ``min_inlier_ratio``,
@@ -213,7 +107,9 @@ class HomographyLocator:
     (around the opening in the reference), ``matcher`` ("auto" | "bf" | "flann"; auto = BF up to
     ``flann_above`` reference descriptors), ``roi`` / ``roi_margin`` (crop around the last quad, as a
     fraction of its size), ``track`` / ``keyframe_interval`` / ``min_track_points`` (Lucas-Kanade between
-    SIFT frames).
+    SIFT frames), ``guided`` / ``guided_sigmas`` / ``guided_max_px`` / ``guided_ratio`` / ``guided_refine_px``
+    (matching guided by a prior: gate radius in the prior's sigmas and at most so many px, the ratio
+    test's ratio there, the gate around the matches' common shift).
     """
 
     def __init__(self, reference_bgr: np.ndarray, reference_corners_px: np.ndarray,
@@ -237,12 +133,15 @@ class HomographyLocator:
             raise InvalidArgument(f"scale must be in 0.1..1, got {scale!r}")
         if method not in _METHODS:
             raise InvalidArgument(f"method must be one of {sorted(_METHODS)}, got {method!r}")
-        if features not in ("dog", "sift"):
-            raise InvalidArgument(f"features must be 'dog' or 'sift', got {features!r}")
+        if features not in ("auto", "dog", "sift"):
+            raise InvalidArgument(f"features must be 'auto', 'dog' or 'sift', got {features!r}")
         self.features = features
-        if features == "dog":  # its own budget and scale sampling (tuned), the other settings shared
-            nfeatures, n_octave_layers = dog.nfeatures, dog.n_octave_layers
-        self._compute_sift = cv2.SIFT_create(nOctaveLayers=int(n_octave_layers))
+        # "auto": OpenCV's SIFT on a frame located alone, the DoG features on a frame with a prior (the
+        # guided matches make up for their fewer points: as many frames found on the tuning sets, 0 wrong,
+        # a third less time per frame)
+        kinds = {"alone": "sift" if features == "auto" else features,
+                 "prior": "dog" if features == "auto" else features}
+        self._compute_sift = cv2.SIFT_create(nOctaveLayers=int(dog.n_octave_layers))
         if matcher not in ("auto", "bf", "flann"):
             raise InvalidArgument(f"matcher must be 'auto', 'bf' or 'flann', got {matcher!r}")
         self.camera, self.window = camera, window
@@ -257,15 +156,6 @@ class HomographyLocator:
         self.det_range = (float(det_range[0]), float(det_range[1]))
         self.max_condition = float(max_condition)
         self.max_rect_error = float(max_rect_error)
-        # the spread gate (projection_spread), tuned per kind on the tuning sets: the DoG features, whose
-        # fewer inliers let a homography extrapolate, 5 px and 5 % (4 of 6 wrong answers removed for 5 right
-        # ones); OpenCV's SIFT 2.8 px, no depth gate (its one wrong answer there, 25 inliers, sat at 2.9 px;
-        # with the motion prior the edges recover the frames it rejects: no frame lost)
-        dog_gate = features == "dog"
-        self.max_center_sigma_px = float(max_center_sigma_px if max_center_sigma_px is not None
-                                         else (5.0 if dog_gate else 2.8))
-        self.max_depth_sigma = float(max_depth_sigma if max_depth_sigma is not None
-                                     else (0.05 if dog_gate else math.inf))
         self.roi, self.roi_margin = bool(roi), float(roi_margin)
         self.track, self.keyframe_interval = bool(track), max(1, int(keyframe_interval))
         self.min_track_points, self.max_track_points = int(min_track_points), int(max_track_points)
@@ -279,18 +169,40 @@ class HomographyLocator:
         # blotches and shapes at a contrast SIFT's threshold lets through
         self._clahe = cv2.createCLAHE(clipLimit=2.5, tileGridSize=(4, 4)) if normalise else None
         gray_ref = _to_gray(ref)
-        self._ref = self._reference_features(features, gray_ref, mask_margin_px, int(nfeatures), int(ref_nfeatures),
-                                             int(n_octave_layers), float(contrast_threshold), int(min_ref_features),
-                                             matcher, int(flann_above))
+        self._refs: dict[str, _Features] = {}
+        for kind in dict.fromkeys(kinds.values()):  # the DoG features: their own budget and scale sampling
+            n_live, layers = (dog.nfeatures, dog.n_octave_layers) if kind == "dog" else (nfeatures, n_octave_layers)
+            try:
+                self._refs[kind] = self._reference_features(kind, gray_ref, float(scale), mask_margin_px, int(n_live),
+                                                            int(ref_nfeatures), int(layers), float(contrast_threshold),
+                                                            int(min_ref_features), matcher, int(flann_above))
+            except VisionInputError:
+                if kind == kinds["alone"]:
+                    raise
+        if kinds["prior"] not in self._refs:  # a reference too plain for the DoG features: SIFT with a prior too
+            kinds["prior"] = kinds["alone"]
+        self._ref_for = {use: self._refs[kind] for use, kind in kinds.items()}
+        # the spread gate (projection_spread), tuned per kind on the tuning sets: the DoG features, whose
+        # fewer inliers let a homography extrapolate, 5 px and 5 % (4 of 6 wrong answers removed for 5 right
+        # ones), with a prior 3.5 px (their one wrong answer of 400 tuning frames sat at 4.7 px; no right one
+        # lost); OpenCV's SIFT 2.8 px, no depth gate (its one wrong answer there, 25 inliers, sat at 2.9 px;
+        # with the motion prior the edges recover the frames it rejects: no frame lost)
+        self._gates = {}
+        for use, kind in kinds.items():
+            c_gate = (5.0 if use == "alone" else 3.5) if kind == "dog" else 2.8
+            self._gates[use] = (float(max_center_sigma_px if max_center_sigma_px is not None else c_gate),
+                                float(max_depth_sigma if max_depth_sigma is not None
+                                      else (0.05 if kind == "dog" else math.inf)))
+        self.max_center_sigma_px, self.max_depth_sigma = self._gates["alone"]
+        self._ref = self._ref_for["alone"]
         self.scale = self._ref.scale
         self.ref_points, self.ref_desc, self.matcher_name = self._ref.points, self._ref.desc, self._ref.matcher_name
         self._gray: np.ndarray | None = None
         self.reset()
 
-    def _reference_features(self, kind: str, gray_ref: np.ndarray, margin_px: float, nfeatures: int,
+    def _reference_features(self, kind: str, gray_ref: np.ndarray, scale: float, margin_px: float, nfeatures: int,
                             ref_nfeatures: int, layers: int, contrast: float, min_ref_features: int, matcher: str,
                             flann_above: int) -> "_Features":
-        scale = self.scale
         kps, desc = self._describe_reference(kind, gray_ref, scale, margin_px, ref_nfeatures, layers, contrast)
         n_feat = 0 if desc is None else len(kps)
         if n_feat < min_ref_features and scale < 1.0:
@@ -375,7 +287,11 @@ class HomographyLocator:
         gray = _to_gray(img)
         self._gray = gray.astype(np.float32) if self.edge_check or self.min_inliers_strong < self.min_inliers else None
         self._matches = None
-        self._guide = self._prediction(prior) if (prior is not None and self.guided) else None
+        self._guide = predicted_homography(prior, self.reference_corners, self.camera, self.window,
+                                           self.guided_sigmas, self.guided_max_px) if (prior is not None and self.guided) else None
+        use = "alone" if prior is None else "prior"
+        self._active = self._ref_for[use]
+        self.max_center_sigma_px, self.max_depth_sigma = self._gates[use]
         result = None
         if self.track and self._trk_cur is not None and self._since_key < self.keyframe_interval:
             result = self._from_tracks(gray)
@@ -402,65 +318,6 @@ class HomographyLocator:
             extra={"inlier_ratio": chk.inlier_ratio, "median_error_px": chk.median_error_px,
                    "center_sigma_px": self._spread[0], "depth_sigma": self._spread[1],
                    "h_det": chk.det, "h_condition": chk.condition, "tracked": 1.0 if mode == "track" else 0.0})
-
-    def _prediction(self, prior: OpeningPrior) -> tuple[np.ndarray, float] | None:
-        """The reference -> frame homography the prior predicts and the gate radius (px) around it."""
-        pc = prior.corners_px(self.camera, self.window)
-        if not np.all(np.isfinite(pc)):
-            return None
-        h = Q.plane_homography(pc, self.window) @ np.linalg.inv(Q.plane_homography(self.reference_corners, self.window))
-        z = max(0.1, float(prior.tvec_m[2]))
-        sigma_px = self.camera.fx * (prior.sigma_t_m / z + prior.sigma_r_rad)
-        return h, min(self.guided_max_px, self.guided_sigmas * sigma_px)
-
-    def _guided_matches(self, desc: np.ndarray, pts: np.ndarray, feat: "_Features") -> tuple[np.ndarray, np.ndarray]:
-        """Matches guided by the prediction: each frame feature is matched (nearest and second nearest,
-        ratio test) only among the reference features the prediction puts within the gate; then the
-        common shift those matches agree on (the odometry's error, mostly a shift of the whole view) is
-        applied and the matching redone in a gate of ``guided_refine_px``, where a plain wall's few,
-        ambiguous descriptors have few rivals."""
-        h, radius = self._guide
-        pred = cv2.perspectiveTransform(feat.points.reshape(-1, 1, 2), h).reshape(-1, 2)
-        dd = (np.einsum("ij,ij->i", desc, desc)[:, None] + feat.sq[None, :] - 2.0 * desc @ feat.desc.T)
-        sep = pts[:, None, :] - pred[None, :, :]
-        d2 = np.einsum("ijk,ijk->ij", sep, sep)
-        wide = d2 <= radius * radius
-        i, j = self._ratio_in_gate(dd, wide, wide, feat)
-        if len(i) >= 3 and self.guided_refine_px > 0:
-            offs = pts[i] - pred[j]
-            near = np.hypot(*(offs[:, None, :] - offs[None, :, :]).transpose(2, 0, 1)) <= 0.5 * self.guided_refine_px
-            votes = near.sum(axis=1)
-            k = int(np.argmax(votes))
-            if votes[k] >= 3:
-                shift = offs[near[k]].mean(axis=0)
-                sep2 = sep - shift[None, None, :]
-                d2b = np.einsum("ijk,ijk->ij", sep2, sep2)
-                i, j = self._ratio_in_gate(dd, d2b <= self.guided_refine_px ** 2, d2b <= radius * radius, feat)
-        # with the plain ratio test's matches (whole reference), which a wrong prediction cannot bias
-        everywhere = np.ones_like(wide)
-        i0, j0 = self._ratio_in_gate(dd, everywhere, everywhere, feat)
-        extra = ~np.isin(i, i0) & ~np.isin(j, j0)
-        self._plain_matches = (feat.points[j0], pts[i0])
-        i, j = np.concatenate([i0, i[extra]]), np.concatenate([j0, j[extra]])
-        return feat.points[j], pts[i]
-
-    def _ratio_in_gate(self, dd: np.ndarray, gate: np.ndarray, rivals: np.ndarray,
-                       feat: "_Features") -> tuple[np.ndarray, np.ndarray]:
-        """Per row of squared descriptor distances ``dd``, the nearest column within ``gate`` when it passes
-        the ratio test against the nearest other column within ``rivals`` (columns at the same reference
-        place, SIFT's duplicates of other orientations, are not rivals; no rival, no match); (rows, cols)."""
-        d = np.where(gate, dd, np.inf)
-        j = np.argmin(d, axis=1)
-        best = d[np.arange(len(d)), j]
-        r = np.where(rivals & ~feat.same_place[j], dd, np.inf)
-        second = r.min(axis=1)
-        ok = np.isfinite(best) & np.isfinite(second) & (best < (self.guided_ratio ** 2) * second)
-        # one reference feature matched by several frame features: keep the closest
-        rows = np.nonzero(ok)[0]
-        order = rows[np.argsort(best[rows], kind="stable")]
-        _, first = np.unique(j[order], return_index=True)
-        rows = np.sort(order[first])
-        return rows, j[rows]
 
     def _edges_confirm(self, gray: np.ndarray, corners: np.ndarray) -> bool:
         """A homography of few inliers, checked on the opening's edges: the opening refined on them from
@@ -588,7 +445,7 @@ class HomographyLocator:
                 return None
         else:
             x0, y0, x1, y1 = 0, 0, gray.shape[1], gray.shape[0]
-        return self._match_in(gray[y0:y1, x0:x1], (x0, y0), self._ref)
+        return self._match_in(gray[y0:y1, x0:x1], (x0, y0), self._active)
 
     def _match_in(self, crop: np.ndarray, origin: tuple[int, int], feat: "_Features"):
         small = self._prep(_down(crop, feat.scale))
@@ -603,7 +460,9 @@ class HomographyLocator:
         pts = _kp_full(kps, feat.scale, off)
         self._plain_matches = None
         if self._guide is not None:
-            src, dst = self._guided_matches(desc.astype(np.float32), pts, feat)
+            src, dst, self._plain_matches = guided_matches(desc.astype(np.float32), pts, feat.points, feat.desc, feat.sq,
+                                                           feat.same_place, *self._guide, self.guided_ratio,
+                                                           self.guided_refine_px)
         else:
             pairs = feat.matcher.knnMatch(desc.astype(np.float32), k=2)
             good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < self.ratio * p[1].distance]
