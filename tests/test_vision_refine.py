@@ -45,3 +45,18 @@ def test_fit_keeps_to_its_bounds_and_polarity():
     assert np.abs(moved.mean(axis=0) - ctr).max() <= 4.0 + 1e-9
     _, grad = fit_shift_scale(img, truth, max_shift_px=4.0, max_scale=0.03, polarity="bright")
     assert grad.min() < 1.0
+
+
+def test_min_edge_refuses_a_plain_patch_before_searching_and_keeps_a_faint_opening():
+    """``min_edge`` (the face-first gate, 2 grey levels per px there): the same 8-px-off prediction over
+    the faint opening (6 levels, sigma 3) is fitted as without it; over a plain, noisy patch (no opening)
+    and over an opening of 2 levels (1 level per px at most) it gives None."""
+    img, truth = _scene(6.0, 3.0)
+    ctr = truth.mean(axis=0)
+    pred = ctr + 1.05 * (truth - ctr) + np.array([-5.0, 3.0])
+    gated = fit_shift_scale(img, pred, max_shift_px=8.0, max_scale=0.07, min_edge=2.0)
+    plain = fit_shift_scale(img, pred, max_shift_px=8.0, max_scale=0.07)
+    assert gated is not None and np.allclose(gated[0], plain[0])
+    for contrast in (0.0, 2.0):
+        img, _ = _scene(contrast, 3.0)
+        assert fit_shift_scale(img, pred, max_shift_px=8.0, max_scale=0.07, min_edge=2.0) is None

@@ -559,17 +559,21 @@ class WindowDetector:
         fails, the prediction is first moved onto them by a shift and scale fitted on all four sides at once
         (:func:`~companion.vision.refine.fit_shift_scale`, within the ``face_first_dev`` of the width it is
         held to: the face outline seen at an angle takes in the box's side wall, so the prediction lands
-        4-9 px off and the faint sides' own peaks are lost in texture), then refined again, narrowly."""
+        4-9 px off and the faint sides' own peaks are lost in texture), then refined again, narrowly.
+
+        Cheap first: unless three of the prediction's four sides have a mean gradient of half
+        ``face_first_contrast`` somewhere within the fit's reach (a panel or print of the face's shape has
+        no opening's outline in it), nothing is refined."""
+        fit = fit_shift_scale(grayf, q, max_shift_px=max(4.0, self.face_first_dev * Q.width_px(q)), max_scale=0.07,
+                              polarity=self.polarity, min_edge=0.5 * self.face_first_contrast)
+        if fit is None:
+            return None
         cand = self._refine(grayf, q, radius, lenient=True)
         if cand is not None:
             cand.prior = q
             if self._accept(cand, face=False):
                 return cand
         if not self.face_first_fit:
-            return cand
-        fit = fit_shift_scale(grayf, q, max_shift_px=max(4.0, self.face_first_dev * Q.width_px(q)), max_scale=0.07,
-                              polarity=self.polarity)
-        if fit is None:
             return cand
         again = self._refine(grayf, fit[0], radius=2, lenient=True)
         if again is None:

@@ -156,11 +156,17 @@ def face_ring_contrast(small: np.ndarray, face_quad_px: np.ndarray, window: Wind
         pts = np.array([[-half_w, -half_h], [half_w, -half_h], [half_w, half_h], [-half_w, half_h]])
         return np.round(cv2.perspectiveTransform(pts.reshape(-1, 1, 2), to_small)).astype(np.int32).reshape(4, 2)
 
-    inner = np.zeros(small.shape[:2], np.uint8)
-    cv2.fillConvexPoly(inner, poly(0.7 * ww, 0.7 * wh), 1)
+    outer = poly(fw - 0.1 * (fw - ww), fh - 0.1 * (fh - wh))
+    x0, y0 = np.maximum(outer.min(axis=0), 0)
+    x1, y1 = np.minimum(outer.max(axis=0) + 1, (small.shape[1], small.shape[0]))
+    if x1 - x0 < 2 or y1 - y0 < 2:
+        return 0.0
+    roi, o = small[y0:y1, x0:x1], np.array([x0, y0], np.int32)  # the face's bounding box only
+    inner = np.zeros(roi.shape[:2], np.uint8)
+    cv2.fillConvexPoly(inner, poly(0.7 * ww, 0.7 * wh) - o, 1)
     ring = np.zeros_like(inner)
-    cv2.fillConvexPoly(ring, poly(fw - 0.1 * (fw - ww), fh - 0.1 * (fh - wh)), 1)
-    cv2.fillConvexPoly(ring, poly(ww + 0.3 * (fw - ww), wh + 0.3 * (fh - wh)), 0)
+    cv2.fillConvexPoly(ring, outer - o, 1)
+    cv2.fillConvexPoly(ring, poly(ww + 0.3 * (fw - ww), wh + 0.3 * (fh - wh)) - o, 0)
     if not inner.any() or not ring.any():
         return 0.0
-    return float(cv2.mean(small, ring)[0] - cv2.mean(small, inner)[0])
+    return float(cv2.mean(roi, ring)[0] - cv2.mean(roi, inner)[0])

@@ -166,7 +166,7 @@ def _sides(quad: np.ndarray, min_length_px: float):
 
 
 def fit_shift_scale(grayf: np.ndarray, quad: np.ndarray, *, max_shift_px: float, max_scale: float,
-                    polarity: str = "dark") -> tuple[np.ndarray, np.ndarray] | None:
+                    polarity: str = "dark", min_edge: float | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """The shift and scale (about its centre) of a predicted ``quad`` (TL, TR, BR, BL, clockwise) that puts
     its four sides on the strongest edges of ``polarity`` in ``grayf``: three parameters, scored on the
     mean gradient across all four sides at once (a faint side on its own is lost in texture; four sides
@@ -174,6 +174,9 @@ def fit_shift_scale(grayf: np.ndarray, quad: np.ndarray, *, max_shift_px: float,
 
     A side's line moves along its normal by ``n . t + (s - 1) * dist``, ``dist`` the centre's distance to
     it, whatever the point along it: the search is over per-side offsets of one sampled profile each.
+
+    ``min_edge``: None, or the mean gradient that three of the four sides must reach somewhere within the
+    search's reach, else None before any search (the cheap part: one remap of the profiles).
     """
     sides = _sides(quad, 8.0)
     if sides is None:
@@ -191,6 +194,8 @@ def fit_shift_scale(grayf: np.ndarray, quad: np.ndarray, *, max_shift_px: float,
                      borderMode=cv2.BORDER_REPLICATE).reshape(4, _K, offs.size)
     sign = -1.0 if polarity == "bright" else 1.0
     gm = (0.5 * sign) * (prof[:, :, 2:] - prof[:, :, :-2]).mean(axis=1)  # 4 x (O - 2), at offs[1:-1]
+    if min_edge is not None and np.sort(gm.max(axis=1))[1] < min_edge:
+        return None
     side = np.arange(4)
 
     def scores(tx: np.ndarray, ty: np.ndarray, sc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
