@@ -519,6 +519,20 @@ def test_align_exit_timeout_inside_retraces_instead_of_landing():
     assert t == pytest.approx(14.0 + CFG.timeouts.align_exit_s, abs=0.15)
 
 
+def test_exit_detections_that_disagree_with_the_track_count_as_not_seen():
+    c = walk_to_align_exit()
+    c.settings = replace(c.settings, entrance_fix_sightings=5)  # the 9 sightings of the walk place it
+    assert c.entry.sightings >= c.settings.entrance_fix_sightings
+    tel = inside_telemetry(14.1, c, 0.6)
+    # seen from inside 0.5 m to the side of where the entrance is known to be (0.6 m ahead): not the exit
+    wrong = observation(0.8, right_m=0.5, source="homography")
+    d, t = feed(c, wrong, 14.1, 14.0 + 10.0, dt=0.1, tel=tel)
+    assert c.outliers > 0
+    # the lost timer ran: out by the entry path after timeouts.lost_abort_after_s, not after the phase timeout
+    assert c.phase is Phase.RETRACE and isinstance(d, Move)
+    assert t == pytest.approx(14.1 + CFG.timeouts.lost_abort_after_s, abs=0.15)
+
+
 def test_align_exit_held_off_the_thresholds_exits_after_the_patience_on_wider_ones():
     c = walk_to_align_exit()
     tel = inside_telemetry(14.1, c, 0.6)

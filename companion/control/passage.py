@@ -461,8 +461,8 @@ class PassageController:
                 return Velocity(self._hold_inside(tel))
             return Velocity(self._coast(lost, tel, inside=True))
         seen = self._observe(obs, tel, t)
-        if seen is None:
-            return Velocity(self._coast(0.0, tel, inside=True))
+        if seen is None:  # disagrees with the track: not the exit, the lost timer runs on
+            return self._align_exit(None, tel, t)
         e, f, sched = seen
         # The exit is the same opening: each sighting from inside refreshes its place in the odometry frame
         # (the retrace then starts from a fresh fix).
