@@ -96,7 +96,7 @@ def test_bench_json_small(capsys):
     assert res["image_size"] == [480, 360] and res["threads"] == 1
     p1, p2 = res["part1"], res["part2"]
     assert p1["median_ms"] > 0 and p1["found"] >= 3 and p1["wrong"] == 0
-    for name in ("tracked", "sift_only", "plain"):
+    for name in ("tracked", "sift_only", "sift_prior", "auto_prior", "plain"):
         assert p2[name]["median_ms"] > 0 and p2[name]["found"] >= 3
         assert p2[name]["center_error_px_median"] < 2.0
     assert p2["speedup"] > 1.0

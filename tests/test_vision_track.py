@@ -120,3 +120,28 @@ def test_a_homography_of_few_inliers_is_checked_on_the_edges(inside_frames):
     assert loc._edges_confirm(gray, f.corners_px)
     assert not loc._edges_confirm(gray, f.corners_px + [12.0, 0.0])
     assert "edges put it" in loc.last_check.reason
+
+
+def test_a_side_near_the_frame_border_is_found():
+    """A bright opening whose top side is 30 px below the frame's top edge (closer than the prior's
+    search range): all four sides are found and the centre is right; a side on the border itself is not."""
+    pose = T.OpeningPrior((0.0, 0.0, 0.0), (0.0, 0.0, 0.70))
+    corners = pose.corners_px(CAM, WIN)
+    shift = 30.0 - corners[:, 1].min()
+    corners = corners + [0.0, shift]
+    img = np.full((CAM.height, CAM.width), 60, np.uint8)
+    cv2.fillPoly(img, [np.round(corners * 16).astype(np.int32)], 190, lineType=cv2.LINE_AA, shift=4)
+    img = cv2.GaussianBlur(img, (0, 0), 0.8)
+    truth = Q.solve_pose(corners, CAM, WIN)
+    prior = T.OpeningPrior(tuple(truth.rvec), tuple(np.asarray(truth.center_cam_m) + [0.02, -0.02, 0.03]))
+    fit, why = T.refine_on_edges(img, prior, CAM, WIN)
+    assert fit is not None, why
+    assert fit.sides == (True, True, True, True)
+    u, v = Q.diagonal_center(fit.corners_px)
+    cu, cv_ = Q.diagonal_center(corners)
+    assert math.hypot(u - cu, v - cv_) < 1.0
+    # the same opening cut by the frame's top edge 2 px below its top side: that side is not the border
+    cut = img.copy()
+    cut[: int(corners[:, 1].min()) + 2] = 190
+    fit, why = T.refine_on_edges(cut, prior, CAM, WIN)
+    assert fit is None or not fit.sides[0]

@@ -18,7 +18,10 @@ frame, and the centre error in pixels against the ground truth.
   OpenCV's 2x upsampling, upright SIFT descriptors, :mod:`companion.vision.features`), and through "the
   paper's plain way" (:func:`~companion.vision.homography.plain_locate`:
   SIFT on the reference and on the frame every frame, BF kNN + ratio test, RANSAC) on the same frames.
-  The speed-up is plain median / fast median.
+  The same locator with SIFT on every frame and the prediction from the vehicle's motion a mission has
+  inside (``sift_prior``: the true pose with odometry's error, 3 cm and 1.5 deg per axis; guided matching,
+  the edges when the homography fails), and with ``features="auto"`` (``auto_prior``: the DoG features
+  with a prior).  The speed-up is plain median / fast median.
 
 Timings on a shared 2-core machine are noisy: run it several times.
 """
@@ -71,6 +74,7 @@ def measure(frames: int = 40, repeats: int = 3, seed: int = 0) -> dict:
     from sitl import synthetic as S
     from companion.vision.detector import WindowDetector
     from companion.vision.homography import HomographyLocator, plain_locate
+    from companion.vision.track import simulated_prior
 
     if frames < 2 or repeats < 1:
         raise ConfigError(f"need --frames >= 2 and --repeats >= 1, got --frames {frames} --repeats {repeats}")
@@ -129,16 +133,20 @@ def measure(frames: int = 40, repeats: int = 3, seed: int = 0) -> dict:
         ref = world.render(S.REFERENCE_POSE, camera=camera)
         seq = S.inside_sequence(world, frames, seed=seed, camera=camera)
         part2: dict[str, object] = {"partial_frames": sum(not s.fully_visible for s in seq)}
+        # the prediction from the vehicle's motion a mission has inside (the true pose with odometry's error)
+        prng = np.random.default_rng([seed, 0x9A1])
+        priors = [simulated_prior(sc.corners_px, camera, window, prng) for sc in seq]
         for name, kw in (("tracked", {}), ("sift_only", {"track": False}),
-                         ("dog_only", {"track": False, "features": "dog"})):
+                         ("dog_only", {"track": False, "features": "dog"}), ("sift_prior", {"track": False}),
+                         ("auto_prior", {"track": False, "features": "auto"})):
             loc = HomographyLocator(ref.image, ref.corners_px, camera, window, **kw)
             loc.locate(seq[0].image)  # warm-up
             times, errs = [], []
             for r in range(repeats if name == "tracked" else max(1, repeats // 2)):
                 loc.reset()
-                for sc in seq:
+                for sc, prior in zip(seq, priors):
                     t0 = clock()
-                    obs = loc.locate(sc.image)
+                    obs = loc.locate(sc.image, prior=prior if name.endswith("_prior") else None)
                     times.append((clock() - t0) * 1e3)
                     if r == 0 and obs is not None:
                         errs.append(cerr(obs.center_px, sc.center_px))
@@ -198,7 +206,8 @@ def run(args) -> int:
           f"{pc['p90_ms']:7.2f}   {acc(pc)}, wrong {pc['wrong']}, false positives {pc['false_positives']}/"
           f"{pc['empty_frames']} empty frames")
     for name, label in (("tracked", "Part 2 (SIFT + LK)  "), ("sift_only", "Part 2 (SIFT only)  "),
-                        ("dog_only", "Part 2 (DoG + SIFT) "), ("plain", "Part 2 plain way    ")):
+                        ("dog_only", "Part 2 (DoG + SIFT) "), ("sift_prior", "Part 2 SIFT, prior  "),
+                        ("auto_prior", "Part 2 auto, prior  "), ("plain", "Part 2 plain way    ")):
         d = p2[name]
         print(f"  {label} median {d['median_ms']:7.2f} ms  mean {d['mean_ms']:7.2f}  p90 {d['p90_ms']:7.2f}   "
               f"{acc(d)}")
