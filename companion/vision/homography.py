@@ -18,8 +18,9 @@ centre.  Here:
   prior, whose guided matches make up for their fewer points (as many found on the tuning sets, a third
   less time) but not always for their distinctiveness (one confident wrong answer on a held-out test
   frame): the option, not the default;
-* given a prior, matches are guided by it (:mod:`companion.vision.guided`: each frame feature matched
-  among the reference features the prediction puts near it, beside the plain ratio test's);
+* optionally (``guided=True``), given a prior, matches are guided by it (:mod:`companion.vision.guided`:
+  each frame feature matched among the reference features the prediction puts near it, beside the plain
+  ratio test's): +3 found of 400 tuning frames, none of 600 more, and 2 more wrong answers there, so off;
 * the inliers must pin the answer (:func:`projection_spread`: the 1-sigma of the projected centre and
   of the opening's scale from the fit's covariance, reported as ``extra["center_sigma_px"]`` /
   ``extra["depth_sigma"]``): a fit to matches bunched in one corner of the wall is refused;
@@ -125,7 +126,7 @@ class HomographyLocator:
                  min_inliers_strong: int = 6, edge_check: bool = True, verify_below: int = 20,
                  verify_px: float = 4.0, features: str = "sift", dog: FeatureSettings = DOG_SETTINGS,
                  max_center_sigma_px: float | None = None, max_depth_sigma: float | None = None,
-                 guided: bool = True, guided_sigmas: float = 2.5, guided_max_px: float = 120.0,
+                 guided: bool = False, guided_sigmas: float = 2.5, guided_max_px: float = 120.0,
                  guided_ratio: float = 0.8, guided_refine_px: float = 15.0) -> None:
         ref = check_bgr(reference_bgr, camera, what="reference image")
         corners = check_corners(reference_corners_px, what="reference_corners_px")
