@@ -368,6 +368,20 @@ def test_back_off_and_search_never_trade_height_for_the_entrance():
         assert d.command.down_m_s <= 0.0
 
 
+def test_aligning_on_a_low_entrance_descends_to_it_but_never_under_the_floor_margin():
+    c = started(Phase.SEARCH)
+    c.heights = None
+    c.step(None, telemetry(2.05, height_m=1.0), 2.05)  # window 0.7 .. 1.8 m, floor margin 0.3 m
+    d = c.step(observation(2.5, down_m=0.5), telemetry(2.2, height_m=1.0), 2.2)
+    assert c.phase is Phase.ALIGN
+    assert d.command.down_m_s > 0.05  # an entrance 0.5 m below: ALIGN descends under the search window
+    for k in range(5):  # a lure low on a wall pulls it down to 0.25 m: climbing back, whatever the error
+        d = c.step(observation(2.5, down_m=0.6), telemetry(2.3 + k / 30, height_m=0.25), 2.3 + k / 30)
+        assert d.command.down_m_s <= -0.15 + 1e-9
+    d = c.step(observation(2.5, down_m=0.5), telemetry(2.5, height_m=None), 2.5)
+    assert d.command.down_m_s > 0.05  # no range reading: the servo alone (a vehicle without a range sensor)
+
+
 def test_backing_off_stops_at_the_start_line_and_searches_from_there():
     c = started(Phase.SEARCH)  # the search began at the origin, heading north (TEL)
     c.step(observation(1.8, right_m=0.65), TEL, 2.1)  # seen near and aside, then lost

@@ -340,10 +340,10 @@ class PassageController:
             # lined up: keep coming at a walking pace and decide in the band without stopping
             vx = max(vx, s.through_band_m_s)
         wz = self.pid_yaw.update(psi, t)
-        # Yawing by w turns the line of sight by -w: sliding sideways by -w D keeps the entrance in place in
-        # the image, so the yaw and lateral loops stop fighting (the vehicle orbits the entrance centre).
+        # Yawing by w turns the line of sight by -w: sliding sideways by -w D keeps the entrance in place
+        # (the vehicle orbits the entrance centre); the vertical servo never goes under the floor margin.
         vy = self.pid_y.update(y, t) - s.orbit_feedforward * wz * d
-        cmd = BodyVelocity(vx, vy, self.pid_z.update(z, t), wz)
+        cmd = BodyVelocity(vx, vy, self._floor_guard(self.pid_z.update(z, t), tel), wz)
         lim, band = relaxed((th.y_t_m, th.z_t_m, th.psi_t_px), (th.d_t1_m, th.d_t2_m), t - self.phase_started_s,
                             s.align_patience_s, s.align_relax_s, s.align_relax_max)  # patience: see relaxed()
         aligned = self.filter.aligned(t, lim, band, sched)
@@ -412,7 +412,7 @@ class PassageController:
             # the entrance centre so that the line of sight stays put: the vehicle arrives on the box's axis.
             wz = self.pid_yaw.update(obs.yaw_error_px, t)
             vy = self.pid_y.update(e.right_m, t) - s.orbit_feedforward * wz * obs.depth_m
-            cmd = BodyVelocity(vx, vy, self.pid_z.update(e.down_m, t), wz)
+            cmd = BodyVelocity(vx, vy, self._floor_guard(self.pid_z.update(e.down_m, t), tel), wz)
             return Velocity(self._limit(cmd))
         if not self._blind and obs is None and self._lost(t) < self.schedule.lost_grace_s:
             # a frame or two without the entrance: straight on at the servo's pace, no correction replayed
@@ -592,7 +592,9 @@ class PassageController:
         return coast(self._last_command, lost_s < self.config.timeouts.lost_hold_after_s,
                      None if inside else self.heights, tel.height_m)
 
+    def _floor_guard(self, down_m_s: float, tel: Telemetry) -> float:  # outside: never under the floor margin
+        return down_m_s if self.heights is None else self.heights.guard_floor(down_m_s, tel.height_m)
+
     def _limit(self, cmd: BodyVelocity) -> BodyVelocity:
         lim = self.config.limits
-        return cmd.clamped(max(lim.forward_speed_m_s, lim.max_lateral_m_s), lim.max_vertical_m_s,
-                           lim.max_yaw_rate_rad_s)
+        return cmd.clamped(max(lim.forward_speed_m_s, lim.max_lateral_m_s), lim.max_vertical_m_s, lim.max_yaw_rate_rad_s)

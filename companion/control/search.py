@@ -51,6 +51,13 @@ class HeightWindow:
             return min(down_m_s, 0.0)
         return down_m_s
 
+    def guard_floor(self, down_m_s: float, height_m: float | None, climb_m_s: float = 0.15) -> float:
+        """A visual-servo vertical command (aligning on an entrance, which may sit below the window): only
+        the floor margin bounds it, and only where the range sensor measures the height."""
+        if height_m is None or height_m >= self.floor_margin_m:
+            return down_m_s
+        return min(down_m_s, -climb_m_s)
+
     def guard_move(self, down_m: float, height_m: float | None) -> float:
         """A move's down component limited so that it ends inside the window."""
         if height_m is None:
