@@ -145,3 +145,36 @@ def test_a_side_near_the_frame_border_is_found():
     cut[: int(corners[:, 1].min()) + 2] = 190
     fit, why = T.refine_on_edges(cut, prior, CAM, WIN)
     assert fit is None or not fit.sides[0]
+
+
+def _opening_with_strip(strip_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """A bright opening (190) on a dark wall (60), its right side out of the frame, and, seen through it along
+    its bottom, a ``strip_px`` band darker, nearer the wall's grey (the room's floor): the opening's true bottom
+    edge faint, the strip's top edge strong and of the same polarity."""
+    pose = T.OpeningPrior((0.0, 0.0, 0.0), (0.0, 0.0, 0.80))
+    corners = pose.corners_px(CAM, WIN) + [200.0, 0.0]  # right side beyond the frame's right edge
+    img = np.full((CAM.height, CAM.width), 60, np.uint8)
+    cv2.fillPoly(img, [np.round(corners * 16).astype(np.int32)], 190, lineType=cv2.LINE_AA, shift=4)
+    if strip_px > 0:
+        band = corners.copy()
+        band[0, 1] = band[1, 1] = corners[3, 1] - strip_px
+        cv2.fillPoly(img, [np.round(band * 16).astype(np.int32)], 95, lineType=cv2.LINE_AA, shift=4)
+    return cv2.GaussianBlur(img, (0, 0), 0.8), corners
+
+
+def test_a_side_with_a_rival_edge_beyond_it_and_nothing_to_decide_gives_no_answer():
+    """Three sides in view, no matches: a bottom side found on the strip's edge inside the opening, with the
+    opening's own faint edge beyond it, is not trusted (without the check it put the centre 22 px off);
+    without the strip the same opening is found."""
+    img, corners = _opening_with_strip(0.0)
+    truth = Q.solve_pose(corners, CAM, WIN)
+    prior = T.OpeningPrior(tuple(truth.rvec), tuple(np.asarray(truth.center_cam_m) + [0.0, -0.01, 0.0]))
+    fit, why = T.refine_on_edges(img, prior, CAM, WIN)
+    assert fit is not None, why
+    assert fit.sides == (True, False, True, True)
+    cu, cv_ = Q.diagonal_center(corners)
+    assert math.hypot(*(np.subtract(Q.diagonal_center(fit.corners_px), (cu, cv_)))) < 1.0
+    img, _ = _opening_with_strip(22.0)
+    fit, why = T.refine_on_edges(img, prior, CAM, WIN)
+    assert fit is None, np.subtract(Q.diagonal_center(fit.corners_px), (cu, cv_))
+    assert "rival edge" in why

@@ -137,6 +137,9 @@ class _Side:
     agree: float = 1.0
     gradient: float = 0.0
     purity: float = 1.0   # of its edge points, the fraction of its polarity
+    rival_out: float = 0.0  # the strongest other edge of its polarity beyond it (outward), relative to it
+    rival_in: float = 0.0   # the same inward
+    rival_out_px: float = 0.0  # the outward rival's offset from the prediction (px, along the outward normal)
 
 
 _T = np.linspace(0.06, 0.94, 28)
@@ -144,7 +147,11 @@ _BORDER_PX = 5.0  # edge points this close to the frame's border are not used
 
 
 def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera: CameraModel, search_px: float,
-               sigma_px: float, min_grad: float, max_side_rms_px: float, min_fraction: float) -> tuple[_Side | None, str]:
+               sigma_px: float, min_grad: float, max_side_rms_px: float, min_fraction: float,
+               at_px: float | None = None) -> tuple[_Side | None, str]:
+    """Side ``i`` of the opening predicted at ``x0``, searched along its normals within ``search_px``; with
+    ``at_px``, the edge at that offset from the prediction (the rival of a first search) instead of the
+    one the prior's weight prefers."""
     c3 = _corners3(window)
     a3, b3 = c3[i], c3[(i + 1) % 4]
     pts3 = a3[None, :] + _T[:, None] * (b3 - a3)[None, :]
@@ -183,7 +190,7 @@ def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera
     local = np.maximum.reduce([np.roll(ag, k, axis=1) for k in (-2, -1, 0, 1, 2)])
     frac_all = (local >= np.maximum(min_grad, 0.3 * am)[None, :]).mean(axis=0)
     score = am * frac_all * weight
-    k = int(np.argmax(score))
+    k = int(np.argmax(score)) if at_px is None else int(np.argmin(np.abs(o - at_px)))
     if score[k] <= 0:
         return None, "no edge"
     frac, peak = float(frac_all[k]), float(am[k])
@@ -203,6 +210,15 @@ def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera
     off = o[jj] + np.clip(sub, -1, 1)
     sign = int(np.sign(np.sum(sg[ok]))) or 1
     purity = float(np.mean(sg[ok] == sign)) if ok.any() else 0.0
+    # rivals: edges of the same polarity more than 3 px from the chosen one, unweighted by the prior
+    ss = np.maximum(0.0, sign * gm) * frac_all * keep
+    base = max(float(ss[k]), 1e-9)
+    peak_at = np.zeros(len(ss), bool)
+    peak_at[1:-1] = (ss[1:-1] >= ss[:-2]) & (ss[1:-1] >= ss[2:])
+    far_out, far_in = peak_at & (o > o[k] + 3), peak_at & (o < o[k] - 3)
+    rival_out = float(ss[far_out].max()) / base if far_out.any() else 0.0
+    rival_in = float(ss[far_in].max()) / base if far_in.any() else 0.0
+    rival_out_px = float(o[far_out][np.argmax(ss[far_out])]) if far_out.any() else 0.0
     e = p + off[:, None] * n[None, :]
     # an edge at the frame's own border (its last columns or rows) is not the opening's
     ok &= (e[:, 0] >= _BORDER_PX) & (e[:, 0] <= w - 1 - _BORDER_PX) & (e[:, 1] >= _BORDER_PX) & (e[:, 1] <= h - 1 - _BORDER_PX)
@@ -220,7 +236,7 @@ def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera
     rms = float(np.sqrt(np.mean(((e[:, 0] - x) * vy - (e[:, 1] - y) * vx) ** 2)))
     if rms > max_side_rms_px:
         return None, f"edge not straight (RMS {rms:.2f} px)"
-    return _Side(i, pts3, e, rms, sign, frac, peak, purity), ""
+    return _Side(i, pts3, e, rms, sign, frac, peak, purity, rival_out, rival_in, rival_out_px), ""
 
 
 def _residuals(x: np.ndarray, sides: list[_Side], camera: CameraModel, pts3: np.ndarray | None = None,
@@ -249,7 +265,8 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
                     max_side_rms_px: float = 1.2, min_fraction: float = 0.5, max_prior_sigmas: float = 4.0,
                     max_center_sigma_px: float = 2.5, max_depth_sigma: float = 0.04,
                     max_rms_px: float = 1.2, points3: np.ndarray | None = None,
-                    points_px: np.ndarray | None = None, min_matches: int = 2) -> tuple[EdgeFit | None, str]:
+                    points_px: np.ndarray | None = None, min_matches: int = 2, rival_ratio: float = 0.2,
+                    rival_px: float = 3.0, rival_depth: float = 0.03) -> tuple[EdgeFit | None, str]:
     """The opening refined on the edges of ``gray`` (H x W, uint8 or float32) from ``prior``; (fit, '') or
     (None, why not).
 
@@ -257,9 +274,51 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
     :func:`wall_points`, and where they were matched in ``gray``), e.g. the few SIFT matches of a frame
     too plain for a homography: those the prediction puts within the search range take part in the fit
     (1.5 px, Huber) and pin what two sides leave free (the range); at least ``min_matches`` of them
-    must agree with the fit, else none is used."""
+    must agree with the fit, else none is used.
+
+    A side with a rival, another edge of its polarity beyond it (outward) at least ``rival_ratio`` as strong
+    (a horizon seen through the opening near a side makes one, inside it, of the same polarity), is tried
+    there as well: when the opening fitted on the rival is validated too and puts the centre more than
+    ``rival_px`` or the depth more than ``rival_depth`` elsewhere, the image does not decide which is the
+    opening and no answer is given."""
     grayf = gray.astype(np.float32) if gray.dtype != np.float32 else gray
     grayf = cv2.GaussianBlur(grayf, (0, 0), 1.0)
+    settings = dict(search_sigmas=search_sigmas, max_search_px=max_search_px, min_grad=min_grad,
+                    max_side_rms_px=max_side_rms_px, min_fraction=min_fraction, max_prior_sigmas=max_prior_sigmas,
+                    max_center_sigma_px=max_center_sigma_px, max_depth_sigma=max_depth_sigma, max_rms_px=max_rms_px,
+                    points3=points3, points_px=points_px, min_matches=min_matches)
+    fit, why, sides = _refine(grayf, prior, camera, window, None, **settings)
+    if fit is None:
+        return fit, why
+    c0 = Q.diagonal_center(fit.corners_px)
+    d0 = Q.width_depth_m(fit.corners_px, camera, window)
+    unpinned = fit.matches == 0 and len(sides) < 4
+    for s in sides:
+        if s.rival_out < rival_ratio:
+            continue
+        name = ("top", "right", "bottom", "left")[s.index]
+        if unpinned:  # no match and no fourth side to tell which of the two edges is the opening's
+            return None, (f"edges: the {name} side has a rival edge {s.rival_out_px:.0f} px out, and no match or "
+                          f"fourth side decides")
+        alt, _why, _sides = _refine(grayf, prior, camera, window, {s.index: s.rival_out_px}, **settings)
+        if alt is None:
+            continue
+        c1 = Q.diagonal_center(alt.corners_px)
+        d1 = Q.width_depth_m(alt.corners_px, camera, window)
+        moved = math.hypot(c1[0] - c0[0], c1[1] - c0[1])
+        if moved > rival_px or abs(d1 - d0) > rival_depth * d0:
+            return None, (f"edges: the {name} side has a rival edge {s.rival_out_px:.0f} px out that fits as well "
+                          f"(centre {moved:.1f} px, depth {100 * abs(d1 - d0) / d0:.1f} % apart)")
+    return fit, ""
+
+
+def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window: Window,
+            forced: dict[int, float] | None, *, search_sigmas: float, max_search_px: float, min_grad: float,
+            max_side_rms_px: float, min_fraction: float, max_prior_sigmas: float, max_center_sigma_px: float,
+            max_depth_sigma: float, max_rms_px: float, points3: np.ndarray | None, points_px: np.ndarray | None,
+            min_matches: int) -> tuple[EdgeFit | None, str, list[_Side]]:
+    """:func:`refine_on_edges` on the blurred image, without the rivals' check; ``forced``: side index ->
+    the offset (px from the prediction) at which its edge is taken.  (fit, why, the sides used)."""
     x0 = prior.params
     z = max(0.1, float(x0[5]))
     sigma_px = camera.fx * (prior.sigma_t_m / z + prior.sigma_r_rad)
@@ -267,7 +326,7 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
     sides, why = [], []
     for i in range(4):
         s, reason = _find_side(grayf, x0, i, window, camera, search, sigma_px, min_grad, max_side_rms_px,
-                               min_fraction)
+                               min_fraction, None if forced is None else forced.get(i))
         if s is None:
             why.append(f"{('top', 'right', 'bottom', 'left')[i]}: {reason}")
         else:
@@ -280,7 +339,7 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
     horizontal = any(s.index in (0, 2) for s in sides)
     vertical = any(s.index in (1, 3) for s in sides)
     if not (horizontal and vertical):
-        return None, "edges: need a horizontal and a vertical side (" + "; ".join(why) + ")"
+        return None, "edges: need a horizontal and a vertical side (" + "; ".join(why) + ")", sides
     prior_sig = np.array([prior.sigma_r_rad] * 3 + [prior.sigma_t_m] * 3)
     p3 = pp = None
     if points3 is not None and points_px is not None and len(points3):
@@ -289,7 +348,7 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
         p3, pp = p3[gate], pp[gate]
     fit = _fit_pose(x0, prior_sig, sides, camera, p3, pp)
     if fit is None:
-        return None, "edges: pose fit failed"
+        return None, "edges: pose fit failed", sides
     x, info, res = fit
     n_edge = sum(len(s.edge_px) for s in sides)
     if p3 is not None and len(p3):  # matches the fit does not explain are dropped, and the fit redone
@@ -299,19 +358,19 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
             p3 = pp = None
         fit = _fit_pose(x0, prior_sig, sides, camera, p3, pp)
         if fit is None:
-            return None, "edges: pose fit failed"
+            return None, "edges: pose fit failed", sides
         x, info, res = fit
     res = res[:n_edge]
     rms = float(np.sqrt(np.mean(res ** 2)))
     if rms > max_rms_px:
-        return None, f"edges: residual {rms:.2f} px"
+        return None, f"edges: residual {rms:.2f} px", sides
     dev = float(np.max(np.abs((x - x0) / prior_sig)))
     if dev > max_prior_sigmas:
-        return None, f"edges: {dev:.1f} sigma from the prediction"
+        return None, f"edges: {dev:.1f} sigma from the prediction", sides
     try:
         cov = np.linalg.inv(info)
     except np.linalg.LinAlgError:
-        return None, "edges: pose not constrained"
+        return None, "edges: pose not constrained", sides
     # posterior sigma of the centre's pixel and of the depth
     jc = np.zeros((2, 6))
     c0 = _project(x, np.zeros((1, 3)), camera)[0]
@@ -323,27 +382,26 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
     # depth: z of the centre in the camera frame = tvec z
     d_sig = float(np.sqrt(cov[5, 5]) / max(0.1, x[5]))
     if c_sig > max_center_sigma_px:
-        return None, f"edges: centre not constrained (sigma {c_sig:.1f} px)"
+        return None, f"edges: centre not constrained (sigma {c_sig:.1f} px)", sides
     if d_sig > max_depth_sigma:
-        return None, f"edges: depth not constrained (sigma {100 * d_sig:.1f} %)"
+        return None, f"edges: depth not constrained (sigma {100 * d_sig:.1f} %)", sides
     corners = _project(x, _corners3(window), camera)
     if len(sides) == 4:  # the free lines must meet in the image of the W x H rectangle
         lines = [cv2.fitLine(s.edge_px.astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).reshape(4) for s in sides]
         free = []
         for k in range(4):
             la, lb = lines[(k - 1) % 4], lines[k]
-            p1 = np.array([la[2], la[3]])
-            p3 = np.array([lb[2], lb[3]])
-            q = Q.line_intersection(p1, p1 + la[:2], p3, p3 + lb[:2])
+            qa, qb = np.array([la[2], la[3]]), np.array([lb[2], lb[3]])
+            q = Q.line_intersection(qa, qa + la[:2], qb, qb + lb[:2])
             if q is None:
-                return None, "edges: parallel sides"
+                return None, "edges: parallel sides", sides
             free.append(q)
         free = np.array(free)
         err = Q.rectangle_error(free, camera, window)
         if err > 0.1 or float(np.max(np.hypot(*(free - corners).T))) > 4.0:
-            return None, f"edges: the four sides are not the W x H opening (rectangle error {err:.2f})"
+            return None, f"edges: the four sides are not the W x H opening (rectangle error {err:.2f})", sides
     found = tuple(any(s.index == i for s in sides) for i in range(4))
-    return EdgeFit(corners, found, rms, c_sig, d_sig, dev, int(len(res)), 0 if p3 is None else int(len(p3))), ""
+    return EdgeFit(corners, found, rms, c_sig, d_sig, dev, int(len(res)), 0 if p3 is None else int(len(p3))), "", sides
 
 
 def _fit_pose(x0: np.ndarray, prior_sig: np.ndarray, sides: list[_Side], camera: CameraModel,
