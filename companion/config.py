@@ -15,8 +15,9 @@ The rc gains are converted to SI once, here, with :data:`TELLO_RC_FULL_SCALE_M_S
 
 :func:`load_config` reads a TOML file into a :class:`MissionConfig` (with ``companion.tomlio``), rejecting
 unknown keys, wrong types and impossible values with a :class:`~companion.errors.ConfigError` that names
-the key.  ``CameraModel`` and ``PAPER_CAMERA`` live in ``companion.geometry``, the validators in
-``companion.validators`` and the TOML engine in ``companion.tomlio``; all are importable from here too.
+the key.  ``CameraModel``, ``CameraMount`` and ``PAPER_CAMERA`` live in ``companion.geometry``, the
+validators in ``companion.validators`` and the TOML engine in ``companion.tomlio``; all are importable
+from here too.
 A leaf (with those three), shared by ``companion``, ``vehicles`` and ``sitl``.
 """
 
@@ -29,15 +30,15 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.geometry import PAPER_CAMERA, CameraModel
+from companion.geometry import PAPER_CAMERA, CameraModel, CameraMount
 from companion.tomlio import dumps_toml, from_dict, read_toml, to_dict
 from companion.tomlio import load as _load_toml
 from companion.validators import check_finite, check_nonnegative, check_positive, require
 
 __all__ = [
     "PAPER_CAMERA", "TELLO_RC_FULL_SCALE_M_S", "TELLO_RC_FULL_SCALE_RAD_S",
-    "Airframe", "Box", "CameraModel", "Gains", "Limits", "MissionConfig", "PidGains", "Thresholds",
-    "Timeouts", "Window",
+    "Airframe", "Box", "CameraModel", "CameraMount", "Gains", "Limits", "MissionConfig", "PidGains",
+    "Thresholds", "Timeouts", "Window",
     "check_finite", "check_nonnegative", "check_positive", "dumps_toml", "from_dict", "load_config",
     "read_toml", "require", "to_dict",
 ]
@@ -229,6 +230,8 @@ class MissionConfig:
     """Everything the mission needs: geometry of camera, entrance, box and airframe, thresholds, gains."""
 
     camera: CameraModel = field(default_factory=CameraModel)
+    #: where the camera sits on the body (tilt, offset): the errors are the body origin's, not the camera's
+    camera_mount: CameraMount = field(default_factory=CameraMount)
     window: Window = field(default_factory=Window)
     box: Box = field(default_factory=Box)
     airframe: Airframe = field(default_factory=Airframe)

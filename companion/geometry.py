@@ -13,8 +13,9 @@ Equations of the paper implemented here: Eq. 1 and 5 (:func:`pixel_to_camera`), 
 R_C^U by (X_ec, Y_ec, 1); we rotate the full camera-frame point (X_ec, Y_ec, D), which is what the
 rotation means geometrically and gives the same result when roll and pitch are zero.
 
-:class:`CameraModel` (intrinsics, image size, distortion; :data:`PAPER_CAMERA` is the paper's K) lives here
-with the geometry it serves; ``companion.config`` re-exports it.  Angles are radians.  This module is a
+:class:`CameraModel` (intrinsics, image size, distortion; :data:`PAPER_CAMERA` is the paper's K) and
+:class:`CameraMount` (the camera's tilt and offset on the body) live here with the geometry they serve;
+``companion.config`` re-exports them.  Angles are radians.  This module is a
 leaf (numpy and ``companion.validators``): ``vehicles`` and ``sitl`` use it too.
 """
 
@@ -150,6 +151,55 @@ def body_from_camera(camera_tilt_rad: float = 0.0) -> np.ndarray:
     return rot_y(camera_tilt_rad) @ R_BODY_FROM_CAMERA
 
 
+@dataclass(frozen=True)
+class CameraMount:
+    """Where the camera sits on the body: pitched up by ``tilt_rad`` (down if negative) from body x, its
+    optical centre at ``offset_frd_m`` (body FRD, metres) from the body origin (the point the autopilot's
+    odometry and velocity commands refer to).  The default, level at the origin, is the paper's Tello.
+
+    A camera 5 cm above the body origin that centres an entrance puts the vehicle 5 cm under it; a camera
+    tilted down 5 deg sees an entrance at its own height 40 px above the principal point: both are
+    errors of the alignment unless the mount is known.
+    """
+
+    tilt_rad: float = 0.0
+    offset_frd_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        offset = tuple(float(v) for v in self.offset_frd_m)
+        require(math.isfinite(self.tilt_rad) and abs(self.tilt_rad) < math.radians(60),
+                f"camera_mount.tilt_rad must be finite and within +-60 deg (1.047 rad), got {self.tilt_rad!r}")
+        require(len(offset) == 3 and all(math.isfinite(v) and abs(v) <= 1.0 for v in offset),
+                f"camera_mount.offset_frd_m must be 3 finite body FRD metres within +-1 m, got {self.offset_frd_m!r}")
+        object.__setattr__(self, "offset_frd_m", offset)
+
+    @property
+    def body_from_camera(self) -> np.ndarray:
+        """R_B^C: camera-frame vectors to body FRD."""
+        return body_from_camera(self.tilt_rad)
+
+    def camera_to_body(self, point_cam: np.ndarray) -> np.ndarray:
+        """A camera-frame point (metres) as a body FRD point (from the body origin)."""
+        return self.body_from_camera @ np.asarray(point_cam, np.float64).reshape(3) + np.asarray(self.offset_frd_m)
+
+    def camera_pose_ned(self, position_ned_m, roll_rad: float, pitch_rad: float,
+                        yaw_rad: float) -> tuple[np.ndarray, np.ndarray]:
+        """The camera's pose in world NED for a body pose: (R_ned_from_camera 3 x 3, position NED)."""
+        r_nb = ned_from_body(roll_rad, pitch_rad, yaw_rad)
+        pos = np.asarray(position_ned_m, np.float64).reshape(3) + r_nb @ np.asarray(self.offset_frd_m)
+        return r_nb @ self.body_from_camera, pos
+
+    def camera_to_ned(self, point_cam: np.ndarray, position_ned_m, roll_rad: float, pitch_rad: float,
+                      yaw_rad: float) -> np.ndarray:
+        """A camera-frame point (metres) in world NED for a body pose."""
+        r_nc, pos = self.camera_pose_ned(position_ned_m, roll_rad, pitch_rad, yaw_rad)
+        return pos + r_nc @ np.asarray(point_cam, np.float64).reshape(3)
+
+
+#: A camera level at the body origin (the paper's Tello; the default everywhere).
+LEVEL_MOUNT = CameraMount()
+
+
 def level_from_body(roll_rad: float, pitch_rad: float) -> np.ndarray:
     """R(theta) R(phi) of Eq. 2: body FRD vectors to the level frame (ZYX Euler angles, yaw removed)."""
     return rot_y(pitch_rad) @ rot_x(roll_rad)
@@ -167,6 +217,15 @@ def camera_to_level(point_cam: np.ndarray, roll_rad: float = 0.0, pitch_rad: flo
     return r @ np.asarray(point_cam, dtype=np.float64).reshape(3)
 
 
+def camera_point_to_level(point_cam: np.ndarray, roll_rad: float, pitch_rad: float,
+                          mount: CameraMount = LEVEL_MOUNT) -> np.ndarray:
+    """A camera-frame point as a level-frame point from the body origin: the mount's tilt and offset,
+    then the vehicle's roll and pitch."""
+    r_lb = level_from_body(roll_rad, pitch_rad)
+    return (r_lb @ mount.body_from_camera) @ np.asarray(point_cam, np.float64).reshape(3) + \
+        r_lb @ np.asarray(mount.offset_frd_m)
+
+
 @dataclass(frozen=True)
 class LevelErrors:
     """Where the target is relative to the vehicle, in the level frame, metres.
@@ -182,17 +241,23 @@ class LevelErrors:
 
 def target_errors(center_px: tuple[float, float], depth_m: float, camera: CameraModel,
                   roll_rad: float = 0.0, pitch_rad: float = 0.0, camera_tilt_rad: float = 0.0,
-                  reference_px: tuple[float, float] | None = None) -> LevelErrors:
+                  reference_px: tuple[float, float] | None = None,
+                  mount: CameraMount | None = None) -> LevelErrors:
     """The paper's positional errors (Eq. 4-6) of a target seen at ``center_px`` at ``depth_m``.
 
     ``reference_px`` is the reference point (x_ri, y_ri) of Eq. 4; by default the principal point, so the
     errors are the target's offsets from the optical axis.  Roll and pitch rotate the camera-frame
     point into the level frame so that a tilted vehicle does not see a false lateral or vertical error.
+    With a ``mount`` (which then replaces ``camera_tilt_rad``) the errors are measured from the body
+    origin, not the camera: the vehicle, not its camera, is aligned with the target.
     """
     ref_u, ref_v = (camera.cx, camera.cy) if reference_px is None else reference_px
     u = center_px[0] - ref_u + camera.cx
     v = center_px[1] - ref_v + camera.cy
-    p = camera_to_level(pixel_to_camera(u, v, depth_m, camera), roll_rad, pitch_rad, camera_tilt_rad)
+    if mount is not None:
+        p = camera_point_to_level(pixel_to_camera(u, v, depth_m, camera), roll_rad, pitch_rad, mount)
+    else:
+        p = camera_to_level(pixel_to_camera(u, v, depth_m, camera), roll_rad, pitch_rad, camera_tilt_rad)
     return LevelErrors(forward_m=float(p[0]), right_m=float(p[1]), down_m=float(p[2]))
 
 

@@ -37,7 +37,8 @@ from typing import Any, Callable
 import numpy as np
 
 from companion import signals
-from companion.config import CameraModel, MissionConfig, Window
+from companion.config import CameraModel, CameraMount, MissionConfig, Window
+from companion.geometry import LEVEL_MOUNT
 from companion.control.passage import (
     Decision,
     Hold,
@@ -83,7 +84,8 @@ class Perception:
     motion and refined on its edges, the bright opening).  Where the entrance is in the odometry frame is
     kept from Part 1's poses (:class:`companion.vision.exit.OpeningMemory`) and predicts the exit."""
 
-    def __init__(self, camera: CameraModel, window: Window, reference: ExitReference | None = None):
+    def __init__(self, camera: CameraModel, window: Window, reference: ExitReference | None = None,
+                 mount: CameraMount = LEVEL_MOUNT):
         from companion.vision.confirm import EntranceConfirmer
         from companion.vision.detector import WindowDetector
         from companion.vision.exit import ExitFinder, OpeningMemory
@@ -92,8 +94,8 @@ class Perception:
         self.window = window
         self.entrance = WindowDetector(camera, window)
         self.exit = ExitFinder(camera, window, *((reference.image, reference.corners_px) if reference else ()))
-        self.opening = OpeningMemory()
-        self.confirmer = EntranceConfirmer()
+        self.opening = OpeningMemory(mount=mount)
+        self.confirmer = EntranceConfirmer(mount=mount)
 
     @property
     def locator(self):
@@ -189,6 +191,12 @@ def flown_geometry(vehicle: Vehicle, config: MissionConfig, source: str) -> tupl
         log.info("flying with the camera of %s (fx %.1f, %dx%d), not the config's", vehicle.name, camera.fx,
                  camera.width, camera.height)
         config = replace(config, camera=camera)
+    mount = vehicle.camera_mount
+    info["camera_mount"] = "config" if mount is None else "vehicle"
+    if mount is not None and mount != config.camera_mount:
+        log.info("flying with the camera mount of %s (tilt %.1f deg, offset %s m), not the config's",
+                 vehicle.name, math.degrees(mount.tilt_rad), mount.offset_frd_m)
+        config = replace(config, camera_mount=mount)
     known = vehicle.passage_geometry
     differs = known is not None and (known.window != config.window or known.box != config.box)
     if known is not None and source == "vehicle":
@@ -229,7 +237,7 @@ class _Mission:
         self.vehicle = vehicle
         self.config = config
         self.controller = PassageController(config)
-        self.perception = Perception(camera, config.window, reference)
+        self.perception = Perception(camera, config.window, reference, config.camera_mount)
         self.recorder = FlightRecorder(out_dir, camera, video=video) if out_dir is not None else None
         self.foxglove = _foxglove_sink(out_dir, camera, mcap, live_port, live_host)
         self.max_frame_age_s = max_frame_age_s

@@ -206,7 +206,7 @@ def replay(source: ReplaySource, config: MissionConfig | None = None, *, referen
                 cam = camera if camera.size == (w, h) else camera.scaled(w, h)
                 if cam is not camera:
                     controller = PassageController(replace(config, camera=cam))
-                perception = Perception(cam, config.window, reference)
+                perception = Perception(cam, config.window, reference, config.camera_mount)
             if vision != "none":
                 obs = perception.observe(vision, tick.image, tick.t_s)
                 detections += obs is not None

@@ -29,7 +29,7 @@ from typing import AsyncIterator
 
 import numpy as np
 
-from companion.config import Box, CameraModel, Window
+from companion.config import Box, CameraModel, CameraMount, Window
 from companion.errors import InvalidArgument, PassageError, PassageTimeout
 
 
@@ -144,6 +144,12 @@ class Vehicle(abc.ABC):
     @property
     def camera(self) -> CameraModel | None:
         """The camera model if the backend knows it (the simulator does), else None (use the config)."""
+        return None
+
+    @property
+    def camera_mount(self) -> CameraMount | None:
+        """Where the camera sits on the body (tilt, offset) if the backend knows it (the simulator does),
+        else None (use the config's ``camera_mount``)."""
         return None
 
     @property

@@ -65,7 +65,7 @@ import math
 from pathlib import Path
 from typing import AsyncIterator, Callable
 
-from companion.config import CameraModel
+from companion.config import CameraModel, CameraMount
 from companion.errors import ConfigError
 from sitl.runner import ActionStatus, RunResult, WorldRunner
 from sitl.scenarios import Scenario, resolve
@@ -141,6 +141,11 @@ class SimVehicle(Vehicle):
     @property
     def camera(self) -> CameraModel:
         return self.scenario.camera.model
+
+    @property
+    def camera_mount(self) -> CameraMount:
+        cam = self.scenario.camera
+        return CameraMount(cam.tilt_rad, cam.offset_m)
 
     @property
     def passage_geometry(self) -> PassageGeometry:

@@ -271,10 +271,10 @@ class PassageController:
     def _observe(self, obs: WindowObservation, tel: Telemetry, t: float):
         """Errors of one observation through the filter, the scheduled PIDs and the entrance estimate;
         None when the observation disagrees with the track (a lone false detection: treated as unseen)."""
-        sched = self.schedule
+        sched, cfg = self.schedule, self.config
         pose = tel if self._frame_time_s is None else self.attitude.pose_at(self._frame_time_s, tel)
         self._seen_from = (pose.position_ned_m, pose.yaw_rad)  # the pose the frame was exposed at
-        e = target_errors(obs.center_px, obs.depth_m, self.config.camera, pose.roll_rad, pose.pitch_rad)
+        e = target_errors(obs.center_px, obs.depth_m, cfg.camera, pose.roll_rad, pose.pitch_rad, mount=cfg.camera_mount)
         if not self.filter.plausible(e.right_m, e.down_m, obs.depth_m, t) or not self._where_it_was(e):
             self.outliers += 1
             return None

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.geometry import body_from_camera, ned_from_body
+from companion.geometry import LEVEL_MOUNT, CameraMount
 
 
 @dataclass(frozen=True)
@@ -46,12 +46,12 @@ class EntranceConfirmer:
 
     ``tolerance_m + tolerance_frac * range`` is how far a detection may sit from the track's median (plus
     what ``max_slope`` allows); ``max_slope``: how far the estimate may walk per metre of camera motion
-    (0.15: range errors up to ~18 %); ``camera_tilt_rad`` is the camera mount (pitched up positive).
+    (0.15: range errors up to ~18 %); ``mount``: where the camera sits on the body (tilt, offset).
     """
 
     def __init__(self, *, min_frames: int = 4, window_s: float = 2.0, min_baseline_m: float = 0.15,
                  tolerance_m: float = 0.05, tolerance_frac: float = 0.03, max_slope: float = 0.15,
-                 contradiction_factor: float = 2.0, camera_tilt_rad: float = 0.0) -> None:
+                 contradiction_factor: float = 2.0, mount: CameraMount = LEVEL_MOUNT) -> None:
         if min_frames < 2 or window_s <= 0 or min_baseline_m < 0:
             raise ValueError("need min_frames >= 2, window_s > 0, min_baseline_m >= 0")
         self.min_frames, self.window_s = int(min_frames), float(window_s)
@@ -59,7 +59,7 @@ class EntranceConfirmer:
         self.tolerance_m, self.tolerance_frac = float(tolerance_m), float(tolerance_frac)
         self.contradiction_factor = float(contradiction_factor)
         self.max_slope = float(max_slope)
-        self._r_bc = body_from_camera(camera_tilt_rad)
+        self.mount = mount
         self._track: deque[tuple[float, np.ndarray, np.ndarray, float]] = deque()
         self._latched = False
 
@@ -75,7 +75,7 @@ class EntranceConfirmer:
         p = np.asarray(position_ned_m, np.float64).reshape(3)
         if not (np.all(np.isfinite(c)) and np.all(np.isfinite(p)) and c[2] > 0):
             return Verdict(False, False, 0, float("inf"), 0.0)
-        world = p + ned_from_body(roll_rad, pitch_rad, yaw_rad) @ (self._r_bc @ c)
+        world = self.mount.camera_to_ned(c, p, roll_rad, pitch_rad, yaw_rad)
         if self._track and (time_s - self._track[-1][0] > self.window_s or time_s < self._track[-1][0]):
             self._track.clear()  # a gap (or time going back): start over
             self._latched = False

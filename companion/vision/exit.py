@@ -35,8 +35,8 @@ from companion.config import CameraModel, Window
 from companion.errors import InvalidArgument, VisionInputError
 from companion.vision import quad as Q
 from companion.vision.observation import WindowObservation, WindowPose
-from companion.geometry import ned_from_body
-from companion.vision.track import R_CAM_BODY, OpeningPrior, prior_from_odometry, refine_on_edges
+from companion.geometry import LEVEL_MOUNT, CameraMount
+from companion.vision.track import OpeningPrior, prior_from_odometry, refine_on_edges
 
 log = logging.getLogger(__name__)
 
@@ -46,20 +46,23 @@ class OpeningMemory:
 
     :meth:`update` with each Part 1 pose and the vehicle's pose at that frame keeps the latest (the
     closest: the last before ENTER); :meth:`exit_prior` predicts the opening seen from inside, facing out.
+    ``mount``: where the camera sits on the body.
     """
 
-    def __init__(self, sigma_t_m: float = 0.04, sigma_r_rad: float = math.radians(3.0)) -> None:
+    def __init__(self, sigma_t_m: float = 0.04, sigma_r_rad: float = math.radians(3.0),
+                 mount: CameraMount = LEVEL_MOUNT) -> None:
         self.sigma_t_m, self.sigma_r_rad = float(sigma_t_m), float(sigma_r_rad)
+        self.mount = mount
         self.center_ned_m: np.ndarray | None = None
         self.through_yaw_rad: float | None = None  # heading that flies in through it
         self.time_s: float | None = None
 
     def update(self, pose: WindowPose, time_s: float, position_ned_m, roll_rad: float, pitch_rad: float,
                yaw_rad: float) -> None:
-        r_nb = ned_from_body(roll_rad, pitch_rad, yaw_rad)
-        c = np.asarray(position_ned_m, np.float64) + r_nb @ R_CAM_BODY.T @ np.asarray(pose.center_cam_m, np.float64)
+        r_nc, cam_ned = self.mount.camera_pose_ned(position_ned_m, roll_rad, pitch_rad, yaw_rad)
+        c = cam_ned + r_nc @ np.asarray(pose.center_cam_m, np.float64)
         rot, _ = cv2.Rodrigues(np.asarray(pose.rvec, np.float64))
-        z_ned = r_nb @ R_CAM_BODY.T @ rot[:, 2]  # the opening's z: through it, away from the camera
+        z_ned = r_nc @ rot[:, 2]  # the opening's z: through it, away from the camera
         if not (np.all(np.isfinite(c)) and math.hypot(z_ned[0], z_ned[1]) > 0.5):
             return
         self.center_ned_m = c
@@ -72,7 +75,8 @@ class OpeningMemory:
             return None
         try:
             prior = prior_from_odometry(self.center_ned_m, self.through_yaw_rad + math.pi, position_ned_m, roll_rad,
-                                        pitch_rad, yaw_rad, sigma_t_m=self.sigma_t_m, sigma_r_rad=self.sigma_r_rad)
+                                        pitch_rad, yaw_rad, sigma_t_m=self.sigma_t_m, sigma_r_rad=self.sigma_r_rad,
+                                        mount=self.mount)
         except InvalidArgument:  # behind the camera
             return None
         return prior if prior.tvec_m[2] > 0.15 else None

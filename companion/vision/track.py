@@ -34,11 +34,8 @@ import numpy as np
 
 from companion.config import CameraModel, Window
 from companion.errors import InvalidArgument
-from companion.geometry import R_BODY_FROM_CAMERA, ned_from_body
+from companion.geometry import LEVEL_MOUNT, CameraMount
 from companion.vision import quad as Q
-
-#: Body FRD -> camera (OpenCV): cam x = body y (right), cam y = body z (down), cam z = body x (forward).
-R_CAM_BODY = R_BODY_FROM_CAMERA.T
 
 
 @dataclass(frozen=True)
@@ -83,19 +80,21 @@ class OpeningPrior:
 
 
 def prior_from_odometry(center_ned_m, through_yaw_rad: float, position_ned_m, roll_rad: float, pitch_rad: float,
-                        yaw_rad: float, *, sigma_t_m: float = 0.04,
-                        sigma_r_rad: float = math.radians(3.0)) -> OpeningPrior:
+                        yaw_rad: float, *, sigma_t_m: float = 0.04, sigma_r_rad: float = math.radians(3.0),
+                        mount: CameraMount = LEVEL_MOUNT) -> OpeningPrior:
     """The opening as the camera should see it, from the odometry frame (world NED).
 
     ``center_ned_m``: the opening's centre; ``through_yaw_rad``: the heading of a vehicle that looks
     straight through it from this side (for the exit: the heading that flies out); the vehicle's position
-    and attitude as the odometry has them; the camera is taken at the body origin looking along body x.
+    and attitude as the odometry has them; ``mount``: where the camera sits on the body (by default at the
+    body origin, looking along body x).
     """
     c, s = math.cos(through_yaw_rad), math.sin(through_yaw_rad)
     r_nw = np.array([[-s, 0.0, c], [c, 0.0, s], [0.0, 1.0, 0.0]])  # columns: window x (right), y (down), z
-    r_cn = R_CAM_BODY @ ned_from_body(roll_rad, pitch_rad, yaw_rad).T
+    r_nc, cam_ned = mount.camera_pose_ned(position_ned_m, roll_rad, pitch_rad, yaw_rad)
+    r_cn = r_nc.T
     r_cw = r_cn @ r_nw
-    t = r_cn @ (np.asarray(center_ned_m, np.float64).reshape(3) - np.asarray(position_ned_m, np.float64).reshape(3))
+    t = r_cn @ (np.asarray(center_ned_m, np.float64).reshape(3) - cam_ned)
     rvec, _ = cv2.Rodrigues(r_cw)
     return OpeningPrior(tuple(float(v) for v in rvec.reshape(3)), tuple(float(v) for v in t), sigma_t_m, sigma_r_rad)
 
