@@ -139,6 +139,9 @@ class _Side:
     rival_out: float = 0.0  # the strongest other edge of its polarity beyond it (outward), relative to it
     rival_in: float = 0.0   # the same inward
     rival_out_px: float = 0.0  # the outward rival's offset from the prediction (px, along the outward normal)
+    out_level: float = 0.0  # mean grey 3-8 px beyond the side
+    between_level: float = 0.0  # with a rival: mean grey between the side and its rival
+    beyond_level: float = 0.0   # with a rival: mean grey 3-8 px beyond the rival
 
 
 _T = np.linspace(0.06, 0.94, 28)
@@ -218,6 +221,16 @@ def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera
     rival_out = float(ss[far_out].max()) / base if far_out.any() else 0.0
     rival_in = float(ss[far_in].max()) / base if far_in.any() else 0.0
     rival_out_px = float(o[far_out][np.argmax(ss[far_out])]) if far_out.any() else 0.0
+    # the grey levels just beyond the side, and, with a rival, between the two edges and beyond the rival
+    levels = prof.mean(axis=0)
+
+    def level(a: float, b: float) -> float:
+        sel = (offs >= a) & (offs <= b)
+        return float(levels[sel].mean()) if sel.any() else float(levels[int(np.argmin(np.abs(offs - 0.5 * (a + b))))])
+
+    out_level = level(o[k] + 3, o[k] + 8)
+    between = level(o[k] + 3, rival_out_px - 3) if far_out.any() else out_level
+    beyond = level(rival_out_px + 3, rival_out_px + 8) if far_out.any() else out_level
     e = p + off[:, None] * n[None, :]
     # an edge at the frame's own border (its last columns or rows) is not the opening's
     ok &= (e[:, 0] >= _BORDER_PX) & (e[:, 0] <= w - 1 - _BORDER_PX) & (e[:, 1] >= _BORDER_PX) & (e[:, 1] <= h - 1 - _BORDER_PX)
@@ -235,21 +248,39 @@ def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera
     rms = float(np.sqrt(np.mean(((e[:, 0] - x) * vy - (e[:, 1] - y) * vx) ** 2)))
     if rms > max_side_rms_px:
         return None, f"edge not straight (RMS {rms:.2f} px)"
-    return _Side(i, pts3, e, rms, sign, frac, peak, purity, rival_out, rival_in, rival_out_px), ""
+    return _Side(i, pts3, e, rms, sign, frac, peak, purity, rival_out, rival_in, rival_out_px, out_level, between,
+                 beyond), ""
 
 
 def _residuals(x: np.ndarray, sides: list[_Side], camera: CameraModel, pts3: np.ndarray | None = None,
-               pts_px: np.ndarray | None = None, point_sigma_px: float = 1.5) -> np.ndarray:
-    out = []
-    for s in sides:
-        p = _project(x, s.pts3, camera)
-        d = p[-1] - p[0]
-        d = d / max(1e-9, float(np.hypot(*d)))
-        nrm = np.array([d[1], -d[0]])
-        out.append((s.edge_px - p) @ nrm)
+               pts_px: np.ndarray | None = None, point_sigma_px: float = 1.5) -> tuple[np.ndarray, np.ndarray]:
+    """The fit's residuals at pose ``x`` and their Jacobian (N x 6), from one projection of every point:
+    per side, its edge points' signed distances to the projected side (whose normal moves with ``x`` too),
+    then the point matches' (u, v) errors in ``point_sigma_px``."""
+    blocks = [s.pts3 for s in sides]
     if pts3 is not None and len(pts3):
-        out.append(((pts_px - _project(x, pts3, camera)) / point_sigma_px).reshape(-1))
-    return np.concatenate(out)
+        blocks.append(pts3)
+    allp = np.concatenate(blocks).reshape(-1, 1, 3)
+    p, jac = cv2.projectPoints(allp, x[:3], x[3:], camera.K, camera.dist_coeffs)
+    p = p.reshape(-1, 2)
+    jx = jac[:, :6].reshape(-1, 2, 6)  # d(u, v) / d(rvec, tvec) per point
+    out, jout, a = [], [], 0
+    for s in sides:
+        b = a + len(s.pts3)
+        d = p[b - 1] - p[a]
+        ln = max(1e-9, float(np.hypot(*d)))
+        t = d / ln
+        nrm = np.array([t[1], -t[0]])
+        dt = ((np.eye(2) - np.outer(t, t)) / ln) @ (jx[b - 1] - jx[a])  # 2 x 6
+        dn = np.stack([dt[1], -dt[0]])
+        diff = s.edge_px - p[a:b]
+        out.append(diff @ nrm)
+        jout.append(diff @ dn - np.einsum("j,mjk->mk", nrm, jx[a:b]))
+        a = b
+    if pts3 is not None and len(pts3):
+        out.append(((pts_px - p[a:]) / point_sigma_px).reshape(-1))
+        jout.append(-jx[a:].reshape(-1, 6) / point_sigma_px)
+    return np.concatenate(out), np.concatenate(jout)
 
 
 def wall_points(reference_corners_px: np.ndarray, reference_px: np.ndarray, window: Window) -> np.ndarray:
@@ -296,7 +327,11 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
         if s.rival_out < rival_ratio:
             continue
         name = ("top", "right", "bottom", "left")[s.index]
-        if unpinned:  # no match and no fourth side to tell which of the two edges is the opening's
+        others = [o.out_level for o in sides if o is not s]
+        wall = float(np.median(others)) if others else s.out_level
+        if unpinned and abs(s.beyond_level - wall) <= abs(s.between_level - wall):
+            # no match and no fourth side to tell which of the two edges is the opening's, and beyond the rival
+            # lies what looks as much like the wall beyond the other sides as what lies between the two
             return None, (f"edges: the {name} side has a rival edge {s.rival_out_px:.0f} px out, and no match or "
                           f"fourth side decides")
         alt, _why, _sides = _refine(grayf, prior, camera, window, {s.index: s.rival_out_px}, **settings)
@@ -406,17 +441,12 @@ def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window:
 def _fit_pose(x0: np.ndarray, prior_sig: np.ndarray, sides: list[_Side], camera: CameraModel,
               pts3: np.ndarray | None = None, pts_px: np.ndarray | None = None, iters: int = 8):
     """Gauss-Newton on the 6-DoF pose: Huber-weighted point-to-line distances (1 px) and point matches
-    (1.5 px) + the prior."""
+    (1.5 px) + the prior; the Jacobian analytic (:func:`cv2.projectPoints`' own)."""
     x = x0.copy()
     wp = 1.0 / prior_sig ** 2
-    res = _residuals(x, sides, camera, pts3, pts_px)
+    res, j = _residuals(x, sides, camera, pts3, pts_px)
     info = None
     for _ in range(iters):
-        j = np.empty((len(res), 6))
-        for k in range(6):
-            dx = np.zeros(6)
-            dx[k] = 1e-5 if k < 3 else 1e-5
-            j[:, k] = (_residuals(x + dx, sides, camera, pts3, pts_px) - res) / dx[k]
         a = np.abs(res)
         w = np.where(a <= 1.0, 1.0, 1.0 / np.maximum(a, 1e-9))  # Huber, 1 px
         jw = j * w[:, None]
@@ -427,7 +457,7 @@ def _fit_pose(x0: np.ndarray, prior_sig: np.ndarray, sides: list[_Side], camera:
         except np.linalg.LinAlgError:
             return None
         x = x + step
-        res = _residuals(x, sides, camera, pts3, pts_px)
+        res, j = _residuals(x, sides, camera, pts3, pts_px)
         if not np.all(np.isfinite(res)):
             return None
         if np.max(np.abs(step[:3])) < 1e-6 and np.max(np.abs(step[3:])) < 1e-6:
