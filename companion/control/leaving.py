@@ -1,0 +1,123 @@
+"""The passage's way out, from inside the box: ALIGN_EXIT, EXIT and RETRACE, a part of
+:class:`companion.control.passage.PassageController` (its mixin: the same state, the same pure steps).
+
+* ALIGN_EXIT (Part 2, Eq. 15): PID on Y_e, Z_e from the homography estimate, depth into (D_t3, D_t4);
+  no yaw control inside the box (as the paper); ALIGN's patience.  Exit not seen: hold position on the
+  entry line, then search in place (a small yaw swing about the exit heading), then RETRACE.
+* EXIT: an odometry move out through the centre to ``exit_clearance_m`` beyond the entrance plane.
+* RETRACE (:mod:`companion.control.entry`): square up to the entry line, then out along it by odometry
+  (the height corrected by the box's floor, :mod:`.inside`), unless the odometry may have drifted more
+  than the opening's clearance: then (only then) land inside.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import TYPE_CHECKING
+
+from companion.control.approach import approach_speed
+from companion.control.decisions import Decision, Move, Phase, TickInfo, Turn, Velocity
+from companion.control.entry import level_delta
+from companion.control.estimate import relaxed
+from companion.control.inside import hold_on_line, odometry_drift_m
+from vehicles.base import HOVER, BodyVelocity, Telemetry
+
+if TYPE_CHECKING:
+    from companion.control.passage import PassageController
+
+log = logging.getLogger(__name__)
+
+
+class LeavingPhases:
+    """ALIGN_EXIT, EXIT and RETRACE of :class:`companion.control.passage.PassageController`."""
+
+    def _hold_inside(self: "PassageController", tel: Telemetry, yaw_rate_rad_s: float = 0.0) -> BodyVelocity:
+        return hold_on_line(self.entry, tel, self.config.box, self.config.airframe, self.settings, yaw_rate_rad_s)
+
+    def _align_exit(self: "PassageController", obs, tel, t) -> Decision:
+        th, s = self.config.thresholds, self.settings
+        if obs is None:
+            lost = self._lost(t)
+            if lost >= self.config.timeouts.lost_abort_after_s:
+                return self._start_retrace(f"exit not seen for {lost:.1f} s inside the box", t, tel)
+            if lost >= s.inside_search_after_s:  # search in place: a small yaw swing about the exit heading
+                phase = (lost - s.inside_search_after_s) * s.search_yaw_rate_rad_s / s.inside_search_yaw_rad
+                want = (self._exit_heading or tel.yaw_rad) + s.inside_search_yaw_rad * math.sin(phase)
+                err = math.remainder(want - tel.yaw_rad, 2.0 * math.pi)
+                return Velocity(self._hold_inside(tel, max(-s.search_yaw_rate_rad_s,
+                                                           min(s.search_yaw_rate_rad_s, 2.0 * err))))
+            if lost >= self.config.timeouts.lost_hold_after_s:
+                return Velocity(self._hold_inside(tel))
+            return Velocity(self._coast(lost, tel, inside=True))
+        seen = self._observe(obs, tel, t)
+        if seen is None:  # disagrees with the track: not the exit, the lost timer runs on
+            return self._align_exit(None, tel, t)
+        e, f, sched = seen
+        # The exit is the same opening: each sighting from inside refreshes its place in the odometry frame
+        # (the retrace then starts from a fresh fix).
+        self._sight(e, t)
+        y, z, d = e.right_m, e.down_m, obs.depth_m
+        vx = approach_speed(f.depth_m, (th.d_t3_m, th.d_t4_m), abs(f.y_m), abs(f.z_m), sched.approach_gain_per_s,
+                            self.config.limits.forward_speed_m_s, s)
+        cmd = BodyVelocity(vx, self.pid_y.update(y, t), self.pid_z.update(z, t), 0.0)
+        # the same patience as ALIGN's (see relaxed()): at 5-8 fps the errors dither across 1.5 cm until the
+        # phase times out into the retrace; the exit move's clearance is ten times the threshold
+        lim, band = relaxed((th.y_t_m, th.z_t_m, None), (th.d_t3_m, th.d_t4_m), t - self.phase_started_s,
+                            s.align_patience_s, s.align_relax_s, s.align_relax_max)
+        aligned = self.filter.aligned(t, lim, band, sched)
+        self.info = TickInfo(Phase.ALIGN_EXIT, y, z, None, d, aligned)
+        if aligned:
+            self._exit = (e.forward_m, f.y_m, f.z_m)
+            self._enter(Phase.EXIT, t)
+            return self._exit_box(obs, tel, t)
+        return Velocity(self._limit(cmd))
+
+    def _exit_box(self: "PassageController", obs, tel, t) -> Decision:
+        assert self._exit is not None
+        fwd, right, down = self._exit
+        out = self.settings.exit_clearance_m + self.config.airframe.radius_m
+        # aligned on the exit by Part 2: out at the exit speed (a straight line needs no slow care)
+        return Move(fwd + out, right, down, self.settings.exit_speed_m_s)
+
+    # -- the way out without the exit in view ------------------------------------------------------------
+    def _plan_retrace(self: "PassageController", why: str, t: float, tel: Telemetry) -> bool:
+        """Switch to RETRACE when the entry path can be flown back safely; False (nothing changed) if not."""
+        tel = self.corrected(tel)
+        w, a = self.config.window, self.config.airframe
+        lateral = 0.5 * (w.width_m - a.size_m)
+        vertical = 0.5 * (w.height_m - a.height_m)
+        drift_lat, drift_vert = odometry_drift_m(self.entry, self.height_fix, self.settings, tel.position_ned_m, t)
+        legs = self.entry.retrace(tel.position_ned_m, self.settings.exit_clearance_m + a.radius_m,
+                                  lateral, vertical, drift_lat, drift_vert)
+        if legs is None:
+            self._why_retrace = (f"retracing the entry path is unsafe (odometry drift up to "
+                                 f"{drift_lat * 100:.0f} cm sideways, {drift_vert * 100:.0f} cm vertically; "
+                                 f"clearance {lateral * 100:.0f} / {vertical * 100:.0f} cm): landing inside")
+            return False
+        log.warning("%s: leaving by retracing the entry path (%d legs)", why, len(legs))
+        self._why_retrace = why
+        self._legs = list(legs)
+        self._enter(Phase.RETRACE, t)
+        return True
+
+    def _start_retrace(self: "PassageController", why: str, t: float, tel: Telemetry) -> Decision:
+        if self._plan_retrace(why, t, tel):
+            return self._retrace(None, tel, t)
+        self._fail(f"{why}; {self._why_retrace}", t, None)
+        return self._land(None, tel, t)
+
+    def _retrace(self: "PassageController", obs, tel, t) -> Decision:
+        tel = self.corrected(tel)
+        if not self._legs:  # pragma: no cover - action_done ends the phase after the last leg
+            return Velocity(HOVER)
+        if not self._squared_up:
+            # face straight out along the entry line first (the in-place search may have left the vehicle
+            # yawed 15 deg): an airframe crossing the opening at an angle needs more of its width
+            self._squared_up = True
+            err = math.remainder(self.entry.axis_rad + math.pi - tel.yaw_rad, 2.0 * math.pi)
+            if abs(err) > self.settings.retrace_square_up_rad:
+                return Turn(err, self.settings.turn_rate_rad_s)
+        leg = self._legs.pop(0)
+        f, r, d = level_delta(leg.target, tel.position_ned_m, tel.yaw_rad)
+        return Move(f, r, d, self.config.limits.move_speed_m_s)
