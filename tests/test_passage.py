@@ -187,6 +187,45 @@ def test_align_that_dithers_past_the_thresholds_enters_after_the_patience_on_wid
     assert c.phase is Phase.ENTER and c.phase_log[-1][1] < 2.2 + 40.0  # before the 60 s ALIGN timeout
 
 
+def glimpses(c: PassageController, obs, t: float, seen_s: float, until_s: float, dt: float = 1 / 3) -> float:
+    """Stints of ALIGN on ``obs`` (a function of t) at 3 fps for ``seen_s``, each ended by 2.7 s without it
+    (twice the grace time at 3 fps; missed, centred and not too close: searched for from there) and re-found
+    by the search at once."""
+    while c.phase in (Phase.SEARCH, Phase.ALIGN) and t < until_s:
+        if c.phase is Phase.SEARCH:
+            c.step(obs(t), TEL, t, frame_time_s=t - 0.12)  # found again
+            assert c.phase is Phase.ALIGN
+        feed(c, obs, t + dt, t + seen_s, dt=dt)
+        if c.phase is not Phase.ALIGN:
+            break
+        c.step(None, TEL, t + seen_s)
+        c.step(None, TEL, t + seen_s + 2.7)
+        assert c.phase is Phase.SEARCH and c.pending is None
+        t += seen_s + 2.8
+    return t
+
+
+def test_patience_survives_a_re_acquisition_of_the_same_entrance():
+    c = started(Phase.ALIGN)
+    # 3 fps, the lateral error dithering +-2.2 cm, the entrance lost after every 6 s of it (random-13-10)
+    dither = lambda t: observation(1.6, right_m=0.022 * math.sin(t * 2.1))  # noqa: E731
+    t = glimpses(c, dither, 2.2, 6.0, 2.0 + 70.0)
+    stints = [b[1] - a[1] for a, b in zip(c.phase_log, c.phase_log[1:]) if a[0] is Phase.ALIGN]
+    # no stint was longer than 8.7 s, far under the 20 s patience: the stints added up to it and past it
+    assert c.phase is Phase.ENTER and len(stints) >= 4 and max(stints) < 8.8
+    assert c.phase_log[-1][1] - 2.1 > c.settings.align_patience_s + 0.4 * c.settings.align_relax_s
+
+
+def test_patience_starts_afresh_on_an_opening_found_elsewhere():
+    c = started(Phase.ALIGN)
+    dither = lambda t: observation(1.6, right_m=0.022 * math.sin(t * 2.1))  # noqa: E731
+    t = glimpses(c, dither, 2.2, 6.0, 2.2 + 3 * 8.8)
+    assert c.phase is Phase.SEARCH and c._patience_s(t) > 15.0
+    # the search finds an opening 1 m to the right of where the entrance was lost: not a re-acquisition
+    c.step(observation(1.6, right_m=1.0), TEL, t)
+    assert c.phase is Phase.ALIGN and c._patience_s(t + 0.5) == pytest.approx(0.5)
+
+
 def test_yaw_threshold_blocks_entering():
     c = started(Phase.ALIGN)
     feed(c, observation(1.6, yaw_rad=math.radians(25)), 3.0, 4.0)
@@ -608,11 +647,17 @@ def test_a_distractor_seen_again_and_again_elsewhere_never_replaces_the_entrance
     c.step(observation(3.0, right_m=0.02), TEL, 2.2)
     d, t = feed(c, lambda t: observation(3.0, right_m=0.02), 2.23, 3.0)   # the entrance, ahead
     assert c.phase is Phase.ALIGN and c.entry.sightings >= 15
-    # A poster 1.4 m to the left at 3.5 m, detected on every frame from now on: never followed.
+    # A poster 1.4 m to the left at 3.5 m, detected on every frame from now on: never followed, and not
+    # the entrance either: the lost timer runs, and the vehicle closes in on the entrance's estimate.
     for k in range(60):
         d = c.step(observation(3.5, right_m=-1.4), TEL, t + k / 30, frame_time_s=t + k / 30 - 0.12)
+        if isinstance(d, Move):
+            break
         assert isinstance(d, Velocity) and d.command.right_m_s > -0.05
-    assert c.outliers >= 60
+    assert isinstance(d, Move) and 1.4 < k / 30 < 1.7 and c.outliers >= 40
+    assert d.forward_m == pytest.approx(0.5, abs=0.02) and abs(d.right_m) < 0.01  # toward it, not the poster
+    c.action_done(t + 3.0)
+    assert c.phase is Phase.SEARCH
     # The entrance again: accepted at once.
-    d = c.step(observation(3.0, right_m=0.02), TEL, t + 2.1, frame_time_s=t + 2.0)
+    d = c.step(observation(3.0, right_m=0.02), TEL, t + 3.1, frame_time_s=t + 3.0)
     assert c.info.depth_m == pytest.approx(3.0, rel=0.02)

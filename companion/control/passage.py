@@ -87,6 +87,7 @@ class PassageController(LeavingPhases):
         self.start_line: StartLine | None = None
         self.search: SearchPattern | None = None
         self.reacquired = 0
+        self._aligning_before_s = 0.0  # ALIGN's earlier stints on the entrance it re-acquired (patience)
         self.closed_in_m = 0.0
         self.outliers = 0
         self._lost_since: float | None = None
@@ -244,6 +245,8 @@ class PassageController(LeavingPhases):
                                                s.search_above_start_m)
             self.start_line = StartLine.at(tel, s.back_off_behind_start_m)
         if obs is not None:
+            if not self._same_entrance(obs, tel):
+                self._aligning_before_s = 0.0  # another opening (or the first): patience starts afresh
             self._enter(Phase.ALIGN, t)
             return self._align(obs, tel, t)
         self.info = TickInfo(Phase.SEARCH)
@@ -264,13 +267,32 @@ class PassageController(LeavingPhases):
             return self._land(obs, tel, t)
         return Velocity(self.search.command(tel, t))
 
+    def _level_errors(self, obs: WindowObservation, tel: Telemetry):
+        """The observation's level-frame errors from the pose its frame was exposed at (``_seen_from``)."""
+        pose = tel if self._frame_time_s is None else self.attitude.pose_at(self._frame_time_s, tel)
+        self._seen_from = (pose.position_ned_m, pose.yaw_rad)
+        cfg = self.config
+        return target_errors(obs.center_px, obs.depth_m, cfg.camera, pose.roll_rad, pose.pitch_rad, mount=cfg.camera_mount)
+
+    def _same_entrance(self, obs: WindowObservation, tel: Telemetry) -> bool:
+        """A detection the search found where the entrance ALIGN lost is estimated to be (a re-acquisition:
+        its patience goes on, see :meth:`_patience_s`); False while no place is known."""
+        if self.entry.centre is None:
+            return False
+        e = self._level_errors(obs, tel)
+        return self.entry.explains(*self._seen_from, (e.forward_m, e.right_m, e.down_m), self.settings.entrance_gate_m)
+
+    def _patience_s(self, t: float) -> float:
+        """How long ALIGN has tried on this entrance: this stint and the earlier ones it re-acquired the same
+        entrance after (at 3 fps with glimpses each stint is a few seconds: relaxed()'s limits were never
+        reached while the phase time counted alone)."""
+        return self._aligning_before_s + t - self.phase_started_s
+
     def _observe(self, obs: WindowObservation, tel: Telemetry, t: float):
         """Errors of one observation through the filter, the scheduled PIDs and the entrance estimate;
         None when the observation disagrees with the track (a lone false detection: treated as unseen)."""
-        sched, cfg = self.schedule, self.config
-        pose = tel if self._frame_time_s is None else self.attitude.pose_at(self._frame_time_s, tel)
-        self._seen_from = (pose.position_ned_m, pose.yaw_rad)  # the pose the frame was exposed at
-        e = target_errors(obs.center_px, obs.depth_m, cfg.camera, pose.roll_rad, pose.pitch_rad, mount=cfg.camera_mount)
+        sched = self.schedule
+        e = self._level_errors(obs, tel)  # from the pose the frame was exposed at
         if not self.filter.plausible(e.right_m, e.down_m, obs.depth_m, t) or not self._where_it_was(e):
             self.outliers += 1
             return None
@@ -325,8 +347,8 @@ class PassageController(LeavingPhases):
                 return self._reacquire(lost, tel, t)
             return Velocity(self._coast(lost, tel))
         seen = self._observe(obs, tel, t)
-        if seen is None:
-            return Velocity(self._coast(0.0, tel))
+        if seen is None:  # disagrees with the track: not the entrance, the lost timer runs on (as ALIGN_EXIT)
+            return self._align(None, tel, t)
         e, f, sched = seen
         self._sight(e, t)
         y, z, psi, d = e.right_m, e.down_m, obs.yaw_error_px, obs.depth_m
@@ -340,7 +362,7 @@ class PassageController(LeavingPhases):
         # (the vehicle orbits the entrance centre); the vertical servo never goes under the floor margin.
         vy = self.pid_y.update(y, t) - s.orbit_feedforward * wz * d
         cmd = BodyVelocity(vx, vy, self._floor_guard(self.pid_z.update(z, t), tel), wz)
-        lim, band = relaxed((th.y_t_m, th.z_t_m, th.psi_t_px), (th.d_t1_m, th.d_t2_m), t - self.phase_started_s,
+        lim, band = relaxed((th.y_t_m, th.z_t_m, th.psi_t_px), (th.d_t1_m, th.d_t2_m), self._patience_s(t),
                             s.align_patience_s, s.align_relax_s, s.align_relax_max)  # patience: see relaxed()
         aligned = self.filter.aligned(t, lim, band, sched)
         if aligned and not self._committable(obs):
@@ -366,7 +388,10 @@ class PassageController(LeavingPhases):
         off when it left the view near, search from here when it was missed or no move is left
         (:mod:`companion.control.reacquire`)."""
         s, centre = self.settings, self.entry.centre
-        how = how_lost(self.filter.value.depth_m, self._last_seen_px, self.entry, self.config.camera,
+        depth = self.filter.value.depth_m
+        if depth is None and centre is not None:  # the track dropped by detections elsewhere: the estimate's range
+            depth = math.dist(centre[:2], tel.position_ned_m[:2])
+        how = how_lost(depth, self._last_seen_px, self.entry, self.config.camera,
                        self.config.thresholds.d_t1_m, s)
         if how == "far" and centre is not None:
             move = close_in(centre, tel, self.heights, s, self.closed_in_m)
@@ -455,6 +480,8 @@ class PassageController(LeavingPhases):
     def _enter(self, phase: Phase, t: float) -> None:
         if phase is not self.phase or self.phase_started_s is None:
             log.info("phase %s -> %s at t=%.2f s", self.phase.value, phase.value, t)
+        if self.phase is Phase.ALIGN and self.phase_started_s is not None:
+            self._aligning_before_s += t - self.phase_started_s
         self.phase = phase
         self.phase_started_s = t
         self.phase_log.append((phase, t))
