@@ -661,3 +661,63 @@ def test_a_distractor_seen_again_and_again_elsewhere_never_replaces_the_entrance
     # The entrance again: accepted at once.
     d = c.step(observation(3.0, right_m=0.02), TEL, t + 3.1, frame_time_s=t + 3.0)
     assert c.info.depth_m == pytest.approx(3.0, rel=0.02)
+
+
+def sweep_until_move(c: PassageController, t: float, pos=(0.0, 0.0, -1.0), yaw: float = 0.0,
+                     h: float = 1.0, dt: float = 0.05) -> tuple[Move | None, float, float]:
+    """The search flown by a vehicle that follows its yaw and height commands, nothing seen, until it asks
+    for a move (or ends); the move, the time and the yaw then."""
+    while c.phase is Phase.SEARCH and t < 200.0:
+        d = c.step(None, telemetry(t, position_ned_m=pos, yaw_rad=yaw, height_m=h), t)
+        if isinstance(d, Move):
+            return d, t, yaw
+        if not isinstance(d, Velocity):
+            break
+        yaw += d.command.yaw_rate_rad_s * dt
+        h -= d.command.down_m_s * dt
+        t += dt
+    return None, t, yaw
+
+
+def test_a_search_without_a_sighting_advances_once_along_the_start_heading_within_its_bound():
+    c = started(Phase.SEARCH)
+    s = c.settings
+    assert s.search_advance_prior_m == pytest.approx(0.5)
+    move, t, yaw = sweep_until_move(c, 2.05)
+    # after the narrow swing at the present height (about 6 s; the other heights take the rest of the 30 s)
+    assert isinstance(move, Move) and c.search.target.stage == 1 and 4.0 < t - 2.0 < 8.0
+    assert move.speed_m_s == pytest.approx(s.close_in_speed_m_s)
+    # 0.5 m along the start heading (north), whatever the heading now, level
+    fwd_north = move.forward_m * math.cos(yaw) - move.right_m * math.sin(yaw)
+    right_east = move.forward_m * math.sin(yaw) + move.right_m * math.cos(yaw)
+    assert (fwd_north, right_east, move.down_m) == pytest.approx((0.5, 0.0, 0.0), abs=1e-6)
+    c.action_done(t + 2.0)
+    assert c.phase is Phase.SEARCH and c.phase_started_s == t + 2.0  # a fresh search from there
+    # Nothing from there either: no second advance (0.5 m ahead of the start already): the search goes
+    # on until it times out.
+    move, t2, _ = sweep_until_move(c, t + 2.05, pos=(0.5, 0.0, -1.0), yaw=yaw)
+    assert move is None and c.phase is Phase.LAND and "SEARCH took longer" in c.outcome.reason
+    assert t2 == pytest.approx(t + 2.0 + CFG.timeouts.search_s, abs=0.1)
+
+
+def test_a_search_after_glimpses_advances_toward_their_estimate_after_its_first_swing():
+    c = started(Phase.SEARCH)
+    c.heights = None
+    c.step(None, telemetry(2.05, height_m=1.0), 2.05)
+    # two glimpses 3.6 m ahead, 0.5 m to the left, then missed (centred): searched for from there
+    for k in range(2):
+        c.step(observation(3.6, right_m=-0.5), telemetry(2.2 + k / 30, height_m=1.0), 2.2 + k / 30)
+    assert c.phase is Phase.ALIGN and c.entry.sightings == 2
+    c.step(None, telemetry(2.3, height_m=1.0), 2.3)
+    back = c.step(None, telemetry(4.0, height_m=1.0), 4.0)
+    assert isinstance(back, Move)   # lost far: the close-in moves first (0.5 m)
+    c.action_done(5.5)
+    move, t, yaw = sweep_until_move(c, 5.55, pos=(back.forward_m, back.right_m, -1.0))
+    # the first narrow swing done (about 4 s), not every height: toward the estimate, stopping 2.1 m from it
+    assert isinstance(move, Move) and c.search.target.stage == 1 and t - 5.5 < 8.0
+    here = (back.forward_m, back.right_m)
+    want = math.dist(here, (3.6, -0.5)) - c.settings.close_in_stop_m
+    assert math.hypot(move.forward_m, move.right_m) == pytest.approx(min(0.5, want), abs=0.02)
+    bearing = yaw + math.atan2(move.right_m, move.forward_m)
+    assert bearing == pytest.approx(math.atan2(-0.5 - here[1], 3.6 - here[0]), abs=0.02)
+    assert c.closed_in_m == pytest.approx(math.hypot(back.forward_m, back.right_m) + min(0.5, want), abs=0.03)

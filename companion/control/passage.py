@@ -5,7 +5,9 @@ TAKEOFF -> SEARCH -> ALIGN -> ENTER -> TURN -> ALIGN_EXIT -> EXIT -> LAND | HOLD
 * SEARCH (:mod:`companion.control.search`): entrance not in view: hover for ``search_hold_s``, then look
   where it most likely is (the bearing it was last estimated at, else the start heading; first toward the
   side it was last seen leaving by), sweep in yaw with a growing amplitude, then at other heights, all
-  inside the height window (floor margin from ``Telemetry.height_m``, bounded around the start height).
+  inside the height window (floor margin from ``Telemetry.height_m``, bounded around the start height);
+  swept without a sighting, advance once, boundedly, toward the estimate or the start's prior and search
+  again from there (:func:`companion.control.reacquire.advance`).
 * ALIGN (Part 1, Eq. 10-14): PID on Y_e, Z_e and the yaw error while closing in on the band
   (D_t1, D_t2); the forward speed is the paper's constant C far from the band, slowing in proportion to
   the depth error near it ("align while approaching"), and negative when closer than D_t1.  Aligned is
@@ -49,8 +51,8 @@ from companion.control.inside import FloorHeightFix
 from companion.control.leaving import LeavingPhases
 from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, Schedule, relaxed, schedule
 from companion.control.pid import Pid
-from companion.control.reacquire import back_off, close_in, how_lost
-from companion.control.search import HeightWindow, SearchPattern, StartLine, search_plan
+from companion.control.reacquire import advance, back_off, close_in, how_lost
+from companion.control.search import HEIGHTS, HeightWindow, SearchPattern, StartLine, search_plan
 from companion.errors import StateError
 from companion.geometry import target_errors
 from companion.vision.observation import WindowObservation
@@ -89,6 +91,7 @@ class PassageController(LeavingPhases):
         self.reacquired = 0
         self._aligning_before_s = 0.0  # ALIGN's earlier stints on the entrance it re-acquired (patience)
         self.closed_in_m = 0.0
+        self._advanced = False  # this search has made its advance (reacquire.advance)
         self.outliers = 0
         self._lost_since: float | None = None
         self._last_command = HOVER
@@ -210,7 +213,7 @@ class PassageController(LeavingPhases):
                 self.outcome = Outcome(True, f"passed in and back out by retracing the entry path "
                                              f"({self._why_retrace})", exit_by="retrace")
                 self._enter(end, time_s)
-        elif self.phase is Phase.ALIGN:  # a back-off move finished: search again
+        elif self.phase in (Phase.ALIGN, Phase.SEARCH):  # a back-off or an advance finished: search (again)
             self._enter(Phase.SEARCH, time_s)
 
     def action_failed(self, time_s: float, error: BaseException) -> None:
@@ -265,6 +268,16 @@ class PassageController(LeavingPhases):
         if self.search.done:
             self._fail("entrance not found: searched every bearing and height of the search pattern", t, tel)
             return self._land(obs, tel, t)
+        target = self.search.target
+        if not self._advanced and target is not None and target.stage >= HEIGHTS:
+            self._advanced = True  # once a search: swept without a sighting, look again from nearer
+            move = advance(self.entry.centre, tel, self.heights, self.start_line, s, self.closed_in_m)
+            if move is not None:
+                self.closed_in_m += move[1]
+                log.warning("searched without a sighting: advancing %.2f m toward the %s (%.2f of %.2f m)", move[1],
+                            "entrance's estimate" if self.entry.centre is not None else "start's prior", self.closed_in_m,
+                            s.close_in_budget_m)
+                return Move(*move[0], s.close_in_speed_m_s)
         return Velocity(self.search.command(tel, t))
 
     def _level_errors(self, obs: WindowObservation, tel: Telemetry):
@@ -489,6 +502,7 @@ class PassageController(LeavingPhases):
         self.filter.reset()
         self._confirmed = self._confirmed and phase is not Phase.SEARCH  # another object may be found next
         self.search = None
+        self._advanced = False
         self._lost_since = None
         self._last_command = HOVER  # never replay a command of another phase
         for pid in (self.pid_y, self.pid_z, self.pid_yaw):

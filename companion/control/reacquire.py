@@ -12,7 +12,15 @@ An entrance lost *near* left the view by the vehicle's being too close (under D_
 centre last seen near the image's border): back off ``back_off_m`` along the present heading, no further
 behind the start than :class:`.search.StartLine` allows.  An entrance lost centred and not too close was
 *missed* by the detector (glimpses at 3-8 fps): the vehicle searches from where it is, as it does with no
-move left either way.  Pure, no state.
+move left either way.
+
+A search whose narrow swing at the present height saw nothing advances once (:func:`advance`), then flies
+the rest of its plan from there:
+toward the entrance's odometry estimate when glimpses placed it (the same move, stop distance and budget as
+closing in), else along the start heading (the start's prior: the box is ahead), by at most
+``search_advance_prior_m`` ahead of the start point in all: Part 1 sees an entrance whose inside is lit
+about as the room only from nearer, and the search's bearings and heights are the same from a little
+nearer.  Pure, no state.
 """
 
 from __future__ import annotations
@@ -69,3 +77,22 @@ def back_off(tel: Telemetry, heights: HeightWindow | None, start_line: StartLine
     if back < MIN_MOVE_M and abs(down) < MIN_MOVE_M:
         return None
     return (-back, 0.0, down)
+
+
+def advance(centre: Vec3 | None, tel: Telemetry, heights: HeightWindow | None, start_line: StartLine | None,
+            s: ControllerSettings, closed_in_m: float) -> tuple[Vec3, float] | None:
+    """The search's advance (forward, right, down in the level frame) and its horizontal length, or None
+    when no move is left: toward ``centre`` (:func:`close_in`) when it is known, else along the start
+    heading to at most ``search_advance_prior_m`` ahead of the start point; ``closed_in_m`` of the
+    close-in budget used either way, the height inside the window."""
+    if centre is not None:
+        return close_in(centre, tel, heights, s, closed_in_m)
+    if start_line is None:
+        return None
+    step = min(s.close_in_step_m, s.search_advance_prior_m - start_line.ahead_m(tel), s.close_in_budget_m - closed_in_m)
+    if step < MIN_MOVE_M:
+        return None
+    p = tel.position_ned_m
+    target = (p[0] + step * math.cos(start_line.yaw_rad), p[1] + step * math.sin(start_line.yaw_rad), p[2])
+    f, r, _ = level_delta(target, p, tel.yaw_rad)
+    return (f, r, heights.guard_move(0.0, tel.height_m) if heights else 0.0), step

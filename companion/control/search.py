@@ -82,20 +82,30 @@ class StartLine:
     def at(tel: Telemetry, behind_m: float) -> "StartLine":
         return StartLine(tel.position_ned_m[0], tel.position_ned_m[1], tel.yaw_rad, behind_m)
 
+    def ahead_m(self, tel: Telemetry) -> float:
+        """How far the vehicle is ahead of the start point along the start heading (negative: behind)."""
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        return (tel.position_ned_m[0] - self.north_m) * c + (tel.position_ned_m[1] - self.east_m) * s
+
     def back_off_m(self, tel: Telemetry, want_m: float) -> float:
         """How far (0 .. ``want_m``) the vehicle may back off along its present heading."""
-        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
-        ahead = (tel.position_ned_m[0] - self.north_m) * c + (tel.position_ned_m[1] - self.east_m) * s
+        ahead = self.ahead_m(tel)
         per_m = math.cos(wrap_angle(tel.yaw_rad - self.yaw_rad))  # start-line metres lost per metre backed
         if per_m <= 1e-3:
             return want_m
         return min(want_m, max(0.0, (ahead + self.behind_m) / per_m))
 
 
+#: Stages of a search plan (:attr:`SearchTarget.stage`): the narrow swing at the present height, the same
+#: at other heights, the wider yaw sweeps.
+NARROW, HEIGHTS, WIDE = 0, 1, 2
+
+
 @dataclass(frozen=True)
 class SearchTarget:
     yaw_rad: float      # odometry yaw to point at
     height_m: float | None  # height above the floor to hold (None: keep the present height)
+    stage: int = NARROW  # NARROW, HEIGHTS or WIDE
 
 
 def search_plan(current_yaw_rad: float, current_height_m: float | None, heights: HeightWindow,
@@ -121,7 +131,7 @@ def search_plan(current_yaw_rad: float, current_height_m: float | None, heights:
     near, wide = amplitudes_rad[:1], amplitudes_rad[1:]
     plan = [SearchTarget(wrap_angle(y), None) for y in sweep(near)]
     if current_height_m is None:
-        return plan + [SearchTarget(wrap_angle(y), None) for y in sweep(wide)[1:]]
+        return plan + [SearchTarget(wrap_angle(y), None, WIDE) for y in sweep(wide)[1:]]
     home = heights.clamp(current_height_m)
     seen: set[float] = {round(home, 2)}
     for dh in height_steps_m:
@@ -129,8 +139,8 @@ def search_plan(current_yaw_rad: float, current_height_m: float | None, heights:
         if round(h, 2) in seen:
             continue
         seen.add(round(h, 2))
-        plan += [SearchTarget(wrap_angle(y), h) for y in sweep(near)]
-    return plan + [SearchTarget(wrap_angle(y), home) for y in sweep(wide)]
+        plan += [SearchTarget(wrap_angle(y), h, HEIGHTS) for y in sweep(near)]
+    return plan + [SearchTarget(wrap_angle(y), home, WIDE) for y in sweep(wide)]
 
 
 class SearchPattern:
