@@ -54,7 +54,11 @@ def test_replay_of_a_video_finds_the_entrance_and_computes_commands(video, tmp_p
         truth = scenes[i // 3].center_px
         assert np.hypot(r["obs"]["center_px"][0] - truth[0], r["obs"]["center_px"][1] - truth[1]) < 1.5
         assert set(r["cmd"]) == {"forward_m_s", "right_m_s", "down_m_s", "yaw_rate_deg_s"}
-        # open loop: the vertical command closes the vertical error (entrance below -> go down)
+    # open loop: the vertical command closes the vertical error (entrance below -> go down); a scene's
+    # first frames place the entrance elsewhere than the last scene's: the track rejects them (unseen)
+    taken = [r for _, r in found if r["z_error_m"] is not None]
+    assert len(taken) >= 6, len(taken)
+    for r in taken:
         if abs(r["z_error_m"]) > 0.03:
             assert np.sign(r["cmd"]["down_m_s"]) == np.sign(r["z_error_m"])
     assert (tmp_path / "r" / "video.mp4").stat().st_size > 10_000
