@@ -50,7 +50,9 @@ The paper's pipeline, made to hold up on real frames:
    when that refinement fails (the face outline seen at an angle takes in the box's side wall and puts the
    prediction 4-9 px off), the prediction is first moved onto the opening's edges by a shift and scale
    fitted on its four sides at once (:func:`~companion.vision.refine.fit_shift_scale`) and refined again,
-   narrowly, under the same checks; such an answer has ``extra["face_first"]``.
+   narrowly, under the same checks; such an answer has ``extra["face_first"]``.  A face whose edge loop
+   is broken or merged is found from three straight sides (:mod:`companion.vision.face_lines`); the
+   opening it predicts is refined without the fit, one faint side at most, confidence 0.6 or more.
 
 A flat printed rectangle of exactly the entrance's shape and polarity cannot be told from the opening in
 one frame; everything else (other aspect ratios, sizes outside ``min_range_m``..``max_range_m``, the
@@ -73,11 +75,14 @@ from companion.config import PAPER_CAMERA, Box, CameraModel, Window
 from companion.vision import quad as Q
 from companion.vision.checks import check_bgr
 from companion.vision.face import face_evidence, face_ring_contrast
+from companion.vision.face_lines import best_line_faces
 from companion.vision.observation import WindowObservation
 from companion.vision.refine import Candidate, fit_shift_scale, rect_tolerance, refine_quad
 from companion.errors import InvalidArgument
 
 _POLARITIES = ("dark", "bright", "either")
+#: The least confidence of an answer predicted from a face found by its lines (its fourth side a guess).
+_LINE_FACE_CONFIDENCE = 0.6
 
 
 class WindowDetector:
@@ -115,7 +120,7 @@ class WindowDetector:
                  face_band_frac: float = 0.02, weak_canny: tuple[float, float] = (10.0, 30.0),
                  face_first: bool = True, face_first_contrast: float = 4.0,
                  face_first_support: float = 0.2, face_first_fit: bool = True,
-                 face_first_dev: float = 0.07) -> None:
+                 face_first_dev: float = 0.07, face_lines: bool = True) -> None:
         if polarity not in _POLARITIES:
             raise InvalidArgument(f"polarity must be one of {_POLARITIES}, got {polarity!r}")
         if not 0.1 <= scale <= 1.0:
@@ -164,10 +169,12 @@ class WindowDetector:
             self._last_resort += ("face",)
         self._face_detector: WindowDetector | None = None
         self._cache: dict | None = None
+        self._line_priors: list[np.ndarray] = []  # face-first predictions from a face's lines, this frame
         self.face_first_contrast = float(face_first_contrast)
         self.face_first_support = float(face_first_support)
         self.face_first_fit = bool(face_first_fit)
         self.face_first_dev = float(face_first_dev)
+        self.face_lines = bool(face_lines)
         self._grayf: np.ndarray | None = None
         self._kernel = np.ones((3, 3), np.uint8)
         self._kernel5 = np.ones((5, 5), np.uint8)
@@ -363,7 +370,11 @@ class WindowDetector:
         win_m = self.window.corners_m().reshape(-1, 1, 2)
         out = []
         small = self._cache.get("small") if self._cache is not None else None
-        for fq in fd._quads_from(self._contours(gray, "face") + self._contours(gray, "canny")):
+        loops = fd._quads_from(self._contours(gray, "face") + self._contours(gray, "canny"))
+        lines = [] if not self.face_lines or small is None else best_line_faces(  # a broken or merged loop
+            self._cache["canny"], small, self.camera, self.box, self.window, scale=self.scale, known=loops,
+            ranges_m=(self.min_range_m, self.max_range_m), min_contrast=self.face_first_contrast)
+        for k, fq in enumerate(loops + lines):
             # cheap first: an opening darker in the middle than the face around it (a panel or print of
             # the face's shape on a wall has none), before any edge search
             if small is not None and face_ring_contrast(small, fq, self.window, self.box,
@@ -377,6 +388,8 @@ class WindowDetector:
             q = cv2.perspectiveTransform(win_m, hgr).reshape(4, 2)
             if np.all(np.isfinite(q)) and Q.is_convex_clockwise(q):
                 out.append(q)
+                if k >= len(loops):
+                    self._line_priors.append(q)
         return out
 
     @staticmethod
@@ -421,6 +434,7 @@ class WindowDetector:
         grayf = gray.astype(np.float32) if grayf is None else grayf
         self._grayf = grayf
         self._cache = {}
+        self._line_priors = []
         try:
             return self._search_stages(gray, grayf, self.refine_passes if passes is None else passes, best_only)
         finally:
@@ -499,17 +513,8 @@ class WindowDetector:
                 and c.rect_error <= 3.0 * self.rect_tolerance(c.corners))
 
     def _plausible_size(self, corners: np.ndarray) -> bool:
-        """Width within ``min_range_m``..``max_range_m``; at the far end a yawed entrance looks narrower
-        than a frontal one at the same distance, so there the mean height (which yaw does not shrink)
-        may stand in for it, with a 10 % margin."""
-        cam, win = self.camera, self.window
-        if Q.plausible_size(corners, cam, win, self.min_range_m, self.max_range_m):
-            return True
-        if Q.width_px(corners) > cam.fx * win.width_m / self.min_range_m:
-            return False
-        (x0, y0), (x1, y1), (x2, y2), (x3, y3) = corners.tolist()
-        h = 0.5 * (math.hypot(x2 - x1, y2 - y1) + math.hypot(x0 - x3, y0 - y3))
-        return h >= cam.fy * win.height_m / (1.1 * self.max_range_m)
+        """:func:`~companion.vision.quad.plausible_size_or_height` within this detector's range."""
+        return Q.plausible_size_or_height(corners, self.camera, self.window, self.min_range_m, self.max_range_m)
 
     def _accept(self, c: Candidate, face: bool = True) -> bool:
         """Every check on a refined candidate; the box face's last, and only with ``face``.
@@ -522,6 +527,9 @@ class WindowDetector:
             if sup[0] < self.face_first_support or sup[2] < self.min_support:
                 return False
             if np.abs(c.corners - c.prior).max() > max(4.0, self.face_first_dev * Q.width_px(c.prior)):
+                return False
+            # from a face found by its lines (its fourth side a guess): one faint side at most, and sure
+            if c.line_face and (sup[1] < self.min_support or c.confidence < _LINE_FACE_CONFIDENCE):
                 return False
         elif c.support.min() < self.min_support:
             return False
@@ -568,17 +576,18 @@ class WindowDetector:
                               polarity=self.polarity, min_edge=0.5 * self.face_first_contrast)
         if fit is None:
             return None
+        line_face = any(q is p for p in self._line_priors)
         cand = self._refine(grayf, q, radius, lenient=True)
         if cand is not None:
-            cand.prior = q
+            cand.prior, cand.line_face = q, line_face
             if self._accept(cand, face=False):
                 return cand
-        if not self.face_first_fit:
+        if not self.face_first_fit or line_face:
             return cand
         again = self._refine(grayf, fit[0], radius=2, lenient=True)
         if again is None:
             return cand
-        again.prior = q
+        again.prior, again.line_face = q, line_face
         return again
 
     def _refine(self, grayf: np.ndarray, quad: np.ndarray, radius: int, lenient: bool = False) -> Candidate | None:

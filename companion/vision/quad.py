@@ -192,6 +192,20 @@ def plausible_size(corners: np.ndarray, camera: CameraModel, window: Window,
     return camera.fx * window.width_m / max_range_m <= w <= camera.fx * window.width_m / min_range_m
 
 
+def plausible_size_or_height(corners: np.ndarray, camera: CameraModel, window: Window, min_range_m: float,
+                             max_range_m: float) -> bool:
+    """Width within ``min_range_m``..``max_range_m``; at the far end a yawed entrance looks narrower than a
+    frontal one at the same distance, so there the mean height (which yaw does not shrink) may stand in
+    for it, with a 10 % margin."""
+    if plausible_size(corners, camera, window, min_range_m, max_range_m):
+        return True
+    if width_px(corners) > camera.fx * window.width_m / min_range_m:
+        return False
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = np.asarray(corners, np.float64).tolist()
+    h = 0.5 * (math.hypot(x2 - x1, y2 - y1) + math.hypot(x0 - x3, y0 - y3))
+    return h >= camera.fy * window.height_m / (1.1 * max_range_m)
+
+
 def solve_pose(corners: np.ndarray, camera: CameraModel, window: Window,
                yaw_hint_px: float | None = None) -> WindowPose | None:
     """Metric pose of the entrance from its four image corners (IPPE), or None if it fails.

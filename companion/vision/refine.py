@@ -33,6 +33,7 @@ class Candidate:
     fill: float = 0.0          # (centre median - inside band) / (frame band - inside band): ~0 for the opening
     face: object = None        # FaceEvidence of the box face around it, when checked
     prior: np.ndarray | None = None  # the opening predicted from the box face's outline (face-first)
+    line_face: bool = False    # that face found from its sides' lines, not as an edge loop
 
 
 def rect_tolerance(corners: np.ndarray, max_rect_error: float, rect_slack_px: float) -> float:
