@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -226,10 +227,7 @@ class HomographyLocator:
             live = FeatureSettings(nfeatures=nfeatures, contrast_threshold=contrast, n_octave_layers=layers)
         else:
             live = cv2.SIFT_create(nfeatures=nfeatures, nOctaveLayers=layers, contrastThreshold=contrast)
-        pts = _kp_full(kps, scale)
-        same = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1)) <= 2.0
-        return _Features(kind, scale, pts, d, m, "flann" if use_flann else "bf", live,
-                         np.einsum("ij,ij->i", d, d), same)
+        return _Features(kind, scale, _kp_full(kps, scale), d, m, "flann" if use_flann else "bf", live)
 
     @classmethod
     def from_frame(cls, bgr: np.ndarray, corners_px: np.ndarray, camera: CameraModel = PAPER_CAMERA,
@@ -492,8 +490,17 @@ class _Features:
     matcher_name: str
     live: object
 
-    sq: np.ndarray          # squared norms of the descriptors (distances by one matrix product)
-    same_place: np.ndarray  # M x M: features within 2 px of each other (SIFT's orientation duplicates)
+    # what only the guided matcher (off by default) needs, built on its first use
+    @cached_property
+    def sq(self) -> np.ndarray:
+        """Squared norms of the descriptors (distances by one matrix product)."""
+        return np.einsum("ij,ij->i", self.desc, self.desc)
+
+    @cached_property
+    def same_place(self) -> np.ndarray:
+        """M x M: features within 2 px of each other (SIFT's orientation duplicates)."""
+        p = self.points
+        return np.hypot(*(p[:, None, :] - p[None, :, :]).transpose(2, 0, 1)) <= 2.0
 
 
 def plain_locate(reference_gray: np.ndarray, reference_corners_px: np.ndarray, frame_gray: np.ndarray,
