@@ -250,9 +250,10 @@ def walk_to_align_exit() -> PassageController:
 def test_full_mission_sequence_succeeds():
     c = walk_to_align_exit()
     assert c.vision == "exit"
-    d = c.step(observation(1.2, source="homography"), TEL, 14.1)
+    facing = telemetry(14.1, yaw_rad=math.pi)  # turned round
+    d = c.step(observation(1.2, source="homography"), facing, 14.1)
     assert d.command.forward_m_s > 0 and d.command.yaw_rate_rad_s == 0.0  # no yaw control inside
-    move, _ = feed(c, observation(0.83, source="homography"), 14.2, 15.5)
+    move, _ = feed(c, observation(0.83, source="homography"), 14.2, 15.5, tel=facing)
     assert c.phase is Phase.EXIT and isinstance(move, Move)
     assert move.forward_m == pytest.approx(0.83 + 0.5 + CFG.airframe.radius_m, abs=1e-3)
     c.action_done(20.0)
@@ -520,6 +521,42 @@ def test_retrace_squares_up_to_the_entry_line_before_leaving():
     assert leg.right_m == pytest.approx(0.0, abs=1e-6)
     c.action_done(26.0)
     assert c.phase is Phase.LAND and c.outcome.success and c.outcome.exit_by == "retrace"
+
+
+def _across_exit_axis(c, cmd, yaw):
+    """A body-frame command's (along, across) the exit axis, from the controller's exit heading."""
+    d = yaw - c._exit_heading
+    return (cmd.forward_m_s * math.cos(d) - cmd.right_m_s * math.sin(d),
+            cmd.forward_m_s * math.sin(d) + cmd.right_m_s * math.cos(d))
+
+
+def test_align_exit_centres_on_the_exit_axis_not_in_the_view_of_a_yawed_vehicle():
+    # random-3-43: the in-place search left the vehicle yawed 15 deg; it saw the exit straight ahead and,
+    # servoing on the errors across its heading, slid 20 cm off the axis into the side wall
+    c = walk_to_align_exit()
+    yawed = c._exit_heading + math.radians(15.0)
+    tel = inside_telemetry(14.1, c, 0.6, yaw=yawed)
+    d = c.step(observation(0.8), tel, 14.1)                    # centred in the view, 0.8 m ahead
+    assert c.info.y_error_m == pytest.approx(0.8 * math.sin(math.radians(15.0)), abs=0.01)
+    along, across = _across_exit_axis(c, d.command, yawed)
+    assert across > 0.05                                      # toward the axis (the vehicle is left of it)
+    assert d.command.yaw_rate_rad_s == pytest.approx(-math.radians(30.0), abs=1e-6)  # back to the heading
+    # on the axis but still yawed 15 deg: never aligned, however long (the heading is not the exit's)
+    on_axis = observation(0.8 * math.cos(math.radians(15.0)), right_m=-0.8 * math.sin(math.radians(15.0)))
+    feed(c, on_axis, 14.2, 20.0, tel=tel)
+    assert c.phase is Phase.ALIGN_EXIT and abs(c.info.y_error_m) < 0.005
+
+
+def test_exit_move_runs_along_the_exit_axis():
+    c = walk_to_align_exit()
+    dyaw = math.radians(4.0)                                  # within the 5 deg heading tolerance
+    tel = inside_telemetry(14.1, c, 0.6, yaw=c._exit_heading + dyaw)
+    on_axis = observation(0.8 * math.cos(dyaw), right_m=-0.8 * math.sin(dyaw), source="homography")
+    move, _ = feed(c, on_axis, 14.1, 16.0, tel=tel)
+    assert c.phase is Phase.EXIT and isinstance(move, Move)
+    out = 0.8 + 0.5 + CFG.airframe.radius_m
+    assert move.forward_m == pytest.approx(out * math.cos(dyaw), abs=0.01)
+    assert move.right_m == pytest.approx(-out * math.sin(dyaw), abs=0.01)  # the heading's 4 deg undone
 
 
 def test_range_sensor_inside_the_box_corrects_the_odometry_height_for_the_retrace():

@@ -114,6 +114,7 @@ class ControllerSettings:
     min_integral_ratio_per_s: float = 0.3
     inside_search_after_s: float = 1.5
     inside_search_yaw_rad: float = math.radians(20.0)
+    exit_heading_tol_rad: float = math.radians(5.0)
     inside_hold_gain_per_s: float = 1.0
     inside_hold_max_m_s: float = 0.15
     recentre_off_m: float = 0.03

@@ -59,6 +59,22 @@ class FloorHeightFix:
         self.fixed_s = tel.time_s
 
 
+def to_axis(forward_m: float, right_m: float, yaw_rad: float, axis_rad: float) -> tuple[float, float]:
+    """A level-frame offset (forward, right) seen at heading ``yaw_rad``, as (along, across) the heading
+    ``axis_rad`` (the exit axis: errors measured across it do not change as the vehicle yaws)."""
+    d = yaw_rad - axis_rad
+    c, s = math.cos(d), math.sin(d)
+    return forward_m * c - right_m * s, forward_m * s + right_m * c
+
+
+def from_axis(along_m: float, across_m: float, yaw_rad: float, axis_rad: float) -> tuple[float, float]:
+    """The inverse of :func:`to_axis`: (along, across) the heading ``axis_rad`` as (forward, right) at
+    heading ``yaw_rad``."""
+    d = yaw_rad - axis_rad
+    c, s = math.cos(d), math.sin(d)
+    return along_m * c + across_m * s, -along_m * s + across_m * c
+
+
 def hold_on_line(entry: EntryPath, tel: Telemetry, box: Box, airframe: Airframe, s: ControllerSettings,
                  yaw_rate_rad_s: float = 0.0) -> BodyVelocity:
     """Hold position on the entry line (odometry), never drifting toward a wall while the exit is unseen."""

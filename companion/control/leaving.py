@@ -2,9 +2,14 @@
 :class:`companion.control.passage.PassageController` (its mixin: the same state, the same pure steps).
 
 * ALIGN_EXIT (Part 2, Eq. 15): PID on Y_e, Z_e from the homography estimate, depth into (D_t3, D_t4);
-  no yaw control inside the box (as the paper); ALIGN's patience.  Exit not seen: hold position on the
-  entry line, then search in place (a small yaw swing about the exit heading), then RETRACE.
-* EXIT: an odometry move out through the centre to ``exit_clearance_m`` beyond the entrance plane.
+  no visual yaw control inside the box (as the paper), but the heading held on the exit heading (the
+  entry heading turned round, by odometry) and Y_e measured across that axis, not across the heading: a
+  vehicle the in-place search left yawed 15 deg would otherwise centre the opening in its view, 0.8 m x
+  sin 15 deg = 20 cm off the axis, at the side wall (random-3-43).  ALIGN's patience.  Exit not seen:
+  hold position on the entry line, then search in place (a small yaw swing about the exit heading), then
+  RETRACE.
+* EXIT: an odometry move out through the centre, along the exit axis, to ``exit_clearance_m`` beyond the
+  entrance plane.
 * RETRACE (:mod:`companion.control.entry`): square up to the entry line, then out along it by odometry
   (the height corrected by the box's floor, :mod:`.inside`), unless the odometry may have drifted more
   than the opening's clearance: then (only then) land inside.
@@ -20,7 +25,7 @@ from companion.control.approach import approach_speed
 from companion.control.decisions import Decision, Move, Phase, TickInfo, Turn, Velocity
 from companion.control.entry import level_delta
 from companion.control.estimate import relaxed
-from companion.control.inside import hold_on_line, odometry_drift_m
+from companion.control.inside import from_axis, hold_on_line, odometry_drift_m, to_axis
 from vehicles.base import HOVER, BodyVelocity, Telemetry
 
 if TYPE_CHECKING:
@@ -35,50 +40,64 @@ class LeavingPhases:
     def _hold_inside(self: "PassageController", tel: Telemetry, yaw_rate_rad_s: float = 0.0) -> BodyVelocity:
         return hold_on_line(self.entry, tel, self.config.box, self.config.airframe, self.settings, yaw_rate_rad_s)
 
+    def _exit_axis(self: "PassageController", tel: Telemetry) -> float:
+        """The exit heading (odometry), or the present heading when no turn set one."""
+        return tel.yaw_rad if self._exit_heading is None else self._exit_heading
+
+    def _toward_heading(self: "PassageController", want_rad: float, tel: Telemetry) -> float:
+        """A yaw rate toward the heading ``want_rad``, within the search's yaw rate."""
+        s = self.settings
+        err = math.remainder(want_rad - tel.yaw_rad, 2.0 * math.pi)
+        return max(-s.search_yaw_rate_rad_s, min(s.search_yaw_rate_rad_s, 2.0 * err))
+
     def _align_exit(self: "PassageController", obs, tel, t) -> Decision:
         th, s = self.config.thresholds, self.settings
+        axis = self._exit_axis(tel)
         if obs is None:
             lost = self._lost(t)
             if lost >= self.config.timeouts.lost_abort_after_s:
                 return self._start_retrace(f"exit not seen for {lost:.1f} s inside the box", t, tel)
             if lost >= s.inside_search_after_s:  # search in place: a small yaw swing about the exit heading
                 phase = (lost - s.inside_search_after_s) * s.search_yaw_rate_rad_s / s.inside_search_yaw_rad
-                want = (self._exit_heading or tel.yaw_rad) + s.inside_search_yaw_rad * math.sin(phase)
-                err = math.remainder(want - tel.yaw_rad, 2.0 * math.pi)
-                return Velocity(self._hold_inside(tel, max(-s.search_yaw_rate_rad_s,
-                                                           min(s.search_yaw_rate_rad_s, 2.0 * err))))
+                want = axis + s.inside_search_yaw_rad * math.sin(phase)
+                return Velocity(self._hold_inside(tel, self._toward_heading(want, tel)))
             if lost >= self.config.timeouts.lost_hold_after_s:
                 return Velocity(self._hold_inside(tel))
             return Velocity(self._coast(lost, tel, inside=True))
-        seen = self._observe(obs, tel, t)
+        seen = self._observe(obs, tel, t, axis_rad=axis)
         if seen is None:  # disagrees with the track: not the exit, the lost timer runs on
             return self._align_exit(None, tel, t)
         e, f, sched = seen
         # The exit is the same opening: each sighting from inside refreshes its place in the odometry frame
         # (the retrace then starts from a fresh fix).
         self._sight(e, t)
-        y, z, d = e.right_m, e.down_m, obs.depth_m
+        along, y = to_axis(e.forward_m, e.right_m, self._seen_from[1], axis)  # across the exit axis
+        z, d = e.down_m, obs.depth_m
         vx = approach_speed(f.depth_m, (th.d_t3_m, th.d_t4_m), abs(f.y_m), abs(f.z_m), sched.approach_gain_per_s,
                             self.config.limits.forward_speed_m_s, s)
-        cmd = BodyVelocity(vx, self.pid_y.update(y, t), self.pid_z.update(z, t), 0.0)
+        fwd, right = from_axis(vx, self.pid_y.update(y, t), tel.yaw_rad, axis)
+        heading_err = math.remainder(axis - tel.yaw_rad, 2.0 * math.pi)
+        cmd = BodyVelocity(fwd, right, self.pid_z.update(z, t), self._toward_heading(axis, tel))
         # the same patience as ALIGN's (see relaxed()): at 5-8 fps the errors dither across 1.5 cm until the
         # phase times out into the retrace; the exit move's clearance is ten times the threshold
         lim, band = relaxed((th.y_t_m, th.z_t_m, None), (th.d_t3_m, th.d_t4_m), t - self.phase_started_s,
                             s.align_patience_s, s.align_relax_s, s.align_relax_max)
-        aligned = self.filter.aligned(t, lim, band, sched)
+        aligned = self.filter.aligned(t, lim, band, sched) and abs(heading_err) <= s.exit_heading_tol_rad
         self.info = TickInfo(Phase.ALIGN_EXIT, y, z, None, d, aligned)
         if aligned:
-            self._exit = (e.forward_m, f.y_m, f.z_m)
+            self._exit = (along, f.y_m, f.z_m)
             self._enter(Phase.EXIT, t)
             return self._exit_box(obs, tel, t)
         return Velocity(self._limit(cmd))
 
     def _exit_box(self: "PassageController", obs, tel, t) -> Decision:
         assert self._exit is not None
-        fwd, right, down = self._exit
+        along, across, down = self._exit
         out = self.settings.exit_clearance_m + self.config.airframe.radius_m
-        # aligned on the exit by Part 2: out at the exit speed (a straight line needs no slow care)
-        return Move(fwd + out, right, down, self.settings.exit_speed_m_s)
+        # aligned on the exit by Part 2: out along the exit axis at the exit speed (a straight line needs no
+        # slow care)
+        fwd, right = from_axis(along + out, across, tel.yaw_rad, self._exit_axis(tel))
+        return Move(fwd, right, down, self.settings.exit_speed_m_s)
 
     # -- the way out without the exit in view ------------------------------------------------------------
     def _plan_retrace(self: "PassageController", why: str, t: float, tel: Telemetry) -> bool:

@@ -47,7 +47,7 @@ from companion.control.approach import approach_speed, coast
 from companion.control.decisions import (INSIDE, Action, ControllerSettings, Decision, Hold, Land, Move,  # noqa: F401
                                         Outcome, Phase, Takeoff, TickInfo, Turn, Velocity)
 from companion.control.entry import EntryPath, level_delta
-from companion.control.inside import FloorHeightFix
+from companion.control.inside import FloorHeightFix, to_axis
 from companion.control.leaving import LeavingPhases
 from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, Schedule, relaxed, schedule
 from companion.control.pid import Pid
@@ -301,15 +301,17 @@ class PassageController(LeavingPhases):
         reached while the phase time counted alone)."""
         return self._aligning_before_s + t - self.phase_started_s
 
-    def _observe(self, obs: WindowObservation, tel: Telemetry, t: float):
+    def _observe(self, obs: WindowObservation, tel: Telemetry, t: float, axis_rad: float | None = None):
         """Errors of one observation through the filter, the scheduled PIDs and the entrance estimate;
-        None when the observation disagrees with the track (a lone false detection: treated as unseen)."""
+        None when the observation disagrees with the track (a lone false detection: treated as unseen).
+        With ``axis_rad`` the filtered lateral error is measured across that heading, not the vehicle's."""
         sched = self.schedule
         e = self._level_errors(obs, tel)  # from the pose the frame was exposed at
-        if not self.filter.plausible(e.right_m, e.down_m, obs.depth_m, t) or not self._where_it_was(e):
+        y = e.right_m if axis_rad is None else to_axis(e.forward_m, e.right_m, self._seen_from[1], axis_rad)[1]
+        if not self.filter.plausible(y, e.down_m, obs.depth_m, t) or not self._where_it_was(e):
             self.outliers += 1
             return None
-        f = self.filter.update(e.right_m, e.down_m, obs.yaw_error_px, obs.depth_m, t, sched.filter_tau_s)
+        f = self.filter.update(y, e.down_m, obs.yaw_error_px, obs.depth_m, t, sched.filter_tau_s)
         g, ki_min = self.config.gains, self.settings.min_integral_ratio_per_s
         for pid, base, k in ((self.pid_y, g.y, sched.gain_scale_y), (self.pid_z, g.z, sched.gain_scale_z)):
             pid.gains = PidGains(base.kp * k, max(base.ki * k, ki_min * base.kp * k), base.kd * k)
