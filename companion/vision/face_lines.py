@@ -44,18 +44,23 @@ def _segments(outlines: list[np.ndarray], min_len: float) -> tuple[np.ndarray, n
     """(horizontal, vertical) segments, each n x 4 (x0, y0, x1, y1): the straight runs (Douglas-Peucker
     at 1.5 px) of the traced edge outlines, at least ``min_len`` long, collinear pieces joined, longest
     first; horizontal ones left to right, vertical ones top to bottom."""
-    runs = []
+    polys = []
     for c in outlines:
         if len(c) < 2 * min_len:
             continue
-        p = cv2.approxPolyDP(c, 1.5, True).reshape(-1, 2).astype(np.float64)
-        if len(p) < 2:
-            continue
-        seg = np.hstack([p, np.roll(p, -1, axis=0)])
-        runs.append(seg[np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1]) >= min_len])
-    if not runs:
+        p = cv2.approxPolyDP(c, 1.5, True).reshape(-1, 2)
+        if len(p) >= 2:
+            polys.append(p)
+    if not polys:
         return np.zeros((0, 4)), np.zeros((0, 4))
-    s = np.vstack(runs)
+    # every polygon's sides at once: each vertex with the next one round its own polygon
+    p = np.concatenate(polys).astype(np.float64)
+    sizes = np.array([len(q) for q in polys])
+    ends = np.cumsum(sizes)
+    nxt = np.arange(1, len(p) + 1)
+    nxt[ends - 1] = ends - sizes
+    s = np.hstack([p, p[nxt]])
+    s = s[np.hypot(s[:, 2] - s[:, 0], s[:, 3] - s[:, 1]) >= min_len]
     dx, dy = s[:, 2] - s[:, 0], s[:, 3] - s[:, 1]
     h = s[np.abs(dy) <= _AXIS_TOL * np.abs(dx)]
     h = np.where((h[:, 2] < h[:, 0])[:, None], h[:, [2, 3, 0, 1]], h)

@@ -18,6 +18,7 @@ OpenCV is imported lazily inside the functions that need it.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Iterable
 
@@ -39,10 +40,11 @@ def _pts(corners) -> list[tuple[float, float]]:
 
 def order_corners(points: np.ndarray) -> np.ndarray:
     """Order four points as TL, TR, BR, BL (clockwise on screen, starting at the top-left one)."""
-    p = _pts(np.asarray(points, dtype=np.float64).reshape(4, 2))
-    cx, cy = sum(q[0] for q in p) / 4.0, sum(q[1] for q in p) / 4.0
+    p = np.asarray(points, dtype=np.float64).reshape(4, 2).tolist()
+    cx, cy = sum([q[0] for q in p]) / 4.0, sum([q[1] for q in p]) / 4.0
     p.sort(key=lambda q: math.atan2(q[1] - cy, q[0] - cx))  # increasing = clockwise on screen (v down)
-    start = min(range(4), key=lambda i: p[i][0] + p[i][1])
+    s = [q[0] + q[1] for q in p]
+    start = s.index(min(s))
     return np.array(p[start:] + p[:start], dtype=np.float64)
 
 
@@ -160,6 +162,14 @@ def plane_homography(corners: np.ndarray, window: Window) -> np.ndarray:
     return cv2.getPerspectiveTransform(src.astype(np.float32), dst.astype(np.float32)).astype(np.float64)
 
 
+@functools.lru_cache(maxsize=16)
+def _corners_m32(window: Window) -> np.ndarray:
+    """``window.corners_m()`` in float32, for ``cv2.getPerspectiveTransform`` (read-only: shared)."""
+    m = window.corners_m().astype(np.float32)
+    m.flags.writeable = False
+    return m
+
+
 def rectangle_error(corners: np.ndarray, camera: CameraModel, window: Window) -> float:
     """How far the quad is from the image of a W x H rectangle through this camera (0 = exact).
 
@@ -169,12 +179,11 @@ def rectangle_error(corners: np.ndarray, camera: CameraModel, window: Window) ->
     """
     import cv2
 
-    c = np.asarray(corners, dtype=np.float64).reshape(4, 2)
-    norm = np.empty((4, 2), np.float32)  # K^-1 applied to the corners
-    norm[:, 0] = (c[:, 0] - camera.cx) / camera.fx
-    norm[:, 1] = (c[:, 1] - camera.cy) / camera.fy
+    cx, cy, fx, fy = camera.cx, camera.cy, camera.fx, camera.fy
+    norm = np.array([[(x - cx) / fx, (y - cy) / fy]  # K^-1 applied to the corners
+                     for x, y in np.asarray(corners, dtype=np.float64).reshape(4, 2).tolist()], np.float32)
     try:
-        h = cv2.getPerspectiveTransform(window.corners_m().astype(np.float32), norm).tolist()
+        h = cv2.getPerspectiveTransform(_corners_m32(window), norm).tolist()
     except cv2.error:
         return float("inf")
     h1 = (h[0][0], h[1][0], h[2][0])

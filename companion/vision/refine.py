@@ -66,7 +66,8 @@ def refine_quad(grayf: np.ndarray, quad: np.ndarray, radius: int, *, camera: Cam
     my = (p[:, :, 1, None] + offs[None, None, :] * n[:, None, None, 1]).reshape(-1, offs.size)
     prof = cv2.remap(grayf, mx.astype(np.float32), my.astype(np.float32), cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)
-    contrast = float(prof[:, -radius:].mean() - prof[:, :radius].mean())  # > 0: inside darker
+    inside_mean = prof[:, :radius].mean()
+    contrast = float(prof[:, -radius:].mean() - inside_mean)  # > 0: inside darker
     if polarity == "dark":
         sign = 1.0
     elif polarity == "bright":
@@ -89,7 +90,10 @@ def refine_quad(grayf: np.ndarray, quad: np.ndarray, radius: int, *, camera: Cam
     # fit, drop points > 2 px off, refit; inliers within 1 px.  The weighted moments of each side's
     # points (1, x, y, xx, yy, xy) in one product per pass: these arrays are tiny, the calls are the cost
     x, y = pts[:, :, 0], pts[:, :, 1]
-    feats = np.stack((np.ones_like(x), x, y, x * x, y * y, x * y), axis=2)  # 4 x K x 6
+    feats = np.empty((4, _K, 6))  # 4 x K x 6: 1, x, y, xx, yy, xy
+    feats[:, :, 0] = 1.0
+    feats[:, :, 1], feats[:, :, 2] = x, y
+    feats[:, :, 3], feats[:, :, 4], feats[:, :, 5] = x * x, y * y, x * y
     wf = w.astype(np.float64)
     for thr in (2.0, 1.0):
         mom = np.einsum("sk,skf->sf", wf, feats)
@@ -101,8 +105,8 @@ def refine_quad(grayf: np.ndarray, quad: np.ndarray, radius: int, *, camera: Cam
         syy = mom[:, 4] - sw * my_ * my_
         sxy = mom[:, 5] - sw * mx_ * my_
         th = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # direction of the line
-        ln = np.stack((-np.sin(th), np.cos(th)), axis=1)  # line normals
-        m = np.stack((mx_, my_), axis=1)
+        ln = np.empty((4, 2))  # line normals
+        ln[:, 0], ln[:, 1] = -np.sin(th), np.cos(th)
         dist = np.abs((x - mx_[:, None]) * ln[:, 0, None] + (y - my_[:, None]) * ln[:, 1, None])
         if thr == 2.0:
             wf = wf * (dist <= thr)
@@ -110,6 +114,8 @@ def refine_quad(grayf: np.ndarray, quad: np.ndarray, radius: int, *, camera: Cam
             inl = (wf > 0) & (dist <= thr)
     support = inl.sum(axis=1) / _K
     res = float(np.sqrt((dist[inl] ** 2).mean())) if inl.any() else float("inf")
+    m = np.empty((4, 2))
+    m[:, 0], m[:, 1] = mx_, my_
     c = (ln * m).sum(axis=1)  # line i: ln_i . x = c_i
     n0, c0 = ln[_PREV], c[_PREV]  # the previous side meets this side at corner i
     det = n0[:, 0] * ln[:, 1] - n0[:, 1] * ln[:, 0]
@@ -134,7 +140,7 @@ def refine_quad(grayf: np.ndarray, quad: np.ndarray, radius: int, *, camera: Cam
     mid = cv2.remap(grayf, gp[:, 0].astype(np.float32).reshape(1, -1),
                     gp[:, 1].astype(np.float32).reshape(1, -1), cv2.INTER_LINEAR,
                     borderMode=cv2.BORDER_REPLICATE)
-    inside = float(prof[:, :radius].mean())
+    inside = float(inside_mean)
     med = float(np.partition(mid.ravel(), mid.size // 2)[mid.size // 2])
     fill = (med - inside) / contrast if abs(contrast) > 1e-6 else 1.0
     conf = (float(sup[2] if lenient else sup[0]) * math.exp(-((rect_err / tol) ** 2))
@@ -197,29 +203,32 @@ def fit_shift_scale(grayf: np.ndarray, quad: np.ndarray, *, max_shift_px: float,
     gm = (0.5 * sign) * (prof[:, :, 2:] - prof[:, :, :-2]).mean(axis=1)  # 4 x (O - 2), at offs[1:-1]
     if min_edge is not None and np.sort(gm.max(axis=1))[1] < min_edge:
         return None
-    side = np.arange(4)
+    flat, row = gm.ravel(), np.arange(4) * gm.shape[1]  # gm[side, i] is flat[row[side] + i]
 
-    def scores(tx: np.ndarray, ty: np.ndarray, sc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        delta = tx[..., None] * n[:, 0] + ty[..., None] * n[:, 1] + (sc[..., None] - 1.0) * dist  # .. x 4
+    def scores(tn: np.ndarray, sn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # tn: .. x 4, the shift's part of each side's offset (tx n_x + ty n_y); sn: .. x 4, the scale's
+        delta = tn + sn
         pos = delta - offs[1]  # index into gm (offsets start at offs[1], 1 px apart)
         i0 = np.clip(np.floor(pos).astype(int), 0, gm.shape[1] - 2)
         fr = np.clip(pos - i0, 0.0, 1.0)
-        g_at = gm[side, i0] * (1.0 - fr) + gm[side, i0 + 1] * fr  # .. x 4
+        i0 += row
+        g_at = flat[i0] * (1.0 - fr) + flat[i0 + 1] * fr  # .. x 4
         # the weakest side counts twice: four edges, not one strong one and texture
         return g_at.sum(axis=-1) + g_at.min(axis=-1), g_at
 
-    # coarse to fine: 1 px and 1 % steps over the whole range, then 0.5 px and 0.5 % around the best
+    # coarse to fine: 1 px and 1 % steps over the whole range, then 0.5 px and 0.5 % around the best;
+    # a side's offset tx n_x + ty n_y + (s - 1) dist, its terms on the grid's axes, summed broadcast
     ts = np.arange(-max_shift_px, max_shift_px + 1e-9, 1.0)
     ss = 1.0 + np.arange(-max_scale, max_scale + 1e-9, 0.01)
-    grid = np.meshgrid(ts, ts, ss, indexing="ij")
-    score, _ = scores(*grid)
+    score, _ = scores(ts[:, None, None, None] * n[:, 0] + ts[None, :, None, None] * n[:, 1],
+                      (ss[None, None, :, None] - 1.0) * dist)
     k = np.unravel_index(int(np.argmax(score)), score.shape)
-    t0, s0 = np.array([grid[0][k], grid[1][k]]), float(grid[2][k])
+    t0, s0 = np.array([ts[k[0]], ts[k[1]]]), float(ss[k[2]])
     fine_t, fine_s = np.arange(-1.0, 1.0 + 1e-9, 0.5), np.arange(-0.01, 0.01 + 1e-9, 0.005)
     tx, ty, sc = np.meshgrid(np.clip(t0[0] + fine_t, -max_shift_px, max_shift_px),
                              np.clip(t0[1] + fine_t, -max_shift_px, max_shift_px),
                              np.clip(s0 + fine_s, 1.0 - max_scale, 1.0 + max_scale), indexing="ij")
-    score, g_at = scores(tx, ty, sc)
+    score, g_at = scores(tx[..., None] * n[:, 0] + ty[..., None] * n[:, 1], (sc[..., None] - 1.0) * dist)
     k = np.unravel_index(int(np.argmax(score)), score.shape)
     t = np.array([tx[k], ty[k]])
     s = float(sc[k])
