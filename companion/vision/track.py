@@ -157,8 +157,8 @@ def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera
     c3 = _corners3(window)
     a3, b3 = c3[i], c3[(i + 1) % 4]
     pts3 = a3[None, :] + _T[:, None] * (b3 - a3)[None, :]
-    p = _project(x0, pts3, camera)
-    ends = _project(x0, np.stack([a3, b3]), camera)
+    p = _project(x0, np.vstack([pts3, a3, b3]), camera)  # the samples and the ends, each on its own
+    p, ends = p[:-2], p[-2:]
     d = ends[1] - ends[0]
     ln = float(np.hypot(*d))
     if ln < 20 or not np.all(np.isfinite(p)):
@@ -189,7 +189,9 @@ def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera
     # darker below, so one side can change polarity along its length
     ag = np.abs(g)
     am = ag.mean(axis=0)
-    local = np.maximum.reduce([np.roll(ag, k, axis=1) for k in (-2, -1, 0, 1, 2)])
+    wrap = np.concatenate([ag[:, -2:], ag, ag[:, :2]], axis=1)  # local[:, j]: max of ag[:, j-2 .. j+2], cyclic
+    local = np.maximum(np.maximum(np.maximum(wrap[:, :-4], wrap[:, 1:-3]), np.maximum(wrap[:, 2:-2], wrap[:, 3:-1])),
+                       wrap[:, 4:])
     frac_all = (local >= np.maximum(min_grad, 0.3 * am)[None, :]).mean(axis=0)
     score = am * frac_all * weight
     k = int(np.argmax(score)) if at_px is None else int(np.argmin(np.abs(o - at_px)))
@@ -252,34 +254,58 @@ def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera
                  beyond), ""
 
 
-def _residuals(x: np.ndarray, sides: list[_Side], camera: CameraModel, pts3: np.ndarray | None = None,
-               pts_px: np.ndarray | None = None, point_sigma_px: float = 1.5) -> tuple[np.ndarray, np.ndarray]:
+@dataclass(frozen=True)
+class _FitData:
+    """What the pose fit's residuals are made of, the same at every iteration: every 3-D point (the sides'
+    samples, then the matches'), each side's first and last sample (``first``, ``end`` = last + 1), the
+    side of each edge point, the edge points and the matches' image points."""
+
+    pts3: np.ndarray      # N x 1 x 3
+    first: np.ndarray
+    end: np.ndarray
+    side_of: np.ndarray
+    edge_px: np.ndarray   # n_side x 2
+    pts_px: np.ndarray | None
+
+    @staticmethod
+    def of(sides: list[_Side], pts3: np.ndarray | None, pts_px: np.ndarray | None) -> "_FitData":
+        blocks = [s.pts3 for s in sides]
+        with_matches = pts3 is not None and len(pts3) > 0
+        if with_matches:
+            blocks.append(pts3)
+        counts = np.array([len(s.pts3) for s in sides])
+        end = np.cumsum(counts)
+        return _FitData(np.concatenate(blocks).reshape(-1, 1, 3), end - counts, end,
+                        np.repeat(np.arange(len(sides)), counts), np.concatenate([s.edge_px for s in sides]),
+                        pts_px if with_matches else None)
+
+
+def _residuals(x: np.ndarray, data: _FitData, camera: CameraModel,
+               point_sigma_px: float = 1.5) -> tuple[np.ndarray, np.ndarray]:
     """The fit's residuals at pose ``x`` and their Jacobian (N x 6), from one projection of every point:
     per side, its edge points' signed distances to the projected side (whose normal moves with ``x`` too),
     then the point matches' (u, v) errors in ``point_sigma_px``."""
-    blocks = [s.pts3 for s in sides]
-    if pts3 is not None and len(pts3):
-        blocks.append(pts3)
-    allp = np.concatenate(blocks).reshape(-1, 1, 3)
-    p, jac = cv2.projectPoints(allp, x[:3], x[3:], camera.K, camera.dist_coeffs)
+    p, jac = cv2.projectPoints(data.pts3, x[:3], x[3:], camera.K, camera.dist_coeffs)
     p = p.reshape(-1, 2)
     jx = jac[:, :6].reshape(-1, 2, 6)  # d(u, v) / d(rvec, tvec) per point
-    out, jout, a = [], [], 0
-    for s in sides:
-        b = a + len(s.pts3)
-        d = p[b - 1] - p[a]
-        ln = max(1e-9, float(np.hypot(*d)))
-        t = d / ln
-        nrm = np.array([t[1], -t[0]])
-        dt = ((np.eye(2) - np.outer(t, t)) / ln) @ (jx[b - 1] - jx[a])  # 2 x 6
-        dn = np.stack([dt[1], -dt[0]])
-        diff = s.edge_px - p[a:b]
-        out.append(diff @ nrm)
-        jout.append(diff @ dn - np.einsum("j,mjk->mk", nrm, jx[a:b]))
-        a = b
-    if pts3 is not None and len(pts3):
-        out.append(((pts_px - p[a:]) / point_sigma_px).reshape(-1))
-        jout.append(-jx[a:].reshape(-1, 6) / point_sigma_px)
+    # per side (all at once): the projected side's unit direction t, its outward normal and the normal's
+    # derivative, from its first and last sample points
+    a, b = data.first, data.end
+    n_side = len(data.edge_px)
+    d = p[b - 1] - p[a]
+    ln = np.maximum(1e-9, np.hypot(d[:, 0], d[:, 1]))
+    t = d / ln[:, None]
+    nrm = np.column_stack([t[:, 1], -t[:, 0]])
+    proj = (np.eye(2)[None] - t[:, :, None] * t[:, None, :]) / ln[:, None, None]  # S x 2 x 2
+    dt = proj @ (jx[b - 1] - jx[a])                                               # S x 2 x 6
+    dn = np.stack([dt[:, 1], -dt[:, 0]], axis=1)
+    nr, dnr, js = nrm[data.side_of], dn[data.side_of], jx[:n_side]
+    diff = data.edge_px - p[:n_side]
+    out = [diff[:, 0] * nr[:, 0] + diff[:, 1] * nr[:, 1]]
+    jout = [diff[:, :1] * dnr[:, 0] + diff[:, 1:] * dnr[:, 1] - (nr[:, :1] * js[:, 0] + nr[:, 1:] * js[:, 1])]
+    if data.pts_px is not None:
+        out.append(((data.pts_px - p[n_side:]) / point_sigma_px).reshape(-1))
+        jout.append(-jx[n_side:].reshape(-1, 6) / point_sigma_px)
     return np.concatenate(out), np.concatenate(jout)
 
 
@@ -444,7 +470,8 @@ def _fit_pose(x0: np.ndarray, prior_sig: np.ndarray, sides: list[_Side], camera:
     (1.5 px) + the prior; the Jacobian analytic (:func:`cv2.projectPoints`' own)."""
     x = x0.copy()
     wp = 1.0 / prior_sig ** 2
-    res, j = _residuals(x, sides, camera, pts3, pts_px)
+    data = _FitData.of(sides, pts3, pts_px)
+    res, j = _residuals(x, data, camera)
     info = None
     for _ in range(iters):
         a = np.abs(res)
@@ -457,7 +484,7 @@ def _fit_pose(x0: np.ndarray, prior_sig: np.ndarray, sides: list[_Side], camera:
         except np.linalg.LinAlgError:
             return None
         x = x + step
-        res, j = _residuals(x, sides, camera, pts3, pts_px)
+        res, j = _residuals(x, data, camera)
         if not np.all(np.isfinite(res)):
             return None
         if np.max(np.abs(step[:3])) < 1e-6 and np.max(np.abs(step[3:])) < 1e-6:
