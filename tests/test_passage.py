@@ -716,25 +716,14 @@ def sweep_until_move(c: PassageController, t: float, pos=(0.0, 0.0, -1.0), yaw: 
     return None, t, yaw
 
 
-def test_a_search_without_a_sighting_advances_once_along_the_start_heading_within_its_bound():
+def test_a_search_without_any_sighting_never_advances_blind():
+    # hard-7-36: a 0.5 m step along the start heading before the other heights raised the elevation of an
+    # entrance 0.9 m above the camera out of the view the heights would have found it in
     c = started(Phase.SEARCH)
-    s = c.settings
-    assert s.search_advance_prior_m == pytest.approx(0.5)
-    move, t, yaw = sweep_until_move(c, 2.05)
-    # after the narrow swing at the present height (about 6 s; the other heights take the rest of the 30 s)
-    assert isinstance(move, Move) and c.search.target.stage == 1 and 4.0 < t - 2.0 < 8.0
-    assert move.speed_m_s == pytest.approx(s.close_in_speed_m_s)
-    # 0.5 m along the start heading (north), whatever the heading now, level
-    fwd_north = move.forward_m * math.cos(yaw) - move.right_m * math.sin(yaw)
-    right_east = move.forward_m * math.sin(yaw) + move.right_m * math.cos(yaw)
-    assert (fwd_north, right_east, move.down_m) == pytest.approx((0.5, 0.0, 0.0), abs=1e-6)
-    c.action_done(t + 2.0)
-    assert c.phase is Phase.SEARCH and c.phase_started_s == t + 2.0  # a fresh search from there
-    # Nothing from there either: no second advance (0.5 m ahead of the start already): the search goes
-    # on until it times out.
-    move, t2, _ = sweep_until_move(c, t + 2.05, pos=(0.5, 0.0, -1.0), yaw=yaw)
+    move, t, _ = sweep_until_move(c, 2.05)
     assert move is None and c.phase is Phase.LAND and "SEARCH took longer" in c.outcome.reason
-    assert t2 == pytest.approx(t + 2.0 + CFG.timeouts.search_s, abs=0.1)
+    assert t == pytest.approx(2.0 + CFG.timeouts.search_s, abs=0.1)
+    assert c.closed_in_m == 0.0
 
 
 def test_a_search_after_glimpses_advances_toward_their_estimate_after_its_first_swing():

@@ -99,7 +99,6 @@ class ControllerSettings:
     close_in_stop_m: float = 2.1
     close_in_budget_m: float = 1.5
     close_in_speed_m_s: float = 0.3
-    search_advance_prior_m: float = 0.5
     lost_edge_fraction: float = 0.3
     enter_speed_m_s: float = 0.5
     enter_move_speed_m_s: float = 0.5

@@ -6,8 +6,8 @@ TAKEOFF -> SEARCH -> ALIGN -> ENTER -> TURN -> ALIGN_EXIT -> EXIT -> LAND | HOLD
   where it most likely is (the bearing it was last estimated at, else the start heading; first toward the
   side it was last seen leaving by), sweep in yaw with a growing amplitude, then at other heights, all
   inside the height window (floor margin from ``Telemetry.height_m``, bounded around the start height);
-  swept without a sighting, advance once, boundedly, toward the estimate or the start's prior and search
-  again from there (:func:`companion.control.reacquire.advance`).
+  swept without a sighting after glimpses placed the entrance, advance once, boundedly, toward that
+  estimate and search again from there (:mod:`companion.control.reacquire`).
 * ALIGN (Part 1, Eq. 10-14): PID on Y_e, Z_e and the yaw error while closing in on the band
   (D_t1, D_t2); the forward speed is the paper's constant C far from the band, slowing in proportion to
   the depth error near it ("align while approaching"), and negative when closer than D_t1.  Aligned is
@@ -51,7 +51,7 @@ from companion.control.inside import FloorHeightFix, to_axis
 from companion.control.leaving import LeavingPhases
 from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, Schedule, relaxed, schedule
 from companion.control.pid import Pid
-from companion.control.reacquire import advance, back_off, close_in, how_lost
+from companion.control.reacquire import back_off, close_in, how_lost
 from companion.control.search import HEIGHTS, HeightWindow, SearchPattern, StartLine, search_plan
 from companion.errors import StateError
 from companion.geometry import target_errors
@@ -269,14 +269,13 @@ class PassageController(LeavingPhases):
             self._fail("entrance not found: searched every bearing and height of the search pattern", t, tel)
             return self._land(obs, tel, t)
         target = self.search.target
-        if not self._advanced and target is not None and target.stage >= HEIGHTS:
-            self._advanced = True  # once a search: swept without a sighting, look again from nearer
-            move = advance(self.entry.centre, tel, self.heights, self.start_line, s, self.closed_in_m)
+        if not self._advanced and self.entry.centre is not None and target is not None and target.stage >= HEIGHTS:
+            self._advanced = True  # once a search: swept without a sighting, look again from nearer the estimate
+            move = close_in(self.entry.centre, tel, self.heights, s, self.closed_in_m)
             if move is not None:
                 self.closed_in_m += move[1]
-                log.warning("searched without a sighting: advancing %.2f m toward the %s (%.2f of %.2f m)", move[1],
-                            "entrance's estimate" if self.entry.centre is not None else "start's prior", self.closed_in_m,
-                            s.close_in_budget_m)
+                log.warning("searched without a sighting: advancing %.2f m toward the entrance's estimate "
+                            "(%.2f of %.2f m)", move[1], self.closed_in_m, s.close_in_budget_m)
                 return Move(*move[0], s.close_in_speed_m_s)
         return Velocity(self.search.command(tel, t))
 

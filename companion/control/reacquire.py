@@ -14,13 +14,13 @@ behind the start than :class:`.search.StartLine` allows.  An entrance lost centr
 *missed* by the detector (glimpses at 3-8 fps): the vehicle searches from where it is, as it does with no
 move left either way.
 
-A search whose narrow swing at the present height saw nothing advances once (:func:`advance`), then flies
-the rest of its plan from there:
-toward the entrance's odometry estimate when glimpses placed it (the same move, stop distance and budget as
-closing in), else along the start heading (the start's prior: the box is ahead), by at most
-``search_advance_prior_m`` ahead of the start point in all: Part 1 sees an entrance whose inside is lit
-about as the room only from nearer, and the search's bearings and heights are the same from a little
-nearer.  Pure, no state.
+A search whose narrow swing at the present height saw nothing, after glimpses placed the entrance in the
+odometry frame, advances once toward that estimate (:func:`close_in`: the same move, stop distance and
+budget) and flies the rest of its plan from there: Part 1 sees an entrance whose inside is lit about as
+the room only from nearer.  With no estimate it does not advance: a blind step along the start heading
+before the other heights changes the elevation of an entrance above or below the view, which the heights
+were to find (hard-7-36, hard-7-47: found at the first other height from the start, never after a 0.5 m
+advance).  Pure, no state.
 """
 
 from __future__ import annotations
@@ -78,21 +78,3 @@ def back_off(tel: Telemetry, heights: HeightWindow | None, start_line: StartLine
         return None
     return (-back, 0.0, down)
 
-
-def advance(centre: Vec3 | None, tel: Telemetry, heights: HeightWindow | None, start_line: StartLine | None,
-            s: ControllerSettings, closed_in_m: float) -> tuple[Vec3, float] | None:
-    """The search's advance (forward, right, down in the level frame) and its horizontal length, or None
-    when no move is left: toward ``centre`` (:func:`close_in`) when it is known, else along the start
-    heading to at most ``search_advance_prior_m`` ahead of the start point; ``closed_in_m`` of the
-    close-in budget used either way, the height inside the window."""
-    if centre is not None:
-        return close_in(centre, tel, heights, s, closed_in_m)
-    if start_line is None:
-        return None
-    step = min(s.close_in_step_m, s.search_advance_prior_m - start_line.ahead_m(tel), s.close_in_budget_m - closed_in_m)
-    if step < MIN_MOVE_M:
-        return None
-    p = tel.position_ned_m
-    target = (p[0] + step * math.cos(start_line.yaw_rad), p[1] + step * math.sin(start_line.yaw_rad), p[2])
-    f, r, _ = level_delta(target, p, tel.yaw_rad)
-    return (f, r, heights.guard_move(0.0, tel.height_m) if heights else 0.0), step

@@ -139,9 +139,6 @@ class _Side:
     rival_out: float = 0.0  # the strongest other edge of its polarity beyond it (outward), relative to it
     rival_in: float = 0.0   # the same inward
     rival_out_px: float = 0.0  # the outward rival's offset from the prediction (px, along the outward normal)
-    out_level: float = 0.0  # mean grey 3-8 px beyond the side
-    between_level: float = 0.0  # with a rival: mean grey between the side and its rival
-    beyond_level: float = 0.0   # with a rival: mean grey 3-8 px beyond the rival
 
 
 _T = np.linspace(0.06, 0.94, 28)
@@ -223,16 +220,6 @@ def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera
     rival_out = float(ss[far_out].max()) / base if far_out.any() else 0.0
     rival_in = float(ss[far_in].max()) / base if far_in.any() else 0.0
     rival_out_px = float(o[far_out][np.argmax(ss[far_out])]) if far_out.any() else 0.0
-    # the grey levels just beyond the side, and, with a rival, between the two edges and beyond the rival
-    levels = prof.mean(axis=0)
-
-    def level(a: float, b: float) -> float:
-        sel = (offs >= a) & (offs <= b)
-        return float(levels[sel].mean()) if sel.any() else float(levels[int(np.argmin(np.abs(offs - 0.5 * (a + b))))])
-
-    out_level = level(o[k] + 3, o[k] + 8)
-    between = level(o[k] + 3, rival_out_px - 3) if far_out.any() else out_level
-    beyond = level(rival_out_px + 3, rival_out_px + 8) if far_out.any() else out_level
     e = p + off[:, None] * n[None, :]
     # an edge at the frame's own border (its last columns or rows) is not the opening's
     ok &= (e[:, 0] >= _BORDER_PX) & (e[:, 0] <= w - 1 - _BORDER_PX) & (e[:, 1] >= _BORDER_PX) & (e[:, 1] <= h - 1 - _BORDER_PX)
@@ -250,8 +237,7 @@ def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera
     rms = float(np.sqrt(np.mean(((e[:, 0] - x) * vy - (e[:, 1] - y) * vx) ** 2)))
     if rms > max_side_rms_px:
         return None, f"edge not straight (RMS {rms:.2f} px)"
-    return _Side(i, pts3, e, rms, sign, frac, peak, purity, rival_out, rival_in, rival_out_px, out_level, between,
-                 beyond), ""
+    return _Side(i, pts3, e, rms, sign, frac, peak, purity, rival_out, rival_in, rival_out_px), ""
 
 
 @dataclass(frozen=True)
@@ -353,11 +339,10 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
         if s.rival_out < rival_ratio:
             continue
         name = ("top", "right", "bottom", "left")[s.index]
-        others = [o.out_level for o in sides if o is not s]
-        wall = float(np.median(others)) if others else s.out_level
-        if unpinned and abs(s.beyond_level - wall) <= abs(s.between_level - wall):
-            # no match and no fourth side to tell which of the two edges is the opening's, and beyond the rival
-            # lies what looks as much like the wall beyond the other sides as what lies between the two
+        if unpinned:
+            # no match and no fourth side to tell which of the two edges is the opening's (the looser rule of
+            # 599e1c0, which let a fit stand when beyond the rival looked less like the wall than between the
+            # two edges, steered hard-7-5 along a wrong exit into the box's front wall)
             return None, (f"edges: the {name} side has a rival edge {s.rival_out_px:.0f} px out, and no match or "
                           f"fourth side decides")
         alt, _why, _sides = _refine(grayf, prior, camera, window, {s.index: s.rival_out_px}, **settings)
