@@ -44,11 +44,11 @@ class LeavingPhases:
         """The exit heading (odometry), or the present heading when no turn set one."""
         return tel.yaw_rad if self._exit_heading is None else self._exit_heading
 
-    def _toward_heading(self: "PassageController", want_rad: float, tel: Telemetry) -> float:
-        """A yaw rate toward the heading ``want_rad``, within the search's yaw rate."""
+    def _toward_heading(self: "PassageController", err_rad: float) -> float:
+        """A yaw rate that turns off a heading error ``err_rad`` (wanted minus present), within the search's
+        yaw rate."""
         s = self.settings
-        err = math.remainder(want_rad - tel.yaw_rad, 2.0 * math.pi)
-        return max(-s.search_yaw_rate_rad_s, min(s.search_yaw_rate_rad_s, 2.0 * err))
+        return max(-s.search_yaw_rate_rad_s, min(s.search_yaw_rate_rad_s, 2.0 * err_rad))
 
     def _align_exit(self: "PassageController", obs, tel, t) -> Decision:
         th, s = self.config.thresholds, self.settings
@@ -60,7 +60,8 @@ class LeavingPhases:
             if lost >= s.inside_search_after_s:  # search in place: a small yaw swing about the exit heading
                 phase = (lost - s.inside_search_after_s) * s.search_yaw_rate_rad_s / s.inside_search_yaw_rad
                 want = axis + s.inside_search_yaw_rad * math.sin(phase)
-                return Velocity(self._hold_inside(tel, self._toward_heading(want, tel)))
+                return Velocity(self._hold_inside(tel, self._toward_heading(math.remainder(want - tel.yaw_rad,
+                                                                                          2.0 * math.pi))))
             if lost >= self.config.timeouts.lost_hold_after_s:
                 return Velocity(self._hold_inside(tel))
             return Velocity(self._coast(lost, tel, inside=True))
@@ -77,7 +78,7 @@ class LeavingPhases:
                             self.config.limits.forward_speed_m_s, s)
         fwd, right = from_axis(vx, self.pid_y.update(y, t), tel.yaw_rad, axis)
         heading_err = math.remainder(axis - tel.yaw_rad, 2.0 * math.pi)
-        cmd = BodyVelocity(fwd, right, self.pid_z.update(z, t), self._toward_heading(axis, tel))
+        cmd = BodyVelocity(fwd, right, self.pid_z.update(z, t), self._toward_heading(heading_err))
         # the same patience as ALIGN's (see relaxed()): at 5-8 fps the errors dither across 1.5 cm until the
         # phase times out into the retrace; the exit move's clearance is ten times the threshold
         lim, band = relaxed((th.y_t_m, th.z_t_m, None), (th.d_t3_m, th.d_t4_m), t - self.phase_started_s,

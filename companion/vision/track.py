@@ -137,7 +137,6 @@ class _Side:
     gradient: float = 0.0
     purity: float = 1.0   # of its edge points, the fraction of its polarity
     rival_out: float = 0.0  # the strongest other edge of its polarity beyond it (outward), relative to it
-    rival_in: float = 0.0   # the same inward
     rival_out_px: float = 0.0  # the outward rival's offset from the prediction (px, along the outward normal)
 
 
@@ -216,9 +215,8 @@ def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera
     base = max(float(ss[k]), 1e-9)
     peak_at = np.zeros(len(ss), bool)
     peak_at[1:-1] = (ss[1:-1] >= ss[:-2]) & (ss[1:-1] >= ss[2:])
-    far_out, far_in = peak_at & (o > o[k] + 3), peak_at & (o < o[k] - 3)
+    far_out = peak_at & (o > o[k] + 3)
     rival_out = float(ss[far_out].max()) / base if far_out.any() else 0.0
-    rival_in = float(ss[far_in].max()) / base if far_in.any() else 0.0
     rival_out_px = float(o[far_out][np.argmax(ss[far_out])]) if far_out.any() else 0.0
     e = p + off[:, None] * n[None, :]
     # an edge at the frame's own border (its last columns or rows) is not the opening's
@@ -237,7 +235,7 @@ def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera
     rms = float(np.sqrt(np.mean(((e[:, 0] - x) * vy - (e[:, 1] - y) * vx) ** 2)))
     if rms > max_side_rms_px:
         return None, f"edge not straight (RMS {rms:.2f} px)"
-    return _Side(i, pts3, e, rms, sign, frac, peak, purity, rival_out, rival_in, rival_out_px), ""
+    return _Side(i, pts3, e, rms, sign, frac, peak, purity, rival_out, rival_out_px), ""
 
 
 @dataclass(frozen=True)
