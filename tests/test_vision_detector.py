@@ -99,7 +99,9 @@ def test_yaw_error_sign_follows_eq8(outside_results):
             continue
         # camera turned right of the normal (yaw > 0): the left edge is nearer, the vehicle must yaw left
         assert np.sign(o.yaw_error_px) == -np.sign(sc.pose.yaw_deg), (sc.pose, o.yaw_error_px)
-        if sc.pose.distance_m < 2.0:  # far away the planar pose ambiguity makes the PnP yaw weak
+        # far away the planar pose ambiguity makes the PnP yaw weak; so it is on an answer found on faint
+        # edges in colour (extra["colour"]: a 0.5 px corner error there is 5 deg of PnP yaw at 1.4 m)
+        if sc.pose.distance_m < 2.0 and "colour" not in o.extra:
             assert np.sign(o.pose.normal_yaw_rad) == -np.sign(sc.pose.yaw_deg)
             assert abs(np.degrees(o.pose.normal_yaw_rad) + sc.pose.yaw_deg) < 3.0
         checked += 1
@@ -164,15 +166,23 @@ def test_distractor_rectangles_are_rejected_by_shape(detector):
 def test_bright_polarity(detector):
     bright = WindowDetector(PAPER_CAMERA, Window(), polarity="bright")
     either = WindowDetector(PAPER_CAMERA, Window(), polarity="either")
-    ok_b = ok_e = dark_found = 0
+    ok_b = ok_e = dark_found = by_colour = 0
     for i in range(20):
         sc = S.random_outside_scene(40_000 + i, polarity="bright")
         ob, oe = bright.detect(sc.image), either.detect(sc.image)
         ok_b += ob is not None and _center_error(ob, sc) < 2
         ok_e += oe is not None and _center_error(oe, sc) < 2
-        dark_found += detector.detect(sc.image) is not None  # the dark-polarity detector must not see it
+        # the dark-polarity detector's own stages must not see it; face-first may, in colour, side by side
+        # (a box face whose opening is lit brighter than it), and then it must be right
+        od = detector.detect(sc.image)
+        if od is not None and od.extra.get("colour") == 1.0:
+            assert _center_error(od, sc) < 2 and abs(od.depth_m - sc.depth_m) < 0.03 * sc.depth_m
+            by_colour += 1
+        else:
+            dark_found += od is not None
     assert ok_b >= 17 and ok_e >= 17
     assert dark_found <= 1
+    assert by_colour <= 10
 
 
 def test_entrance_partly_outside_is_not_reported(detector):

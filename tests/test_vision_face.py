@@ -44,3 +44,74 @@ def test_plain_panel_fails_the_gate_and_a_faint_opening_passes():
     faint, _ = _panel(144.0)
     assert face_ring_contrast(plain, face, WINDOW, BOX, scale=0.5) < 4.0
     assert face_ring_contrast(faint, face, WINDOW, BOX, scale=0.5) >= 4.0
+
+
+def _colour_scene(inside_bgr: tuple[float, float, float] | None, noise: float = 5.0, seed: int = 3):
+    """A full-size BGR frame (the paper's camera) of a grey wall with a tan box face 3 m away, frontal,
+    whose opening (truth corners returned) shows an inside of ``inside_bgr``: of the face's grey
+    level but another colour (grey-green against tan), or None: a plain panel, no opening."""
+    from companion.config import PAPER_CAMERA as K
+
+    def proj(x_m, y_m):  # a point on the face plane at 3 m, metres right / down of the face centre
+        return K.cx + K.fx * x_m / 3.0, K.cy + K.fy * y_m / 3.0
+
+    def quad(hw, hh, dy=0.0):
+        return np.array([proj(-hw, -hh + dy), proj(hw, -hh + dy), proj(hw, hh + dy), proj(-hw, hh + dy)])
+
+    img = np.empty((K.height, K.width, 3), np.float32)
+    img[:] = (112.0, 110.0, 108.0)                       # the wall, grey ~110
+    img[int(K.cy + K.fy * 0.5):] = (92.0, 96.0, 100.0)   # the floor
+    face = quad(BOX.width_m / 2, BOX.height_m / 2)
+    cv2.fillConvexPoly(img, np.round(face).astype(np.int32), (40.0, 60.0, 76.0))   # tan face, grey ~62
+    opening = quad(WINDOW.width_m / 2, WINDOW.height_m / 2)
+    if inside_bgr is not None:
+        cv2.fillConvexPoly(img, np.round(opening).astype(np.int32), inside_bgr)
+    img = cv2.GaussianBlur(img, (3, 3), 0.8)
+    img += np.random.default_rng(seed).normal(0.0, noise, img.shape).astype(np.float32)
+    return np.clip(img, 0, 255).astype(np.uint8), opening
+
+
+def test_an_opening_of_the_faces_grey_level_but_another_colour_is_found_in_colour():
+    """Lit about as the face and of another colour, the opening has no grey contrast (the grey pipeline
+    and grey face-first see nothing); face-first refines it on the frame projected on the colour step."""
+    from companion.vision.detector import WindowDetector
+
+    inside = (41.0, 66.0, 62.0)  # grey-green: grey 0.114 B + 0.587 G + 0.299 R within 1 level of the face's
+    grey = lambda c: 0.114 * c[0] + 0.587 * c[1] + 0.299 * c[2]  # noqa: E731
+    assert abs(grey(inside) - grey((40.0, 60.0, 76.0))) < 1.0
+    found = 0
+    for seed in range(4):
+        img, truth = _colour_scene(inside, seed=seed)
+        assert WindowDetector(face_first_colour=None).detect(img) is None
+        o = WindowDetector().detect(img)
+        assert o is not None and o.extra.get("colour") == 1.0
+        err = np.hypot(*(np.array(o.center_px) - truth.mean(axis=0)))
+        assert err < 2.0, err
+        assert abs(o.depth_m - 3.0) < 0.15, o.depth_m  # the acceptance tolerance, 5 %
+        found += 1
+    assert found == 4
+    # a plain panel of the face's shape, nothing of another colour in it: nothing found
+    for seed in range(4):
+        img, _ = _colour_scene(None, seed=seed)
+        assert WindowDetector().detect(img) is None
+
+
+def test_a_face_side_whose_background_changes_along_it_is_supported_half_by_half():
+    """side_support in colour, halves=True: the top of a tan face with a dark print above its left half and
+    the light wall above its right half; one colour step for the whole side cancels the two (not
+    supported), each half on its own step finds the edge.  A plain wall there: unsupported either way."""
+    from companion.vision.face import side_support
+
+    img = np.full((360, 480, 3), (100.0, 140.0, 170.0), np.float32)    # light wall
+    quad = np.array([[140.0, 100.0], [340.0, 100.0], [340.0, 300.0], [140.0, 300.0]])
+    cv2.rectangle(img, (100, 40), (239, 99), (20.0, 50.0, 70.0), -1)   # a dark print above the left half
+    cv2.fillConvexPoly(img, quad.astype(np.int32), (60.0, 95.0, 120.0))  # the tan face: halfway between
+    img += np.random.default_rng(2).normal(0.0, 3.0, img.shape).astype(np.float32)
+    img = np.clip(img, 0, 255).astype(np.uint8)
+    whole = side_support(img, quad, band=4.0, sides=(0,))[0]
+    halves = side_support(img, quad, band=4.0, sides=(0,), halves=True)[0]
+    assert whole is not None and not whole[1]
+    assert halves is not None and halves[1] and halves[0] >= 0.8
+    plain = np.clip(np.full((360, 480, 3), 150.0) + np.random.default_rng(3).normal(0, 3.0, (360, 480, 3)),
+                    0, 255).astype(np.uint8)
+    assert not side_support(plain, quad, band=4.0, sides=(0,), halves=True)[0][1]

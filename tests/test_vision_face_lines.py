@@ -74,3 +74,32 @@ def test_face_first_finds_the_faint_entrance_in_a_face_whose_loop_is_broken():
     assert abs(obs.center_px[0] - 239.5) <= 1.0 and abs(obs.center_px[1] - 159.5) <= 1.0
     assert abs(float(np.ptp(obs.corners_px[:, 0])) - 2 * ww) <= 1.5
     assert abs(float(np.ptp(obs.corners_px[:, 1])) - 2 * wh) <= 1.5
+
+
+def test_colour_step_ranks_a_face_whose_middle_differs_only_in_colour():
+    """box_ring_colour_step: a tan face (grey ~62) whose middle is grey-green of the same grey level has no
+    darker middle (box_ring_contrast ~0) but a colour step of ~15 levels; a face whose ring is of two
+    colours (a panel half tan, half blue) has none."""
+    from companion.vision.face_lines import box_ring_colour_step, box_ring_contrast
+
+    def frame(middle, right_half=None):
+        img = np.full((180, 240, 3), (112.0, 110.0, 108.0), np.float32)  # downscaled, the wall
+        small_face = np.round((FACE + 0.5) * 0.5 - 0.5).astype(np.int32)
+        cv2.fillConvexPoly(img, small_face, (40.0, 60.0, 76.0))
+        if right_half is not None:
+            cv2.rectangle(img, (120, 50), (150, 110), right_half, -1)
+        sx = 30.0 / (BOX.width_m / 2)
+        ww, wh = WINDOW.width_m / 2 * sx, WINDOW.height_m / 2 * sx
+        cv2.rectangle(img, (round(120 - ww), round(80 - wh)), (round(120 + ww), round(80 + wh)), middle, -1)
+        img += np.random.default_rng(1).normal(0.0, 3.0, img.shape).astype(np.float32)
+        return np.clip(img, 0, 255).astype(np.uint8)
+
+    frac = (WINDOW.width_m / BOX.width_m, WINDOW.height_m / BOX.height_m)
+    quads = FACE[None]
+    img = frame((41.0, 66.0, 62.0))
+    grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    assert abs(box_ring_contrast(cv2.integral(grey), quads, scale=0.5, opening_frac=frac)[0]) < 2.0
+    step = box_ring_colour_step(cv2.integral(img), quads, scale=0.5, opening_frac=frac)[0]
+    assert 12.0 < step < 18.0  # |(40, 60, 76) - (41, 66, 62)| = 15.2
+    two_tone = frame((41.0, 66.0, 62.0), right_half=(120.0, 70.0, 30.0))
+    assert box_ring_colour_step(cv2.integral(two_tone), quads, scale=0.5, opening_frac=frac)[0] == 0.0

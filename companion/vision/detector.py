@@ -53,6 +53,11 @@ The paper's pipeline, made to hold up on real frames:
    narrowly, under the same checks; such an answer has ``extra["face_first"]``.  A face whose edge loop
    is broken or merged is found from three straight sides (:mod:`companion.vision.face_lines`); the
    opening it predicts is refined without the fit, one faint side at most, confidence 0.6 or more.
+   A faint prediction (its middle less than 16 grey levels darker than the face, or not darker at all: the
+   inside lit about as the face, of another colour) is refined on the frame projected on the colour step
+   from the face to its middle, scaled and blurred, each side with its own step's sign; when no face found
+   by its lines has a darker middle, those whose middle differs from the face in colour are taken.  This
+   stage lives in :mod:`companion.vision.face_first`.
 
 A flat printed rectangle of exactly the entrance's shape and polarity cannot be told from the opening in
 one frame; everything else (other aspect ratios, sizes outside ``min_range_m``..``max_range_m``, the
@@ -74,10 +79,11 @@ import numpy as np
 from companion.config import PAPER_CAMERA, Box, CameraModel, Window
 from companion.vision import quad as Q
 from companion.vision.checks import check_bgr
-from companion.vision.face import face_evidence, face_ring_contrast
-from companion.vision.face_lines import best_line_faces
+from companion.vision.face import face_evidence
+from companion.vision.face_first import FaceFirst
 from companion.vision.observation import WindowObservation
-from companion.vision.refine import Candidate, fit_shift_scale, rect_tolerance, refine_quad
+from companion.vision.refine import Candidate, rect_tolerance, refine_quad
+from companion.vision.segment import global_contours, hull_quads, threshold_contours
 from companion.errors import InvalidArgument
 
 _POLARITIES = ("dark", "bright", "either")
@@ -85,7 +91,7 @@ _POLARITIES = ("dark", "bright", "either")
 _LINE_FACE_CONFIDENCE = 0.6
 
 
-class WindowDetector:
+class WindowDetector(FaceFirst):
     """Find the known rectangular entrance in a BGR frame (Part 1).
 
     Tuning keywords (all optional): ``polarity`` ("dark" | "bright" | "either"), ``scale`` (contour
@@ -105,7 +111,9 @@ class WindowDetector:
     nothing else passed; its faint sides' least support and contrast), ``face_first_fit`` (a prediction
     whose refinement failed is moved onto the opening's edges by a fitted shift and scale and refined
     again, narrowly), ``face_first_dev`` (how far, as a fraction of its width, a face-first answer may lie
-    from its prediction; the fit's shift range too).  Far limit: the width must fit ``max_range_m``, or
+    from its prediction; the fit's shift range too), ``face_first_colour`` (the least colour step, grey
+    levels, between the face and a faint face-first prediction's middle for that prediction to be refined
+    on the frame projected on it; None: grey only).  Far limit: the width must fit ``max_range_m``, or
     the height (which yaw does not shrink) ``1.1 * max_range_m``.
     """
 
@@ -120,7 +128,8 @@ class WindowDetector:
                  face_band_frac: float = 0.02, weak_canny: tuple[float, float] = (10.0, 30.0),
                  face_first: bool = True, face_first_contrast: float = 4.0,
                  face_first_support: float = 0.2, face_first_fit: bool = True,
-                 face_first_dev: float = 0.07, face_lines: bool = True) -> None:
+                 face_first_dev: float = 0.07, face_lines: bool = True,
+                 face_first_colour: float | None = 5.0) -> None:
         if polarity not in _POLARITIES:
             raise InvalidArgument(f"polarity must be one of {_POLARITIES}, got {polarity!r}")
         if not 0.1 <= scale <= 1.0:
@@ -175,6 +184,12 @@ class WindowDetector:
         self.face_first_fit = bool(face_first_fit)
         self.face_first_dev = float(face_first_dev)
         self.face_lines = bool(face_lines)
+        if face_first_colour is not None and not face_first_colour > 0:
+            raise InvalidArgument(f"face_first_colour must be None or > 0, got {face_first_colour!r}")
+        self.face_first_colour = None if face_first_colour is None else float(face_first_colour)
+        # faint face-first predictions: (prediction, its face outline, whether its grey step allows the grey
+        # refinement), refined on the colour-projected frame when that fails (:meth:`_refine_prior`)
+        self._faint_priors: list[tuple[np.ndarray, np.ndarray, bool]] = []
         self._grayf: np.ndarray | None = None
         self._kernel = np.ones((3, 3), np.uint8)
         self._kernel5 = np.ones((5, 5), np.uint8)
@@ -221,6 +236,7 @@ class WindowDetector:
             extra={"support_min": float(best.support.min()), "edge_residual_px": best.residual_px,
                    "rect_error": best.rect_error, "contrast": best.contrast,
                    **({"face_first": 1.0} if best.prior is not None else {}),
+                   **({"colour": 1.0} if best.colour else {}),
                    **({"face_sides": float(best.face.supported), "face_sides_visible": float(best.face.visible)}
                       if best.face is not None else {})})
 
@@ -269,35 +285,9 @@ class WindowDetector:
             edges = cv2.dilate(edges, self._kernel5)
             contours = list(cv2.findContours(edges, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)[0])
         elif method == "global":
-            # One global (Otsu) threshold: an opening whose inside is two-toned (from inside the box, the
-            # room's wall above and its floor below the horizon) splits into two regions under edges and
-            # local thresholds, but is one region brighter (or darker) than the whole wall around it.
-            contours = []
-            modes = {"dark": (cv2.THRESH_BINARY_INV,), "bright": (cv2.THRESH_BINARY,),
-                     "either": (cv2.THRESH_BINARY_INV, cv2.THRESH_BINARY)}[self.polarity]
-            for mode in modes:
-                t1, _ = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-                # and the Otsu level of the wall's side of the histogram: the opening's two tones
-                # together against the wall (a three-level split of the frame)
-                side = small[small < t1] if mode == cv2.THRESH_BINARY else small[small > t1]
-                levels = [t1]
-                if side.size > 16:
-                    t2, _ = cv2.threshold(side.reshape(1, -1), 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-                    levels.append(t2)
-                for t in levels:
-                    _, mask = cv2.threshold(small, t, 255, mode)
-                    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
-                    contours += list(cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)[0])
+            contours = global_contours(small, self.polarity, self._kernel)
         else:
-            contours = []
-            modes = {"dark": (cv2.THRESH_BINARY_INV,), "bright": (cv2.THRESH_BINARY,),
-                     "either": (cv2.THRESH_BINARY_INV, cv2.THRESH_BINARY)}[self.polarity]
-            for block in self._blocks:
-                for mode in modes:
-                    c = -self.min_contrast / 2 if mode == cv2.THRESH_BINARY else self.min_contrast / 2
-                    mask = cv2.adaptiveThreshold(small, 255, cv2.ADAPTIVE_THRESH_MEAN_C, mode, block, c)
-                    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._kernel)
-                    contours += list(cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)[0])
+            contours = threshold_contours(small, self.polarity, self._blocks, self.min_contrast, self._kernel)
         if cache is not None:
             cache[method] = contours
         return contours
@@ -325,8 +315,8 @@ class WindowDetector:
             _, (rw, rh), _ = cv2.minAreaRect(hull)
             if not self._aspect_lo * min(rw, rh) <= max(rw, rh) <= self._aspect_hi * min(rw, rh):
                 continue
-            # up to three quads per outline (see _hull_quads), until one passes the coarse gate well
-            for approx in self._hull_quads(hull, area):
+            # up to three quads per outline (see segment.hull_quads), until one passes the coarse gate well
+            for approx in hull_quads(hull, area):
                 pts = (approx.astype(np.float64) + 0.5) / s - 0.5
                 quad = Q.order_corners(pts)
                 if not Q.plausible_size(quad, self.camera, self.window, 0.8 * self.min_range_m,
@@ -353,71 +343,6 @@ class WindowDetector:
                 break
         return kept
 
-    def _face_quads(self, gray: np.ndarray) -> list[np.ndarray]:
-        """Openings predicted from the box face: the Canny outlines of the face's shape (the edge loop of
-        the face against the room is strong even when the opening's is faint), each mapped to the opening
-        by the face plane's homography (the entrance centred on the face)."""
-        if self.box is None:
-            return []
-        fd = self._face_detector
-        if fd is None:
-            fd = self._face_detector = WindowDetector(
-                self.camera, Window(self.box.width_m, self.box.height_m), polarity="either", scale=self.scale,
-                min_range_m=self.min_range_m, max_range_m=self.max_range_m, max_rect_error=self.max_rect_error,
-                max_candidates=8, box=None, face_check=False, fallback=False, coarse_slack_px=self.coarse_slack_px)
-        fw, fh = self.box.width_m / 2.0, self.box.height_m / 2.0
-        face_m = np.array([[-fw, -fh], [fw, -fh], [fw, fh], [-fw, fh]], np.float32)
-        win_m = self.window.corners_m().reshape(-1, 1, 2)
-        out = []
-        small = self._cache.get("small") if self._cache is not None else None
-        loops = fd._quads_from(self._contours(gray, "face") + self._contours(gray, "canny"))
-        lines = [] if not self.face_lines or small is None else best_line_faces(  # a broken or merged loop
-            self._cache["canny"], small, self.camera, self.box, self.window, scale=self.scale, known=loops,
-            ranges_m=(self.min_range_m, self.max_range_m), min_contrast=self.face_first_contrast)
-        for k, fq in enumerate(loops + lines):
-            # cheap first: an opening darker in the middle than the face around it (a panel or print of
-            # the face's shape on a wall has none), before any edge search
-            if small is not None and face_ring_contrast(small, fq, self.window, self.box,
-                                                        scale=self.scale) < self.face_first_contrast:
-                continue
-            if self._grayf is not None:  # the face's own edges, to a fraction of a pixel where they hold
-                fit = fd._refine(self._grayf, fq, radius=max(4, int(math.ceil(3.0 / self.scale))))
-                if fit is not None and fit.support.min() >= 0.5 and np.abs(fit.corners - fq).max() <= 8.0:
-                    fq = fit.corners
-            hgr = cv2.getPerspectiveTransform(face_m, fq.astype(np.float32))
-            q = cv2.perspectiveTransform(win_m, hgr).reshape(4, 2)
-            if np.all(np.isfinite(q)) and Q.is_convex_clockwise(q):
-                out.append(q)
-                if k >= len(loops):
-                    self._line_priors.append(q)
-        return out
-
-    @staticmethod
-    def _hull_quads(hull: np.ndarray, area: float):
-        """Quads for one outline, best guess first (a generator: the caller stops at a good one).
-
-        The Douglas-Peucker quad of the hull (the paper's); the best circumscribed quad of the hull
-        (``approxPolyN``: sides extended over the corners that Canny, dilation and downscaling round off,
-        which approxPolyDP cuts, badly on a small entrance); last, the minimum-area rectangle (on a small
-        entrance a one-pixel bump in a side tilts the others by more than the coarse gate allows; the
-        refinement restores the perspective).  A shape that is not a quad needs much extra area for any.
-        """
-        peri = cv2.arcLength(hull, True)
-        for eps in (0.03, 0.05, 0.08):
-            b = cv2.approxPolyDP(hull, eps * peri, True)
-            if len(b) == 4:
-                yield b.reshape(4, 2).astype(np.float32)
-                break
-            if len(b) < 4:
-                break
-        a = cv2.approxPolyN(hull.astype(np.float32), 4, epsilon_percentage=-1.0,
-                            ensure_convex=True).reshape(-1, 2)
-        if len(a) == 4 and cv2.contourArea(a) <= 1.2 * area:
-            yield a
-            box = cv2.boxPoints(cv2.minAreaRect(hull))
-            if cv2.contourArea(box) <= 1.2 * area:
-                yield box.astype(np.float32)
-
     def candidates(self, gray: np.ndarray, grayf: np.ndarray | None = None,
                    passes: int | None = None) -> list[Candidate]:
         """Refined candidates that pass every check in a grey frame (the camera's size)."""
@@ -435,6 +360,7 @@ class WindowDetector:
         self._grayf = grayf
         self._cache = {}
         self._line_priors = []
+        self._faint_priors = []
         try:
             return self._search_stages(gray, grayf, self.refine_passes if passes is None else passes, best_only)
         finally:
@@ -556,44 +482,20 @@ class WindowDetector:
         if not self.face_check or self._grayf is None:
             return True
         if c.face is None:
+            # a face-first answer's face outline is an edge loop or three straight sides already: its sides
+            # may be checked half by half (what lies beyond a side may change along it)
             c.face = face_evidence(self._grayf if self._bgr is None else self._bgr, c.corners, self.window,
-                                   self.box, band_frac=self.face_band_frac)
+                                   self.box, band_frac=self.face_band_frac, halves=c.prior is not None)
         if c.prior is not None:  # face-first: every side of the face in view, at least three
             return c.face.visible >= 3 and c.face.supported >= c.face.visible - 1
         return c.face.ok(self.min_face_sides)
 
-    def _refine_prior(self, grayf: np.ndarray, q: np.ndarray, radius: int) -> Candidate | None:
-        """A face-first prediction ``q`` refined on the opening's edges (two sides may be faint); when that
-        fails, the prediction is first moved onto them by a shift and scale fitted on all four sides at once
-        (:func:`~companion.vision.refine.fit_shift_scale`, within the ``face_first_dev`` of the width it is
-        held to: the face outline seen at an angle takes in the box's side wall, so the prediction lands
-        4-9 px off and the faint sides' own peaks are lost in texture), then refined again, narrowly.
-
-        Cheap first: unless three of the prediction's four sides have a mean gradient of half
-        ``face_first_contrast`` somewhere within the fit's reach (a panel or print of the face's shape has
-        no opening's outline in it), nothing is refined."""
-        fit = fit_shift_scale(grayf, q, max_shift_px=max(4.0, self.face_first_dev * Q.width_px(q)), max_scale=0.07,
-                              polarity=self.polarity, min_edge=0.5 * self.face_first_contrast)
-        if fit is None:
-            return None
-        line_face = any(q is p for p in self._line_priors)
-        cand = self._refine(grayf, q, radius, lenient=True)
-        if cand is not None:
-            cand.prior, cand.line_face = q, line_face
-            if self._accept(cand, face=False):
-                return cand
-        if not self.face_first_fit or line_face:
-            return cand
-        again = self._refine(grayf, fit[0], radius=2, lenient=True)
-        if again is None:
-            return cand
-        again.prior, again.line_face = q, line_face
-        return again
-
-    def _refine(self, grayf: np.ndarray, quad: np.ndarray, radius: int, lenient: bool = False) -> Candidate | None:
+    def _refine(self, grayf: np.ndarray, quad: np.ndarray, radius: int, lenient: bool = False,
+                polarity: str | None = None) -> Candidate | None:
         """:func:`~companion.vision.refine.refine_quad` with this detector's settings; ``lenient`` (a quad
         predicted from the box face): two sides may be as faint as ``face_first_support``."""
-        return refine_quad(grayf, quad, radius, camera=self.camera, window=self.window, polarity=self.polarity,
+        return refine_quad(grayf, quad, radius, camera=self.camera, window=self.window,
+                           polarity=self.polarity if polarity is None else polarity,
                            min_contrast=self.min_contrast, min_support=self.min_support,
                            max_rect_error=self.max_rect_error, rect_slack_px=self.rect_slack_px,
                            weak_support=self.face_first_support if lenient else None)

@@ -12,8 +12,10 @@ be told from the opening by its own outline.  The opening, though, is cut into t
 toward the box's sides, top and bottom, or its silhouette against the room.  From the opening's four
 corners the plane homography puts those edges in the image; the face is confirmed where they are found,
 in colour (the step across each side, projected on its own colour direction: a tan face on a grey-blue
-wall has the wall's grey level) and within 2 % of the face's size of the predicted line (refined corners
-put it there to a pixel or two; a look-alike framed by a panel of about the face's size rarely lines up).
+wall has the wall's grey level; for an opening predicted from the face's own outline, failing that, each
+half of the side on its own, for what lies beyond a side may change along it) and within 2 % of the
+face's size of the predicted line (refined corners put it there to a pixel or two; a look-alike framed by
+a panel of about the face's size rarely lines up).
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ class FaceEvidence:
 
 
 _SAMPLES = 14
+_CHUNKS = 2
 _T = np.linspace(0.12, 0.88, _SAMPLES)
 _NEXT = np.array([1, 2, 3, 0])
 _ALONG = np.array([-1.0, 0.0, 1.0])
@@ -51,11 +54,13 @@ _ALONG = np.array([-1.0, 0.0, 1.0])
 
 def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: float = 3.0,
                  agree_px: float = 1.5, min_agree: float = 0.6, polarity: int = 0, min_visible: float = 1.0,
-                 sides: tuple[int, ...] = (0, 1, 2, 3)) -> list[tuple[float, bool] | None]:
+                 sides: tuple[int, ...] = (0, 1, 2, 3), halves: bool = False) -> list[tuple[float, bool] | None]:
     """Per side of ``quad`` (4 x 2, clockwise; side i runs from corner i to i+1): ``None`` when fewer than
     ``min_visible`` of its profiles lie inside the image, else (agreeing fraction, supported).
 
-    ``polarity``: 0 either; +1 the inside of the quad brighter than the outside; -1 darker.
+    ``polarity``: 0 either; +1 the inside of the quad brighter than the outside; -1 darker.  ``halves``
+    (colour only): a side not supported on its own colour step gets a second chance, each half of it on
+    its own step.
     """
     h, w = grayf.shape[:2]
     r = int(np.ceil(band)) + 2
@@ -84,16 +89,39 @@ def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: 
              + offs[None, None, None, :] * nk[:, None, None, None, j]).reshape(-1, offs.size).astype(np.float32)
             for j in (0, 1)]  # separate, contiguous x and y maps (a strided view costs remap a copy)
     prof = cv2.remap(grayf, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    ins = inside[idx]
+    cs = cnt[idx].astype(np.float64)
     if prof.ndim == 3:  # colour: each side's profiles projected on the colour step across it
         prof = prof.reshape(k, 3, _SAMPLES, offs.size, prof.shape[2]).sum(axis=1, dtype=np.float32) * (1.0 / 3.0)
         step = prof[:, :, r + 1:].mean(axis=(1, 2)) - prof[:, :, :r].mean(axis=(1, 2))  # sides x C
         step /= np.linalg.norm(step, axis=1, keepdims=True) + 1e-6
-        prof = (prof.reshape(k, -1, prof.shape[3]) @ step[:, :, None].astype(np.float32)).reshape(k, _SAMPLES, -1)
+        frac, ok = _agreement(np.einsum("ksoc,kc->kso", prof, step.astype(np.float32)), ins, cs, offs, band,
+                              min_grad, agree_px, min_agree, polarity)
+        if halves and not ok.all():
+            # a second chance, each half of a side on its own step: what lies beyond a side may change
+            # along it (a dark print behind one end of the face's top, the light wall behind the other),
+            # and one step for the whole side cancels the two
+            half = (prof[:, :, r + 1:].reshape(k, _CHUNKS, -1, prof.shape[3]).mean(axis=2)
+                    - prof[:, :, :r].reshape(k, _CHUNKS, -1, prof.shape[3]).mean(axis=2))  # sides x 2 x C
+            half /= np.linalg.norm(half, axis=2, keepdims=True) + 1e-6
+            half = np.repeat(half, _SAMPLES // _CHUNKS, axis=1)  # sides x S x C
+            frac2, ok2 = _agreement(np.einsum("ksoc,ksc->kso", prof, half.astype(np.float32)), ins, cs, offs,
+                                    band, min_grad, agree_px, min_agree, polarity)
+            frac, ok = np.where(ok2 & ~ok, frac2, frac), ok | ok2
     else:
-        prof = prof.reshape(k, 3, _SAMPLES, offs.size).sum(axis=1) * (1.0 / 3.0)
+        frac, ok = _agreement(prof.reshape(k, 3, _SAMPLES, offs.size).sum(axis=1) * (1.0 / 3.0), ins, cs, offs,
+                              band, min_grad, agree_px, min_agree, polarity)
+    for j, i in enumerate(sel):
+        out[i] = (float(frac[j]), bool(ok[j]))
+    return out
+
+
+def _agreement(prof: np.ndarray, ins: np.ndarray, cs: np.ndarray, offs: np.ndarray, band: float, min_grad: float,
+               agree_px: float, min_agree: float, polarity: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per side of :func:`side_support`, from its profiles (sides x S x offsets, grey or projected): the
+    fraction of in-view profiles that agree on the mean profile's edge, and whether the side is supported."""
+    k = prof.shape[0]
     gs = (prof[:, :, 2:] - prof[:, :, :-2]) * 0.5            # signed gradient along the outward normal
-    ins = inside[idx]
-    cs = cnt[idx].astype(np.float64)
     gm = (gs * ins[:, :, None]).sum(axis=1) / cs[:, None]    # of the mean profile: an edge adds up
     kk = np.argmax(-polarity * gm if polarity else np.abs(gm), axis=1)
     rows = np.arange(k)
@@ -109,14 +137,12 @@ def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: 
     ok = (np.abs(peak) >= min_grad) & (frac >= min_agree) & (np.abs(offs[1:-1][kk]) <= band)
     if polarity:
         ok &= peak * -polarity > 0
-    for j, i in enumerate(sel):
-        out[i] = (float(frac[j]), bool(ok[j]))
-    return out
+    return frac, ok
 
 
 def face_evidence(image: np.ndarray, corners: np.ndarray, window: Window, box: Box, *,
                   band_frac: float = 0.02, min_grad: float = 3.0, agree_px: float = 1.5,
-                  min_agree: float = 0.6, min_visible: float = 0.5) -> FaceEvidence:
+                  min_agree: float = 0.6, min_visible: float = 0.5, halves: bool = False) -> FaceEvidence:
     """Look for the box face's outline around the opening ``corners`` (TL, TR, BR, BL) in ``image`` (the
     BGR frame, or a float grey one).  In colour each side's edge is looked for along the colour step
     across it (a tan face on a grey-blue wall has the wall's grey level); it must lie within
@@ -131,7 +157,7 @@ def face_evidence(image: np.ndarray, corners: np.ndarray, window: Window, box: B
         return FaceEvidence(0, 0)
     band = max(3.0, band_frac * float(np.hypot(*(pf[2] - pf[0]))))
     res = side_support(grayf, pf, band=band, min_grad=min_grad, agree_px=agree_px, min_agree=min_agree,
-                       min_visible=min_visible)
+                       min_visible=min_visible, halves=halves)
     seen = [x for x in res if x is not None]
     return FaceEvidence(len(seen), sum(ok for _f, ok in seen), tuple(f for f, _ok in seen))
 
@@ -145,6 +171,15 @@ def face_ring_contrast(small: np.ndarray, face_quad_px: np.ndarray, window: Wind
 
     A cheap region test (two filled polygons and two masked means) that goes before any edge search on a
     face-first prediction: a panel, frame or print of the face's shape on a wall has no darker middle."""
+    return float(face_ring_step(small, face_quad_px, window, box, scale=scale)[0])
+
+
+def face_ring_step(small: np.ndarray, face_quad_px: np.ndarray, window: Window, box: Box, *,
+                   scale: float) -> np.ndarray:
+    """The face ring's mean minus the opening's middle mean (the regions of :func:`face_ring_contrast`),
+    per channel of ``small`` (grey: one value; BGR: three, whose direction is the colour step from the
+    face to what is seen through the opening); zeros when the face is too small to tell."""
+    ch = 1 if small.ndim == 2 else small.shape[2]
     fw, fh = box.width_m / 2.0, box.height_m / 2.0
     ww, wh = window.width_m / 2.0, window.height_m / 2.0
     face_m = np.array([[-fw, -fh], [fw, -fh], [fw, fh], [-fw, fh]], np.float32)
@@ -160,7 +195,7 @@ def face_ring_contrast(small: np.ndarray, face_quad_px: np.ndarray, window: Wind
     x0, y0 = np.maximum(outer.min(axis=0), 0)
     x1, y1 = np.minimum(outer.max(axis=0) + 1, (small.shape[1], small.shape[0]))
     if x1 - x0 < 2 or y1 - y0 < 2:
-        return 0.0
+        return np.zeros(ch)
     roi, o = small[y0:y1, x0:x1], np.array([x0, y0], np.int32)  # the face's bounding box only
     inner = np.zeros(roi.shape[:2], np.uint8)
     cv2.fillConvexPoly(inner, poly(0.7 * ww, 0.7 * wh) - o, 1)
@@ -168,5 +203,23 @@ def face_ring_contrast(small: np.ndarray, face_quad_px: np.ndarray, window: Wind
     cv2.fillConvexPoly(ring, outer - o, 1)
     cv2.fillConvexPoly(ring, poly(ww + 0.3 * (fw - ww), wh + 0.3 * (fh - wh)) - o, 0)
     if not inner.any() or not ring.any():
-        return 0.0
-    return float(cv2.mean(roi, ring)[0] - cv2.mean(roi, inner)[0])
+        return np.zeros(ch)
+    return np.subtract(cv2.mean(roi, ring), cv2.mean(roi, inner))[:ch]
+
+
+def colour_projection(bgr: np.ndarray, small_bgr: np.ndarray, face_quad_px: np.ndarray, window: Window,
+                      box: Box, *, scale: float, min_step: float, step_to: float) -> np.ndarray | None:
+    """The frame ``bgr`` projected on the colour step from the face ring to the opening's middle
+    (:func:`face_ring_step` on ``small_bgr``, the frame downscaled by ``scale``), scaled so that the
+    step is at least ``step_to`` grey levels with the opening the darker, and blurred 7 x 7 (float32);
+    None when the step is shorter than ``min_step``.
+
+    An opening lit about as the face but of another colour (a tan face, a grey-green inside) has no grey
+    contrast, yet a colour step of 5-10 levels; under sensor noise of 4-6 levels only the averaged,
+    scaled-up projection shows its edges to a per-profile edge search."""
+    step = face_ring_step(small_bgr, face_quad_px, window, box, scale=scale)
+    size = float(np.linalg.norm(step))
+    if size < min_step:
+        return None
+    u = (max(1.0, step_to / size) * step / size).astype(np.float32).reshape(1, 3)
+    return cv2.GaussianBlur(cv2.transform(bgr.astype(np.float32), u), (7, 7), 0)

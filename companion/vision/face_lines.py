@@ -38,6 +38,8 @@ _MAX_SEGMENTS = 24
 LINE_FACES = 8
 #: The ring's four bands may differ by the middle's contrast plus this many grey levels (one face).
 _SPREAD_PX = 6.0
+#: Faces kept per frame by their middle's colour step, when none has a darker middle.
+_COLOUR_FACES = 2
 
 
 def _segments(outlines: list[np.ndarray], min_len: float) -> tuple[np.ndarray, np.ndarray]:
@@ -201,6 +203,39 @@ def _px(v: np.ndarray, limit: int) -> np.ndarray:
     return np.clip(np.round(v), 0, limit).astype(int)
 
 
+def _ring_means(integral: np.ndarray, quads_px: np.ndarray, *, scale: float,
+                opening_frac: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The regions of :func:`box_ring_contrast` for each quad: the mean of the opening's central box
+    (k x C, C the integral's channels), the means of the ring's four bands (4 x k x C, NaN where empty) and
+    whether the central box is not empty (k)."""
+    q = (np.asarray(quads_px, np.float64) + 0.5) * scale - 0.5   # k x 4 x 2, downscaled px
+    ctr = q.mean(axis=1)
+    side = np.hypot(*(q[:, [1, 2, 3, 0]] - q).transpose(2, 0, 1))  # k x 4: top, right, bottom, left
+    fw, fh = 0.25 * (side[:, 0] + side[:, 2]), 0.25 * (side[:, 1] + side[:, 3])  # half sizes
+    ow, oh = opening_frac[0] * fw, opening_frac[1] * fh
+    h, w = integral.shape[0] - 1, integral.shape[1] - 1
+    ii = integral.reshape(h + 1, w + 1, -1)
+
+    def rect(x0: np.ndarray, x1: np.ndarray, y0: np.ndarray, y1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x1, y1 = np.maximum(x1, x0), np.maximum(y1, y0)
+        tot = ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0]
+        return tot.astype(np.float64), ((x1 - x0) * (y1 - y0)).astype(np.float64)[:, None]
+
+    def edges(hw: np.ndarray, hh: np.ndarray) -> tuple[np.ndarray, ...]:  # x0, x1, y0, y1 of a centred box
+        return (_px(ctr[:, 0] - hw, w), _px(ctr[:, 0] + hw + 1, w), _px(ctr[:, 1] - hh, h),
+                _px(ctr[:, 1] + hh + 1, h))
+
+    s_in, a_in = rect(*edges(0.7 * ow, 0.7 * oh))
+    ix0, ix1, iy0, iy1 = edges(fw - 0.1 * (fw - ow), fh - 0.1 * (fh - oh))  # the ring's outside
+    hx0, hx1, hy0, hy1 = edges(ow + 0.3 * (fw - ow), oh + 0.3 * (fh - oh))  # its hole
+    bands = [rect(ix0, ix1, iy0, hy0), rect(ix0, ix1, hy1, iy1), rect(ix0, hx0, hy0, hy1),
+             rect(hx1, ix1, hy0, hy1)]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        means = np.array([np.where(a > 0, t / a, np.nan) for t, a in bands])
+        inner = s_in / a_in
+    return inner, means, a_in[:, 0] > 0
+
+
 def box_ring_contrast(integral: np.ndarray, quads_px: np.ndarray, *, scale: float,
                       opening_frac: tuple[float, float]) -> np.ndarray:
     """A cheap, axis-aligned stand-in for :func:`~companion.vision.face.face_ring_contrast` on many face
@@ -210,55 +245,64 @@ def box_ring_contrast(integral: np.ndarray, quads_px: np.ndarray, *, scale: floa
     frame).  ``opening_frac``: the opening's width and height over the face's."""
     if len(quads_px) == 0:
         return np.zeros(0)
-    q = (np.asarray(quads_px, np.float64) + 0.5) * scale - 0.5   # k x 4 x 2, downscaled px
-    ctr = q.mean(axis=1)
-    side = np.hypot(*(q[:, [1, 2, 3, 0]] - q).transpose(2, 0, 1))  # k x 4: top, right, bottom, left
-    fw, fh = 0.25 * (side[:, 0] + side[:, 2]), 0.25 * (side[:, 1] + side[:, 3])  # half sizes
-    ow, oh = opening_frac[0] * fw, opening_frac[1] * fh
-    h, w = integral.shape[0] - 1, integral.shape[1] - 1
-
-    def rect(x0: np.ndarray, x1: np.ndarray, y0: np.ndarray, y1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x1, y1 = np.maximum(x1, x0), np.maximum(y1, y0)
-        tot = integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
-        return tot.astype(np.float64), ((x1 - x0) * (y1 - y0)).astype(np.float64)
-
-    def edges(hw: np.ndarray, hh: np.ndarray) -> tuple[np.ndarray, ...]:  # x0, x1, y0, y1 of a centred box
-        return (_px(ctr[:, 0] - hw, w), _px(ctr[:, 0] + hw + 1, w), _px(ctr[:, 1] - hh, h),
-                _px(ctr[:, 1] + hh + 1, h))
-
-    s_in, a_in = rect(*edges(0.7 * ow, 0.7 * oh))
+    inner, means, ok = _ring_means(integral, quads_px, scale=scale, opening_frac=opening_frac)
+    inner, means = inner[:, 0], means[:, :, 0]
     # the ring's four bands (above, below, left and right of the opening): each must be face, lighter
     # than the middle, and of about one shade (patches of a textured wall are not)
-    ix0, ix1, iy0, iy1 = edges(fw - 0.1 * (fw - ow), fh - 0.1 * (fh - oh))  # the ring's outside
-    hx0, hx1, hy0, hy1 = edges(ow + 0.3 * (fw - ow), oh + 0.3 * (fh - oh))  # its hole
-    bands = [rect(ix0, ix1, iy0, hy0), rect(ix0, ix1, hy1, iy1), rect(ix0, hx0, hy0, hy1),
-             rect(hx1, ix1, hy0, hy1)]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        means = np.array([np.where(a > 0, t / a, np.nan) for t, a in bands])
-        least = means.min(axis=0) - s_in / a_in
+    with np.errstate(invalid="ignore"):
+        least = means.min(axis=0) - inner
         spread = means.max(axis=0) - means.min(axis=0)
     least = np.where(spread <= np.maximum(least, 0.0) + _SPREAD_PX, least, 0.0)
-    return np.where((a_in > 0) & np.isfinite(least), least, 0.0)
+    return np.where(ok & np.isfinite(least), least, 0.0)
+
+
+def box_ring_colour_step(integral: np.ndarray, quads_px: np.ndarray, *, scale: float,
+                         opening_frac: tuple[float, float]) -> np.ndarray:
+    """:func:`box_ring_contrast` in colour (``integral`` of the downscaled BGR frame): the length of the
+    colour step from the ring's mean to the middle's, where the ring's four bands are of about one colour
+    (each within half the step plus a few levels of their mean); 0 elsewhere.  For an opening lit about
+    as the face, of another colour, whose middle is not darker."""
+    if len(quads_px) == 0:
+        return np.zeros(0)
+    inner, means, ok = _ring_means(integral, quads_px, scale=scale, opening_frac=opening_frac)
+    with np.errstate(invalid="ignore"):
+        ring = means.mean(axis=0)                                    # k x 3
+        step = np.linalg.norm(ring - inner, axis=1)
+        spread = np.linalg.norm(means - ring[None], axis=2).max(axis=0)
+    step = np.where(spread <= 0.5 * step + _SPREAD_PX, step, 0.0)
+    return np.where(ok & np.isfinite(step), step, 0.0)
 
 
 def best_line_faces(outlines: list[np.ndarray], small: np.ndarray, camera: CameraModel, box: Box, window: Window,
                     *, scale: float, ranges_m: tuple[float, float], min_contrast: float,
-                    known: list[np.ndarray] = (), limit: int = LINE_FACES) -> list[np.ndarray]:
+                    known: list[np.ndarray] = (), limit: int = LINE_FACES, small_bgr: np.ndarray | None = None,
+                    min_colour: float | None = None) -> list[np.ndarray]:
     """The ``limit`` face quads (full-resolution px) of :func:`face_quads_from_lines` on the traced
     ``outlines`` of ``small`` (the frame downscaled by ``scale``) whose :func:`box_ring_contrast` is the
     highest and at least ``min_contrast``, for a box face between ``ranges_m`` (min, max) away; none
-    within 4 px of another or of a ``known`` one."""
+    within 4 px of another or of a ``known`` one.  When none passes and ``small_bgr`` (the frame in
+    colour, downscaled alike) is given: up to ``_COLOUR_FACES`` whose :func:`box_ring_colour_step` is the
+    highest and at least ``min_colour``."""
     side_lo = camera.fx * box.width_m / ranges_m[1] * scale
     side_hi = min(camera.height * scale, camera.fy * box.height_m / ranges_m[0] * scale)
     aspect = camera.fy * box.height_m / (camera.fx * box.width_m)
     quads = face_quads_from_lines(outlines, scale=scale, side_px=(side_lo, side_hi), aspect=aspect)
     if len(quads) == 0:
         return []
-    contrast = box_ring_contrast(cv2.integral(small), quads, scale=scale, opening_frac=(
-        window.width_m / box.width_m, window.height_m / box.height_m))
+    frac = (window.width_m / box.width_m, window.height_m / box.height_m)
+    contrast = box_ring_contrast(cv2.integral(small), quads, scale=scale, opening_frac=frac)
     out: list[np.ndarray] = []
     for k in np.argsort(-contrast, kind="stable").tolist():
         if contrast[k] < min_contrast or len(out) >= limit:
+            break
+        if not any(np.abs(quads[k] - o).max() < 4.0 for o in [*out, *known]):
+            out.append(quads[k])
+    if small_bgr is None or min_colour is None or out:
+        return out
+    # none darker in the middle: those whose middle differs from one colour of face around it
+    step = box_ring_colour_step(cv2.integral(small_bgr), quads, scale=scale, opening_frac=frac)
+    for k in np.argsort(-step, kind="stable").tolist():
+        if step[k] < min_colour or len(out) >= _COLOUR_FACES:
             break
         if not any(np.abs(quads[k] - o).max() < 4.0 for o in [*out, *known]):
             out.append(quads[k])

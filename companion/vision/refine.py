@@ -34,6 +34,7 @@ class Candidate:
     face: object = None        # FaceEvidence of the box face around it, when checked
     prior: np.ndarray | None = None  # the opening predicted from the box face's outline (face-first)
     line_face: bool = False    # that face found from its sides' lines, not as an edge loop
+    colour: bool = False       # found on the colour-projected frame (a faint face-first prediction)
 
 
 def rect_tolerance(corners: np.ndarray, max_rect_error: float, rect_slack_px: float) -> float:
@@ -52,6 +53,11 @@ def refine_quad(grayf: np.ndarray, quad: np.ndarray, radius: int, *, camera: Cam
 
     ``weak_support`` (a quad predicted from the box face): the two weakest sides may be supported down to
     it; the confidence then goes by the third weakest.
+
+    ``polarity``: "dark" (inside darker than the frame), "bright", "either" (the quad's mean step decides)
+    or "sides" (each side's own mean step decides: an opening lit about as the face, where the back wall
+    seen through it is lighter and a side wall darker; the contrast is then the sides' mean step size and
+    the middle's ``fill`` is not measured, 0).
 
     All four sides are processed at once: ``_SAMPLES`` profiles per side, each ``2 * radius + 3``
     px long across the edge, sampled with one ``cv2.remap``.
@@ -72,6 +78,10 @@ def refine_quad(grayf: np.ndarray, quad: np.ndarray, radius: int, *, camera: Cam
         sign = 1.0
     elif polarity == "bright":
         sign = -1.0
+    elif polarity == "sides":  # each side its own: the step across it, averaged along it
+        step = (prof[:, -radius:].mean(axis=1) - prof[:, :radius].mean(axis=1)).reshape(4, _K).mean(axis=1)
+        sign = np.where(step >= 0, 1.0, -1.0).repeat(_K)[:, None]
+        contrast = float(np.abs(step).mean())
     else:
         sign = 1.0 if contrast >= 0 else -1.0
     g = (0.5 * sign) * (prof[:, 2:] - prof[:, :-2])  # derivative along the outward normal
@@ -143,6 +153,8 @@ def refine_quad(grayf: np.ndarray, quad: np.ndarray, radius: int, *, camera: Cam
     inside = float(inside_mean)
     med = float(np.partition(mid.ravel(), mid.size // 2)[mid.size // 2])
     fill = (med - inside) / contrast if abs(contrast) > 1e-6 else 1.0
+    if polarity == "sides":
+        fill = 0.0  # no one level inside: sides of either step (see refine_quad's doc)
     conf = (float(sup[2] if lenient else sup[0]) * math.exp(-((rect_err / tol) ** 2))
             * math.exp(-((res / 1.5) ** 2)))
     return Candidate(corners=corners, support=support, residual_px=res, rect_error=rect_err,
@@ -175,7 +187,8 @@ def _sides(quad: np.ndarray, min_length_px: float):
 def fit_shift_scale(grayf: np.ndarray, quad: np.ndarray, *, max_shift_px: float, max_scale: float,
                     polarity: str = "dark", min_edge: float | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """The shift and scale (about its centre) of a predicted ``quad`` (TL, TR, BR, BL, clockwise) that puts
-    its four sides on the strongest edges of ``polarity`` in ``grayf``: three parameters, scored on the
+    its four sides on the strongest edges of ``polarity`` in ``grayf`` ("sides": of either sign on each
+    side, see :func:`refine_quad`): three parameters, scored on the
     mean gradient across all four sides at once (a faint side on its own is lost in texture; four sides
     held to the prediction's shape add up).  Returns (moved quad, mean gradient per side at it), or None.
 
@@ -201,6 +214,8 @@ def fit_shift_scale(grayf: np.ndarray, quad: np.ndarray, *, max_shift_px: float,
                      borderMode=cv2.BORDER_REPLICATE).reshape(4, _K, offs.size)
     sign = -1.0 if polarity == "bright" else 1.0
     gm = (0.5 * sign) * (prof[:, :, 2:] - prof[:, :, :-2]).mean(axis=1)  # 4 x (O - 2), at offs[1:-1]
+    if polarity == "sides":  # a step of either sign on each side
+        gm = np.abs(gm)
     if min_edge is not None and np.sort(gm.max(axis=1))[1] < min_edge:
         return None
     flat, row = gm.ravel(), np.arange(4) * gm.shape[1]  # gm[side, i] is flat[row[side] + i]
