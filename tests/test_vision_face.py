@@ -60,7 +60,6 @@ def _colour_scene(inside_bgr: tuple[float, float, float] | None, noise: float = 
 
     img = np.empty((K.height, K.width, 3), np.float32)
     img[:] = (112.0, 110.0, 108.0)                       # the wall, grey ~110
-    img[int(K.cy + K.fy * 0.5):] = (92.0, 96.0, 100.0)   # the floor
     face = quad(BOX.width_m / 2, BOX.height_m / 2)
     cv2.fillConvexPoly(img, np.round(face).astype(np.int32), (40.0, 60.0, 76.0))   # tan face, grey ~62
     opening = quad(WINDOW.width_m / 2, WINDOW.height_m / 2)

@@ -91,7 +91,7 @@ class PassageController(LeavingPhases):
         self.reacquired = 0
         self._aligning_before_s = 0.0  # ALIGN's earlier stints on the entrance it re-acquired (patience)
         self.closed_in_m = 0.0
-        self._advanced = False  # this search has made its advance (reacquire.advance)
+        self._advanced = False  # this search has made its advance (toward the glimpses' estimate)
         self.outliers = 0
         self._lost_since: float | None = None
         self._last_command = HOVER

@@ -66,9 +66,8 @@ class FaceFirst:
             # side by side (:meth:`_colour_image`)
             step = face_ring_contrast(small, fq, self.window, self.box, scale=self.scale) if small is not None else 99.0
             grey_ok = step >= self.face_first_contrast
-            if not grey_ok and (self.face_first_colour is None or self._bgr is None or np.linalg.norm(
-                    face_ring_step(self._small_bgr(), fq, self.window, self.box, scale=self.scale))
-                    < self.face_first_colour):
+            if not grey_ok and ((small_bgr := self._small_bgr()) is None or np.linalg.norm(
+                    face_ring_step(small_bgr, fq, self.window, self.box, scale=self.scale)) < self.face_first_colour):
                 continue
             if self._grayf is not None:  # the face's own edges, to a fraction of a pixel where they hold
                 fit = fd._refine(self._grayf, fq, radius=max(4, int(math.ceil(3.0 / self.scale))))
@@ -85,12 +84,13 @@ class FaceFirst:
         return out
 
     def _colour_image(self, face_quad: np.ndarray) -> np.ndarray | None:
-        """The frame projected on the colour step from the face ring to the opening's middle (so that the
-        opening is darker than the face by the step's length, in grey levels), or None when that step is
-        shorter than ``face_first_colour`` or colour is off: an opening lit about as the face, of another
-        colour, has no grey contrast (a tan face, a grey-green interior) but a colour step of 5-10 levels.
-        The projection is scaled so that the step is ``_COLOUR_STEP`` levels and blurred (7 x 7): under
-        sensor noise of 4-6 levels a step of 5-10 passes the edge search's per-profile thresholds only so.
+        """The frame projected on the colour step from the face ring to the opening's middle, the opening
+        the darker (:func:`~companion.vision.face.colour_projection`), or None when that step is shorter
+        than ``face_first_colour``, colour is off or this frame had its ``_MAX_PROJECTED``: an opening lit
+        about as the face, of another colour, has no grey contrast (a tan face, a grey-green interior) but a
+        colour step of 5-10 levels.  The projection is scaled so that the step is at least ``_COLOUR_STEP``
+        levels and blurred (7 x 7): under sensor noise of 4-6 levels a step of 5-10 passes the edge search's
+        per-profile thresholds only so.
         A face seen at a slant shows the box's inner side wall through the opening, darker or lighter than
         its back wall, so the sides' steps may differ in sign: the refinement takes each side's own."""
         cache = self._cache if self._cache is not None else {}

@@ -146,15 +146,15 @@ def refine_quad(grayf: np.ndarray, quad: np.ndarray, radius: int, *, camera: Cam
     if weak or rect_err > tol:
         return Candidate(corners=corners, support=support, residual_px=res, rect_error=rect_err,
                          contrast=contrast, confidence=0.0, fill=float("nan"))
-    gp = corners[0] * _G00 + corners[1] * _G10 + corners[2] * _G11 + corners[3] * _G01
-    mid = cv2.remap(grayf, gp[:, 0].astype(np.float32).reshape(1, -1),
-                    gp[:, 1].astype(np.float32).reshape(1, -1), cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_REPLICATE)
-    inside = float(inside_mean)
-    med = float(np.partition(mid.ravel(), mid.size // 2)[mid.size // 2])
-    fill = (med - inside) / contrast if abs(contrast) > 1e-6 else 1.0
     if polarity == "sides":
         fill = 0.0  # no one level inside: sides of either step (see refine_quad's doc)
+    else:
+        gp = corners[0] * _G00 + corners[1] * _G10 + corners[2] * _G11 + corners[3] * _G01
+        mid = cv2.remap(grayf, gp[:, 0].astype(np.float32).reshape(1, -1),
+                        gp[:, 1].astype(np.float32).reshape(1, -1), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE)
+        med = float(np.partition(mid.ravel(), mid.size // 2)[mid.size // 2])
+        fill = (med - float(inside_mean)) / contrast if abs(contrast) > 1e-6 else 1.0
     conf = (float(sup[2] if lenient else sup[0]) * math.exp(-((rect_err / tol) ** 2))
             * math.exp(-((res / 1.5) ** 2)))
     return Candidate(corners=corners, support=support, residual_px=res, rect_error=rect_err,
