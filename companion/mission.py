@@ -82,7 +82,13 @@ class Perception:
     """The vision the current phase needs: Part 1 outside, Part 2 inside (:class:`companion.vision.exit.ExitFinder`:
     the reference given or captured in flight, the homography, the opening predicted from the vehicle's
     motion and refined on its edges, the bright opening).  Where the entrance is in the odometry frame is
-    kept from Part 1's poses (:class:`companion.vision.exit.OpeningMemory`) and predicts the exit."""
+    kept from Part 1's poses (:class:`companion.vision.exit.OpeningMemory`) and predicts the exit; the last
+    entrance detection, carried over by the vehicle's motion, is the next frames' hint to Part 1 (for up to
+    ``hint_max_age_s``: an entrance whose edges show in some frames and not in others, its inside lit about
+    as the face, is refined where it must be rather than lost)."""
+
+    #: How long (s) the last entrance detection hints where to look in the frames after it.
+    hint_max_age_s = 8.0
 
     def __init__(self, camera: CameraModel, window: Window, reference: ExitReference | None = None,
                  mount: CameraMount = LEVEL_MOUNT):
@@ -96,6 +102,8 @@ class Perception:
         self.exit = ExitFinder(camera, window, *((reference.image, reference.corners_px) if reference else ()))
         self.opening = OpeningMemory(mount=mount)
         self.confirmer = EntranceConfirmer(mount=mount)
+        # the last entrance detection, carried over by the vehicle's motion as the next frames' hint
+        self.last_entrance = OpeningMemory(mount=mount)
 
     @property
     def locator(self):
@@ -112,13 +120,22 @@ class Perception:
     def observe(self, mode: str, image: np.ndarray, time_s: float, tel: Telemetry | None = None) -> WindowObservation | None:
         """``tel``: the vehicle's pose at the frame, for the exit's prediction (none without it)."""
         if mode == "entrance":
-            return self.entrance.detect(image)
+            return self.entrance.detect(image, hint_px=self._entrance_hint(time_s, tel))
         if mode != "exit":
             return None
         prior = None
         if tel is not None:
             prior = self.opening.exit_prior(tel.position_ned_m, tel.roll_rad, tel.pitch_rad, tel.yaw_rad)
         return self.exit.observe(image, time_s, prior)
+
+    def _entrance_hint(self, time_s: float, tel: Telemetry | None) -> np.ndarray | None:
+        """Where the last entrance detection (up to ``hint_max_age_s`` old) puts the entrance in this frame."""
+        seen = self.last_entrance
+        if tel is None or seen.time_s is None or not 0.0 <= time_s - seen.time_s <= self.hint_max_age_s:
+            return None
+        hint = seen.entrance_corners_px(self.camera, self.window, tel.position_ned_m, tel.roll_rad, tel.pitch_rad,
+                                        tel.yaw_rad)
+        return hint if hint is not None and np.all(np.isfinite(hint)) else None
 
     def confirm(self, obs: WindowObservation, time_s: float, tel: Telemetry) -> WindowObservation:
         """The entrance detection with the multi-frame verdict in ``extra`` (``confirmed``, ``contradicted``,
@@ -132,6 +149,8 @@ class Perception:
                                   tel.pitch_rad, tel.yaw_rad)
         if v.confirmed or (self.opening.center_ned_m is None and not v.contradicted):
             self.opening.update(obs.pose, time_s, tel.position_ned_m, tel.roll_rad, tel.pitch_rad, tel.yaw_rad)
+        if not v.contradicted:
+            self.last_entrance.update(obs.pose, time_s, tel.position_ned_m, tel.roll_rad, tel.pitch_rad, tel.yaw_rad)
         return replace(obs, extra={**obs.extra, **v.as_extra()})
 
 

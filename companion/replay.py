@@ -208,7 +208,12 @@ def replay(source: ReplaySource, config: MissionConfig | None = None, *, referen
                     controller = PassageController(replace(config, camera=cam))
                 perception = Perception(cam, config.window, reference, config.camera_mount)
             if vision != "none":
-                obs = perception.observe(vision, tick.image, tick.t_s)
+                # with the recorded pose, as in flight: the entrance's last detection hints the next frames
+                # and the exit is predicted from the entrance (a plain video has no pose, and neither)
+                tel = _telemetry(row, tick.t_s) if (row or {}).get("tel") else None
+                obs = perception.observe(vision, tick.image, tick.t_s, tel)
+                if obs is not None and tel is not None and vision == "entrance" and obs.source == "contour":
+                    obs = perception.confirm(obs, tick.t_s, tel)
                 detections += obs is not None
         recorded = (row or {}).get("obs")
         out: dict[str, Any] = {"t_s": round(tick.t_s, 4), "phase": phase}

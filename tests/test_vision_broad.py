@@ -41,6 +41,9 @@ def test_part1_found_and_never_wrong_on_broadened_synthetic_frames(synthetic_par
     assert ours["found_rate"] >= 0.94  # 48 of 50 (47 before the face-first pass)
     assert ours["wrong"] <= 1
     assert ours["found_rate"] > plain["found_rate"] and ours["wrong"] < plain["wrong"]
+    # hinted where the mission would expect it (the truth moved by odometry's error): nothing lost, no wrong
+    hinted = synthetic_part1["ours_hint"]
+    assert hinted["found"] >= ours["found"] and hinted["wrong"] <= ours["wrong"]
 
 
 def test_decoys_rarely_taken_for_the_entrance(synthetic_empty):
@@ -48,6 +51,8 @@ def test_decoys_rarely_taken_for_the_entrance(synthetic_empty):
     assert ours["fp_rate"] <= 0.06  # 2 of 50
     assert plain["fp_rate"] >= 0.5  # the decoys do look like the entrance
     assert ours["fp_rate"] < plain["fp_rate"] / 5
+    # a hint of the entrance's shape at a random place on each (2 of 50, the same frames' decoys)
+    assert synthetic_empty["ours_hint"]["fp"] <= ours["fp"] + 1
 
 
 def test_part2_on_dim_plain_interiors_with_partial_views(synthetic_part2):

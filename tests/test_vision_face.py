@@ -46,10 +46,12 @@ def test_plain_panel_fails_the_gate_and_a_faint_opening_passes():
     assert face_ring_contrast(faint, face, WINDOW, BOX, scale=0.5) >= 4.0
 
 
-def _colour_scene(inside_bgr: tuple[float, float, float] | None, noise: float = 5.0, seed: int = 3):
+def _colour_scene(inside_bgr: tuple[float, float, float] | None, noise: float = 5.0, seed: int = 3,
+                  sag_px: float = 0.0):
     """A full-size BGR frame (the paper's camera) of a grey wall with a tan box face 3 m away, frontal,
     whose opening (truth corners returned) shows an inside of ``inside_bgr``: of the face's grey
-    level but another colour (grey-green against tan), or None: a plain panel, no opening."""
+    level but another colour (grey-green against tan), or None: a plain panel, no opening.  ``sag_px``:
+    the opening's bottom right corner drawn that much lower (its outline then no rectangle's image)."""
     from companion.config import PAPER_CAMERA as K
 
     def proj(x_m, y_m):  # a point on the face plane at 3 m, metres right / down of the face centre
@@ -64,7 +66,8 @@ def _colour_scene(inside_bgr: tuple[float, float, float] | None, noise: float = 
     cv2.fillConvexPoly(img, np.round(face).astype(np.int32), (40.0, 60.0, 76.0))   # tan face, grey ~62
     opening = quad(WINDOW.width_m / 2, WINDOW.height_m / 2)
     if inside_bgr is not None:
-        cv2.fillConvexPoly(img, np.round(opening).astype(np.int32), inside_bgr)
+        drawn = opening + np.array([[0.0, 0.0], [0.0, 0.0], [0.0, sag_px], [0.0, 0.0]])
+        cv2.fillConvexPoly(img, np.round(drawn).astype(np.int32), inside_bgr)
     img = cv2.GaussianBlur(img, (3, 3), 0.8)
     img += np.random.default_rng(seed).normal(0.0, noise, img.shape).astype(np.float32)
     return np.clip(img, 0, 255).astype(np.uint8), opening
@@ -114,3 +117,23 @@ def test_a_face_side_whose_background_changes_along_it_is_supported_half_by_half
     plain = np.clip(np.full((360, 480, 3), 150.0) + np.random.default_rng(3).normal(0, 3.0, (360, 480, 3)),
                     0, 255).astype(np.uint8)
     assert not side_support(plain, quad, band=4.0, sides=(0,), halves=True)[0][1]
+
+
+def test_a_hint_is_refined_under_the_same_checks_and_a_bad_one_is_refused():
+    """detect's ``hint_px``: on a plain face-shaped panel (no opening of any colour in it) a hint at the
+    opening's place finds nothing; a hint off the frame or no quad is ignored; a malformed one is an
+    error that says what it needs."""
+    from companion.errors import InvalidArgument
+    from companion.vision.detector import WindowDetector
+
+    det = WindowDetector()
+    for seed in range(3):
+        img, truth = _colour_scene(None, seed=seed)
+        assert det.detect(img, hint_px=truth + 1.0) is None
+    img, truth = _colour_scene((41.0, 66.0, 62.0))
+    assert det.detect(img, hint_px=truth + np.array([400.0, 0.0])) is not None  # ignored: the search finds it
+    assert det.detect(img, hint_px=truth[::-1]) is not None                    # not clockwise: ignored
+    with pytest.raises(InvalidArgument, match="4 x 2"):
+        det.detect(img, hint_px=np.zeros(6))
+    with pytest.raises(InvalidArgument, match="finite"):
+        det.detect(img, hint_px=np.full((4, 2), np.nan))

@@ -8,6 +8,7 @@ with ``part1`` frames (whole entrance in view, 1.0-2.6 m, +-15 deg), ``empty`` f
 
 * Part 1 found: centre <= 5 px and depth <= 5 % of the truth; wrong: an answer outside that;
 * false positives: any answer on an ``empty`` frame;
+* Part 1 also hinted (``ours_hint``) where the mission would expect the entrance (see :func:`eval_part1`);
 * Part 2 found: centre <= 8 px and depth <= 10 %; wrong: an answer outside that (SIFT on every frame,
   ``track=False``, each frame on its own), without and with a prior from the vehicle's motion
   (``*_prior``: the true pose with odometry's error, see :func:`eval_part2`);
@@ -64,15 +65,36 @@ def _tally(rows: list[str], times: list[float]) -> dict:
     return out
 
 
-def eval_part1(frames) -> dict:
+def eval_part1(frames, hint: bool = True, hint_seed: int = 0) -> dict:
+    """``ours``: Part 1 on each frame on its own; ``plain``: the paper's plain pipeline; with ``hint``,
+    ``ours_hint`` too: Part 1 hinted where the entrance is expected, as the mission hints it with the last
+    detection carried over by the vehicle's motion: the true corners as odometry's error moves them
+    (:func:`companion.vision.track.simulated_prior`, 3 cm and 1.5 deg per axis: 2-7 px at 1-2.6 m, as the
+    in-flight hints were off the detections); on a frame with no entrance, a quad of the entrance's
+    shape and a plausible size placed at random in the frame (a hint from a look-alike elsewhere)."""
+    from companion.vision.track import simulated_prior
+
     det = WindowDetector(PAPER_CAMERA, Window())
-    res = {"ours": ([], []), "plain": ([], [])}
+    res = {"ours": ([], []), "plain": ([], [])} | ({"ours_hint": ([], [])} if hint else {})
+    rng = np.random.default_rng([hint_seed, 0x41E7])
     for f in frames:
         t0 = time.thread_time()
         obs = det.detect(f.image)
         res["ours"][1].append((time.thread_time() - t0) * 1e3)
         res["ours"][0].append(_judge("part1", f, None if obs is None else obs.center_px,
                                      None if obs is None else obs.depth_m))
+        if hint:
+            if f.kind == "empty":
+                w_px = rng.uniform(40.0, 160.0)
+                x, y = rng.uniform(4.0, 476.0 - w_px), rng.uniform(4.0, 356.0 - 0.6 * w_px)
+                h = np.array([[x, y], [x + w_px, y], [x + w_px, y + 0.58 * w_px], [x, y + 0.58 * w_px]])
+            else:
+                h = simulated_prior(f.corners_px, PAPER_CAMERA, Window(), rng).corners_px(PAPER_CAMERA, Window())
+            t0 = time.thread_time()
+            obs = det.detect(f.image, hint_px=h)
+            res["ours_hint"][1].append((time.thread_time() - t0) * 1e3)
+            res["ours_hint"][0].append(_judge("part1", f, None if obs is None else obs.center_px,
+                                              None if obs is None else obs.depth_m))
         t0 = time.thread_time()
         p = plain_detect(cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY))
         res["plain"][1].append((time.thread_time() - t0) * 1e3)
@@ -179,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"vision eval, split {args.split}, up to {args.n} frames per set, 1 thread")
     for name, r in report.items():
-        for who in ("ours", "locator", "ours_prior", "locator_prior", "plain"):
+        for who in ("ours", "ours_hint", "locator", "ours_prior", "locator_prior", "plain"):
             if who not in r:
                 continue
             d = r[who]

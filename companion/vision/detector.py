@@ -57,7 +57,11 @@ The paper's pipeline, made to hold up on real frames:
    inside lit about as the face, of another colour) is refined on the frame projected on the colour step
    from the face to its middle, scaled and blurred, each side with its own step's sign; when no face found
    by its lines has a darker middle, those whose middle differs from the face in colour are taken.  This
-   stage lives in :mod:`companion.vision.face_first`.
+   stage lives in :mod:`companion.vision.face_first`;
+10. last of all, the caller's hint (``detect(bgr, hint_px=...)``: in flight, the last detection carried
+   over by the vehicle's motion) is refined as a face-first prediction (its face where the box geometry
+   puts it), under the same checks but a rectangle test ``_HINT_RECT`` times wider, with a colour
+   projection of its own beyond the frame's ``_MAX_PROJECTED``; such an answer has ``extra["hinted"]``.
 
 A flat printed rectangle of exactly the entrance's shape and polarity cannot be told from the opening in
 one frame; everything else (other aspect ratios, sizes outside ``min_range_m``..``max_range_m``, the
@@ -89,6 +93,9 @@ from companion.errors import InvalidArgument
 _POLARITIES = ("dark", "bright", "either")
 #: The least confidence of an answer predicted from a face found by its lines (its fourth side a guess).
 _LINE_FACE_CONFIDENCE = 0.6
+#: How much wider the rectangle test is for an answer refined from the caller's hint (the entrance was
+#: just seen there): a far, faint opening's sides found on the colour-projected frame are 1-3 px off.
+_HINT_RECT = 2.5
 
 
 class WindowDetector(FaceFirst):
@@ -191,6 +198,7 @@ class WindowDetector(FaceFirst):
         # refinement), refined on the colour-projected frame when that fails (:meth:`_refine_prior`)
         self._faint_priors: list[tuple[np.ndarray, np.ndarray, bool]] = []
         self._grayf: np.ndarray | None = None
+        self._hint: np.ndarray | None = None  # this frame's expected entrance (detect's hint_px)
         self._kernel = np.ones((3, 3), np.uint8)
         self._kernel5 = np.ones((5, 5), np.uint8)
         # shortest outline (in downscaled px) of an entrance at max range, with a margin for tilt
@@ -213,16 +221,23 @@ class WindowDetector(FaceFirst):
         self._aspect_lo, self._aspect_hi = 0.55 * window.aspect, 1.5 * window.aspect
 
     # ------------------------------------------------------------------------------------------
-    def detect(self, bgr: np.ndarray) -> WindowObservation | None:
-        """The entrance in ``bgr`` (H x W x 3 uint8, the camera's size), or None if it is not in view."""
+    def detect(self, bgr: np.ndarray, hint_px: np.ndarray | None = None) -> WindowObservation | None:
+        """The entrance in ``bgr`` (H x W x 3 uint8, the camera's size), or None if it is not in view.
+
+        ``hint_px``: where the entrance is expected (4 x 2 corners TL, TR, BR, BL, px; e.g. the last
+        detection carried over by the vehicle's motion, :meth:`companion.vision.exit.OpeningMemory.
+        entrance_corners_px`); when nothing else passed, it is refined as a face-first prediction, under
+        the same checks (an answer from it has ``extra["hinted"]``)."""
         img = check_bgr(bgr, self.camera)
         gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
         grayf = gray.astype(np.float32)
         self._bgr = img
+        self._hint = None if hint_px is None else self._check_hint(hint_px)
         try:
             found = self._search(gray, grayf, 1, best_only=True)
         finally:
             self._bgr = None
+            self._hint = None
         if not found:
             return None
         best = found[0]
@@ -237,6 +252,7 @@ class WindowDetector(FaceFirst):
                    "rect_error": best.rect_error, "contrast": best.contrast,
                    **({"face_first": 1.0} if best.prior is not None else {}),
                    **({"colour": 1.0} if best.colour else {}),
+                   **({"hinted": 1.0} if best.hinted else {}),
                    **({"face_sides": float(best.face.supported), "face_sides_visible": float(best.face.visible)}
                       if best.face is not None else {})})
 
@@ -254,6 +270,8 @@ class WindowDetector(FaceFirst):
         """
         if method == "face":
             return self._face_quads(gray)
+        if method == "hint":
+            return self._hint_quads()
         return self._quads_from(self._contours(gray, method))
 
     def _contours(self, gray: np.ndarray, method: str) -> list[np.ndarray]:
@@ -370,9 +388,10 @@ class WindowDetector(FaceFirst):
                        best_only: bool) -> list[Candidate]:
         pending: list[Candidate] = []
         tried: list[np.ndarray] = []
-        for stage in (self._methods, self._last_resort):
+        last = self._last_resort + (("hint",) if self._hint is not None and "face" in self._last_resort else ())
+        for stage in (self._methods, last):
             for method in stage:
-                prior = method == "face"
+                prior = method in ("face", "hint")
                 faced: list[np.ndarray] = []
                 for q in self.coarse_quads(gray, method):
                     # a prediction from the face is held to other checks: refined even where a contour was
@@ -428,9 +447,10 @@ class WindowDetector(FaceFirst):
                 failed.append(c.corners)
 
     # ------------------------------------------------------------------------------------------
-    def rect_tolerance(self, corners: np.ndarray) -> float:
-        """Allowed rectangle error for a quad (:func:`~companion.vision.refine.rect_tolerance`)."""
-        return rect_tolerance(corners, self.max_rect_error, self.rect_slack_px)
+    def rect_tolerance(self, corners: np.ndarray, hinted: bool = False) -> float:
+        """Allowed rectangle error for a quad (:func:`~companion.vision.refine.rect_tolerance`); for one
+        refined from the caller's hint ``_HINT_RECT`` times wider."""
+        return rect_tolerance(corners, self.max_rect_error * (_HINT_RECT if hinted else 1.0), self.rect_slack_px)
 
     def _worth_again(self, c: Candidate, q: np.ndarray) -> bool:
         """A rejected first refinement that moved well away from its coarse quad and came close to the
@@ -459,7 +479,7 @@ class WindowDetector(FaceFirst):
                 return False
         elif c.support.min() < self.min_support:
             return False
-        if c.rect_error > self.rect_tolerance(c.corners):
+        if c.rect_error > self.rect_tolerance(c.corners, c.hinted):
             return False
         if not c.fill <= (self.max_fill if c.prior is None else 0.8):  # light middle: a framed poster
             return False
@@ -491,11 +511,16 @@ class WindowDetector(FaceFirst):
         return c.face.ok(self.min_face_sides)
 
     def _refine(self, grayf: np.ndarray, quad: np.ndarray, radius: int, lenient: bool = False,
-                polarity: str | None = None) -> Candidate | None:
+                polarity: str | None = None, hinted: bool = False) -> Candidate | None:
         """:func:`~companion.vision.refine.refine_quad` with this detector's settings; ``lenient`` (a quad
-        predicted from the box face): two sides may be as faint as ``face_first_support``."""
-        return refine_quad(grayf, quad, radius, camera=self.camera, window=self.window,
+        predicted from the box face): two sides may be as faint as ``face_first_support``; ``hinted`` (the
+        caller's hint): the rectangle test ``_HINT_RECT`` times wider."""
+        cand = refine_quad(grayf, quad, radius, camera=self.camera, window=self.window,
                            polarity=self.polarity if polarity is None else polarity,
                            min_contrast=self.min_contrast, min_support=self.min_support,
-                           max_rect_error=self.max_rect_error, rect_slack_px=self.rect_slack_px,
+                           max_rect_error=self.max_rect_error * (_HINT_RECT if hinted else 1.0),
+                           rect_slack_px=self.rect_slack_px,
                            weak_support=self.face_first_support if lenient else None)
+        if cand is not None:
+            cand.hinted = hinted
+        return cand

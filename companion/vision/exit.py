@@ -71,10 +71,21 @@ class OpeningMemory:
 
     def exit_prior(self, position_ned_m, roll_rad: float, pitch_rad: float, yaw_rad: float) -> OpeningPrior | None:
         """The opening as the camera sees it from inside, facing out; None when unknown or not ahead."""
+        return self._prior(math.pi, position_ned_m, roll_rad, pitch_rad, yaw_rad)
+
+    def entrance_corners_px(self, camera: CameraModel, window: Window, position_ned_m, roll_rad: float,
+                            pitch_rad: float, yaw_rad: float) -> np.ndarray | None:
+        """The entrance's corners (TL, TR, BR, BL, px) as the camera sees it from outside now, facing in;
+        None when unknown or not ahead."""
+        prior = self._prior(0.0, position_ned_m, roll_rad, pitch_rad, yaw_rad)
+        return None if prior is None else prior.corners_px(camera, window)
+
+    def _prior(self, turn_rad: float, position_ned_m, roll_rad: float, pitch_rad: float,
+               yaw_rad: float) -> OpeningPrior | None:
         if self.center_ned_m is None or self.through_yaw_rad is None:
             return None
         try:
-            prior = prior_from_odometry(self.center_ned_m, self.through_yaw_rad + math.pi, position_ned_m, roll_rad,
+            prior = prior_from_odometry(self.center_ned_m, self.through_yaw_rad + turn_rad, position_ned_m, roll_rad,
                                         pitch_rad, yaw_rad, sigma_t_m=self.sigma_t_m, sigma_r_rad=self.sigma_r_rad,
                                         mount=self.mount)
         except InvalidArgument:  # behind the camera

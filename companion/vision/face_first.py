@@ -6,7 +6,8 @@ plane's homography, behind a cheap region gate (:func:`~companion.vision.face.fa
 :meth:`FaceFirst._refine_prior` refines a prediction on the opening's edges, and a faint one (its middle
 less than ``_FAINT_STEP`` grey levels darker than the face, or not darker at all) also on the frame
 projected on the colour step from the face to its middle (:func:`~companion.vision.face.colour_projection`),
-each side with its own sign, its corners then polished on the frame itself.
+each side with its own sign, its corners then polished on the frame itself.  The caller's hint (where the
+entrance is expected, :meth:`FaceFirst._hint_quads`) is one more such prediction.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import cv2
 import numpy as np
 
 from companion.config import Window
+from companion.errors import InvalidArgument
 from companion.vision import quad as Q
 from companion.vision.face import colour_projection, face_ring_contrast, face_ring_step
 from companion.vision.face_lines import best_line_faces
@@ -83,10 +85,39 @@ class FaceFirst:
                     self._faint_priors.append((q, fq, grey_ok))
         return out
 
-    def _colour_image(self, face_quad: np.ndarray) -> np.ndarray | None:
+    def _hint_quads(self) -> list[np.ndarray]:
+        """The caller's hint (:meth:`~companion.vision.detector.WindowDetector.detect`'s ``hint_px``) as a
+        face-first prediction, its face outline where the box geometry puts it (faint, as the face's own
+        predictions, when its middle is less than ``_FAINT_STEP`` darker than that face ring)."""
+        q, small = self._hint, self._cache.get("small") if self._cache is not None else None
+        if q is None or self.box is None or small is None:
+            return []
+        fw, fh = self.box.width_m / 2.0, self.box.height_m / 2.0
+        face_m = np.array([[-fw, -fh], [fw, -fh], [fw, fh], [-fw, fh]], np.float32).reshape(-1, 1, 2)
+        hwf = cv2.getPerspectiveTransform(self.window.corners_m().astype(np.float32), q.astype(np.float32))
+        fq = cv2.perspectiveTransform(face_m, hwf).reshape(4, 2).astype(np.float64)
+        step = face_ring_contrast(small, fq, self.window, self.box, scale=self.scale)
+        if step < _FAINT_STEP:
+            self._faint_priors.append((q, fq, step >= self.face_first_contrast))
+        return [q]
+
+    def _check_hint(self, hint_px: np.ndarray) -> np.ndarray | None:
+        """``hint_px`` as 4 x 2 float64 corners, or None when it cannot be the entrance in full view here
+        (outside the frame, not a convex clockwise quad, of an implausible size); a malformed one is an
+        error."""
+        q = np.asarray(hint_px, np.float64)
+        if q.shape != (4, 2) or not np.all(np.isfinite(q)):
+            raise InvalidArgument(f"hint_px must be 4 x 2 finite corners (TL, TR, BR, BL), got shape {q.shape}")
+        if not (Q.corners_inside(q, self.camera, self.border_px).all() and Q.is_convex_clockwise(q)
+                and self._plausible_size(q)):
+            return None
+        return q
+
+    def _colour_image(self, face_quad: np.ndarray, hinted: bool = False) -> np.ndarray | None:
         """The frame projected on the colour step from the face ring to the opening's middle, the opening
         the darker (:func:`~companion.vision.face.colour_projection`), or None when that step is shorter
-        than ``face_first_colour``, colour is off or this frame had its ``_MAX_PROJECTED``: an opening lit
+        than ``face_first_colour``, colour is off or this frame had its ``_MAX_PROJECTED`` (the caller's hint,
+        ``hinted``, has one of its own, beyond those): an opening lit
         about as the face, of another colour, has no grey contrast (a tan face, a grey-green interior) but a
         colour step of 5-10 levels.  The projection is scaled so that the step is at least ``_COLOUR_STEP``
         levels and blurred (7 x 7): under sensor noise of 4-6 levels a step of 5-10 passes the edge search's
@@ -94,9 +125,10 @@ class FaceFirst:
         A face seen at a slant shows the box's inner side wall through the opening, darker or lighter than
         its back wall, so the sides' steps may differ in sign: the refinement takes each side's own."""
         cache = self._cache if self._cache is not None else {}
-        if self.face_first_colour is None or self._bgr is None or cache.get("projected", 0) >= _MAX_PROJECTED:
+        if self.face_first_colour is None or self._bgr is None or (
+                not hinted and cache.get("projected", 0) >= _MAX_PROJECTED):
             return None
-        cache["projected"] = cache.get("projected", 0) + 1
+        cache["projected"] = cache.get("projected", 0) + (not hinted)
         return colour_projection(self._bgr, self._small_bgr(), face_quad, self.window, self.box, scale=self.scale,
                                  min_step=self.face_first_colour, step_to=_COLOUR_STEP)
 
@@ -130,7 +162,7 @@ class FaceFirst:
             cand = self._refine_prior_on(grayf, self.polarity, q, radius)
             if faint is None or cand is not None and self._accept(cand, face=False):
                 return cand
-        projected = self._colour_image(faint[1])
+        projected = self._colour_image(faint[1], hinted=q is self._hint)
         if projected is None:
             return cand
         again = self._refine_prior_on(projected, "sides", q, radius)
@@ -141,7 +173,7 @@ class FaceFirst:
             return again
         # the projection is blurred: its corners polished on the frame itself, each side with its own sign
         # (yaw's trapezoid is a pixel or two of edge height), kept where that passes and stays close
-        polish = self._refine(grayf, again.corners, 4, lenient=True, polarity="sides")
+        polish = self._refine(grayf, again.corners, 4, lenient=True, polarity="sides", hinted=again.hinted)
         if polish is not None:
             polish.prior, polish.line_face, polish.colour = again.prior, again.line_face, True
             if self._accept(polish, face=False) and np.abs(polish.corners - again.corners).max() <= _POLISH_PX:
@@ -155,14 +187,15 @@ class FaceFirst:
         if fit is None:
             return None
         line_face = any(q is p for p in self._line_priors)
-        cand = self._refine(grayf, q, radius, lenient=True, polarity=polarity)
+        hinted = q is self._hint
+        cand = self._refine(grayf, q, radius, lenient=True, polarity=polarity, hinted=hinted)
         if cand is not None:
             cand.prior, cand.line_face = q, line_face
             if self._accept(cand, face=False):
                 return cand
         if not self.face_first_fit or line_face:
             return cand
-        again = self._refine(grayf, fit[0], radius=2, lenient=True, polarity=polarity)
+        again = self._refine(grayf, fit[0], radius=2, lenient=True, polarity=polarity, hinted=hinted)
         if again is None:
             return cand
         again.prior, again.line_face = q, line_face

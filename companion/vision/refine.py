@@ -35,6 +35,7 @@ class Candidate:
     prior: np.ndarray | None = None  # the opening predicted from the box face's outline (face-first)
     line_face: bool = False    # that face found from its sides' lines, not as an edge loop
     colour: bool = False       # found on the colour-projected frame (a faint face-first prediction)
+    hinted: bool = False       # predicted by the caller's hint (detect's hint_px), not by the face
 
 
 def rect_tolerance(corners: np.ndarray, max_rect_error: float, rect_slack_px: float) -> float:
