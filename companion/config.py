@@ -93,6 +93,12 @@ class Box:
         require(self.wall_thickness_m < min(self.width_m, self.height_m, self.depth_m) / 4,
                  "box.wall_thickness_m must be much smaller than the box")
 
+    def face_corners_m(self) -> np.ndarray:
+        """The front face's corners TL, TR, BR, BL in the entrance's plane frame (x right, y down, origin at
+        the entrance centre, which is centred on the face), 4 x 2."""
+        w, h = self.width_m / 2.0, self.height_m / 2.0
+        return np.array([[-w, -h], [w, -h], [w, h], [-w, h]], dtype=np.float64)
+
 
 @dataclass(frozen=True)
 class Airframe:

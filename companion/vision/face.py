@@ -150,9 +150,7 @@ def face_evidence(image: np.ndarray, corners: np.ndarray, window: Window, box: B
     counts as in view when ``min_visible`` of it is (a side cut by the image border is evidence too)."""
     grayf = image
     hgr = Q.plane_homography(corners, window)
-    fw, fh = box.width_m / 2, box.height_m / 2
-    face = np.array([[-fw, -fh], [fw, -fh], [fw, fh], [-fw, fh]], np.float64)
-    pf = cv2.perspectiveTransform(face.reshape(-1, 1, 2), hgr).reshape(4, 2)
+    pf = cv2.perspectiveTransform(box.face_corners_m().reshape(-1, 1, 2), hgr).reshape(4, 2)
     if not np.all(np.isfinite(pf)) or not Q.is_convex_clockwise(pf):
         return FaceEvidence(0, 0)
     band = max(3.0, band_frac * float(np.hypot(*(pf[2] - pf[0]))))
@@ -182,8 +180,8 @@ def face_ring_step(small: np.ndarray, face_quad_px: np.ndarray, window: Window, 
     ch = 1 if small.ndim == 2 else small.shape[2]
     fw, fh = box.width_m / 2.0, box.height_m / 2.0
     ww, wh = window.width_m / 2.0, window.height_m / 2.0
-    face_m = np.array([[-fw, -fh], [fw, -fh], [fw, fh], [-fw, fh]], np.float32)
-    hgr = cv2.getPerspectiveTransform(face_m, np.asarray(face_quad_px, np.float32).reshape(4, 2))
+    hgr = cv2.getPerspectiveTransform(box.face_corners_m().astype(np.float32),
+                                      np.asarray(face_quad_px, np.float32).reshape(4, 2))
     off = 0.5 * scale - 0.5
     to_small = np.array([[scale, 0.0, off], [0.0, scale, off], [0.0, 0.0, 1.0]]) @ hgr
 

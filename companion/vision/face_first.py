@@ -51,8 +51,7 @@ class FaceFirst:
                 self.camera, Window(self.box.width_m, self.box.height_m), polarity="either", scale=self.scale,
                 min_range_m=self.min_range_m, max_range_m=self.max_range_m, max_rect_error=self.max_rect_error,
                 max_candidates=8, box=None, face_check=False, fallback=False, coarse_slack_px=self.coarse_slack_px)
-        fw, fh = self.box.width_m / 2.0, self.box.height_m / 2.0
-        face_m = np.array([[-fw, -fh], [fw, -fh], [fw, fh], [-fw, fh]], np.float32)
+        face_m = self.box.face_corners_m().astype(np.float32)
         win_m = self.window.corners_m().reshape(-1, 1, 2)
         out = []
         small = self._cache.get("small") if self._cache is not None else None
@@ -92,10 +91,8 @@ class FaceFirst:
         q, small = self._hint, self._cache.get("small") if self._cache is not None else None
         if q is None or self.box is None or small is None:
             return []
-        fw, fh = self.box.width_m / 2.0, self.box.height_m / 2.0
-        face_m = np.array([[-fw, -fh], [fw, -fh], [fw, fh], [-fw, fh]], np.float32).reshape(-1, 1, 2)
         hwf = cv2.getPerspectiveTransform(self.window.corners_m().astype(np.float32), q.astype(np.float32))
-        fq = cv2.perspectiveTransform(face_m, hwf).reshape(4, 2).astype(np.float64)
+        fq = cv2.perspectiveTransform(self.box.face_corners_m().reshape(-1, 1, 2), hwf).reshape(4, 2)
         step = face_ring_contrast(small, fq, self.window, self.box, scale=self.scale)
         if step < _FAINT_STEP:
             self._faint_priors.append((q, fq, step >= self.face_first_contrast))
