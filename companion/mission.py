@@ -142,8 +142,9 @@ class Perception:
         ``confirm_frames``, ``confirm_spread_m``, ``confirm_baseline_m``; see
         :class:`companion.vision.confirm.EntranceConfirmer`): the same place in the odometry frame while the
         vehicle moves, as a real opening is and a look-alike print is not.  The entrance's place in the
-        odometry frame is remembered for the exit's prediction."""
-        if obs.pose is None:
+        odometry frame is remembered for the exit's prediction.  Only Part 1's own contour answers are
+        confirmed; anything else (no pose, another source) comes back as it is."""
+        if obs.pose is None or obs.source != "contour":
             return obs
         v = self.confirmer.update(obs.pose.center_cam_m, time_s, tel.position_ned_m, tel.roll_rad,
                                   tel.pitch_rad, tel.yaw_rad)
@@ -368,7 +369,7 @@ class _Mission:
                 self.vision_ms.append(vision_ms)
         tel = self.vehicle.telemetry()
         now = self.vehicle.clock()
-        if obs is not None and obs.source == "contour" and ctl.vision == "entrance":
+        if obs is not None and ctl.vision == "entrance":
             obs = self.perception.confirm(obs, frame.time_s, ctl.exposure_pose(frame.time_s, tel))
         decision = ctl.step(obs, tel, now, frame_time_s=frame.time_s if vision_ms is not None else None)
         info = ctl.info  # what the decision was made on, before an action moves the phase on

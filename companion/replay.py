@@ -212,7 +212,7 @@ def replay(source: ReplaySource, config: MissionConfig | None = None, *, referen
                 # and the exit is predicted from the entrance (a plain video has no pose, and neither)
                 tel = _telemetry(row, tick.t_s) if (row or {}).get("tel") else None
                 obs = perception.observe(vision, tick.image, tick.t_s, tel)
-                if obs is not None and tel is not None and vision == "entrance" and obs.source == "contour":
+                if obs is not None and tel is not None and vision == "entrance":
                     obs = perception.confirm(obs, tick.t_s, tel)
                 detections += obs is not None
         recorded = (row or {}).get("obs")

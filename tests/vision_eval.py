@@ -77,12 +77,16 @@ def eval_part1(frames, hint: bool = True, hint_seed: int = 0) -> dict:
     det = WindowDetector(PAPER_CAMERA, Window())
     res = {"ours": ([], []), "plain": ([], [])} | ({"ours_hint": ([], [])} if hint else {})
     rng = np.random.default_rng([hint_seed, 0x41E7])
-    for f in frames:
+
+    def run(key, f, hint_px=None):
         t0 = time.thread_time()
-        obs = det.detect(f.image)
-        res["ours"][1].append((time.thread_time() - t0) * 1e3)
-        res["ours"][0].append(_judge("part1", f, None if obs is None else obs.center_px,
-                                     None if obs is None else obs.depth_m))
+        obs = det.detect(f.image, hint_px=hint_px)
+        res[key][1].append((time.thread_time() - t0) * 1e3)
+        res[key][0].append(_judge("part1", f, None if obs is None else obs.center_px,
+                                  None if obs is None else obs.depth_m))
+
+    for f in frames:
+        run("ours", f)
         if hint:
             if f.kind == "empty":
                 w_px = rng.uniform(40.0, 160.0)
@@ -90,11 +94,7 @@ def eval_part1(frames, hint: bool = True, hint_seed: int = 0) -> dict:
                 h = np.array([[x, y], [x + w_px, y], [x + w_px, y + 0.58 * w_px], [x, y + 0.58 * w_px]])
             else:
                 h = simulated_prior(f.corners_px, PAPER_CAMERA, Window(), rng).corners_px(PAPER_CAMERA, Window())
-            t0 = time.thread_time()
-            obs = det.detect(f.image, hint_px=h)
-            res["ours_hint"][1].append((time.thread_time() - t0) * 1e3)
-            res["ours_hint"][0].append(_judge("part1", f, None if obs is None else obs.center_px,
-                                              None if obs is None else obs.depth_m))
+            run("ours_hint", f, h)
         t0 = time.thread_time()
         p = plain_detect(cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY))
         res["plain"][1].append((time.thread_time() - t0) * 1e3)

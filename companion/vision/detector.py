@@ -450,7 +450,10 @@ class WindowDetector(FaceFirst):
     def rect_tolerance(self, corners: np.ndarray, hinted: bool = False) -> float:
         """Allowed rectangle error for a quad (:func:`~companion.vision.refine.rect_tolerance`); for one
         refined from the caller's hint ``_HINT_RECT`` times wider."""
-        return rect_tolerance(corners, self.max_rect_error * (_HINT_RECT if hinted else 1.0), self.rect_slack_px)
+        return rect_tolerance(corners, self._max_rect_error(hinted), self.rect_slack_px)
+
+    def _max_rect_error(self, hinted: bool) -> float:
+        return self.max_rect_error * (_HINT_RECT if hinted else 1.0)
 
     def _worth_again(self, c: Candidate, q: np.ndarray) -> bool:
         """A rejected first refinement that moved well away from its coarse quad and came close to the
@@ -518,7 +521,7 @@ class WindowDetector(FaceFirst):
         cand = refine_quad(grayf, quad, radius, camera=self.camera, window=self.window,
                            polarity=self.polarity if polarity is None else polarity,
                            min_contrast=self.min_contrast, min_support=self.min_support,
-                           max_rect_error=self.max_rect_error * (_HINT_RECT if hinted else 1.0),
+                           max_rect_error=self._max_rect_error(hinted),
                            rect_slack_px=self.rect_slack_px,
                            weak_support=self.face_first_support if lenient else None)
         if cand is not None:
