@@ -58,10 +58,12 @@ The paper's pipeline, made to hold up on real frames:
    from the face to its middle, scaled and blurred, each side with its own step's sign; when no face found
    by its lines has a darker middle, those whose middle differs from the face in colour are taken.  This
    stage lives in :mod:`companion.vision.face_first`;
-10. last of all, the caller's hint (``detect(bgr, hint_px=...)``: in flight, the last detection carried
-   over by the vehicle's motion) is refined as a face-first prediction (its face where the box geometry
-   puts it), under the same checks but a rectangle test ``_HINT_RECT`` times wider, with a colour
-   projection of its own beyond the frame's ``_MAX_PROJECTED``; such an answer has ``extra["hinted"]``.
+10. the caller's hint (``detect(bgr, hint_px=...)``: in flight, the last detection carried over by the
+   vehicle's motion) is refined as a face-first prediction (its face where the box geometry puts it),
+   under the same checks but a rectangle test ``_HINT_RECT`` times wider, with a colour projection of its
+   own beyond the frame's ``_MAX_PROJECTED``; such an answer has ``extra["hinted"]``.  It is tried in the
+   last-resort stage just before the face's own predictions (9): one prediction costs less than the
+   face search (on the tuning frames that only the hint finds, 14.9 ms a frame against 18.2 ms after it).
 
 A flat printed rectangle of exactly the entrance's shape and polarity cannot be told from the opening in
 one frame; everything else (other aspect ratios, sizes outside ``min_range_m``..``max_range_m``, the
@@ -226,8 +228,8 @@ class WindowDetector(FaceFirst):
 
         ``hint_px``: where the entrance is expected (4 x 2 corners TL, TR, BR, BL, px; e.g. the last
         detection carried over by the vehicle's motion, :meth:`companion.vision.exit.OpeningMemory.
-        entrance_corners_px`); when nothing else passed, it is refined as a face-first prediction, under
-        the same checks (an answer from it has ``extra["hinted"]``)."""
+        entrance_corners_px`); when the contour stages found nothing, it is refined as a face-first
+        prediction, before the face's own, under the same checks (an answer from it has ``extra["hinted"]``)."""
         img = check_bgr(bgr, self.camera)
         gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
         grayf = gray.astype(np.float32)
@@ -388,7 +390,12 @@ class WindowDetector(FaceFirst):
                        best_only: bool) -> list[Candidate]:
         pending: list[Candidate] = []
         tried: list[np.ndarray] = []
-        last = self._last_resort + (("hint",) if self._hint is not None and "face" in self._last_resort else ())
+        last = self._last_resort
+        if self._hint is not None and "face" in last:
+            # the caller's hint before the face's own predictions: one prediction where the entrance was,
+            # against the face search's colour projections (about 20 ms a frame on a colour-only entrance)
+            k = last.index("face")
+            last = last[:k] + ("hint",) + last[k:]
         for stage in (self._methods, last):
             for method in stage:
                 prior = method in ("face", "hint")
