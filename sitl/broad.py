@@ -7,7 +7,8 @@ conditions the vision is judged on in worlds it was never tuned in:
   face (prints, screens, shelves, picture frames), 0.5-1.6 x the entrance's size, so that from the
   camera's range they look like the entrance at another distance;
 * **interiors** lit 0.3-1 x the room and, half of the time, *plainly* textured: soft blotches and a few
-  flat-coloured shapes instead of printed cardboard (what SIFT finds least to hold on to);
+  flat-coloured shapes instead of printed cardboard (what SIFT finds least to hold on to); from inside, on
+  request, a room beyond *darker* than the box's lit inside, its lit floor across the opening;
 * **sensor**: gain 0.6-1.3, offset, shading, sensor noise sigma up to 8, blur up to 1.5 px, JPEG at the
   Tello's bitrate (quality 50-70) on every frame;
 * **views**: Part 1 from 1.0-2.6 m, yaw +-15 deg, the whole entrance in view; Part 2 from inside at
@@ -26,6 +27,7 @@ import cv2
 import numpy as np
 
 from companion.config import PAPER_CAMERA, CameraModel, Window
+from companion.errors import InvalidArgument
 from sitl import synthetic as S
 from sitl import textures as T
 
@@ -147,9 +149,34 @@ def empty_item(seed: int, camera: CameraModel = PAPER_CAMERA, window: Window = W
     return Item("empty", seed, world.render(pose, broad_degrade(rng), camera, seed=int(rng.integers(0, 2**31))))
 
 
-def inside_world(seed: int, window: Window = Window(), *, plain: bool | None = None) -> S.WallWorld:
+def inside_world(seed: int, window: Window = Window(), *, plain: bool | None = None,
+                 beyond: str = "lighter") -> S.WallWorld:
     """The box's front wall from inside, lit 0.3-1 x the room beyond the opening, plainly textured with
-    probability 1/2 (or as ``plain`` says)."""
+    probability 1/2 (or as ``plain`` says).
+
+    ``beyond="darker"``: the room seen through the opening is *darker* than the box's lit inside (0.35-0.8
+    of the wall's level; a dim room, a dark wall beyond), with the room's lit floor across the lower
+    10-45 % of the view through it (1.6-2.4 x the room's level): the opening's edges change polarity
+    at the horizon, and its inside is no bright quad."""
+    if beyond not in ("lighter", "darker"):
+        raise InvalidArgument(f"beyond must be 'lighter' or 'darker', got {beyond!r}")
+    world = _inside_world(seed, window, plain)
+    if beyond == "darker":
+        rng = np.random.default_rng([seed, 5])  # its own draws: the "lighter" worlds stay as they were
+        wall_level = float(np.median(world.wall))
+        bg = world.background.astype(np.float32)
+        bg *= wall_level * float(rng.uniform(0.35, 0.8)) / max(1.0, float(np.median(bg)))
+        h = bg.shape[0]
+        # the background plane (``behind_m`` beyond the wall) is centred on the opening, which shows of it,
+        # from 0.75 m, (0.75 + behind) / 0.75 times its own height: the floor across its lower 10-45 %
+        seen_half_m = 0.5 * window.height_m * (0.75 + world.behind_m) / 0.75
+        horizon = int(h / 2 + (1.0 - 2.0 * float(rng.uniform(0.10, 0.45))) * seen_half_m * world.bg_px_per_m)
+        bg[horizon:] *= float(rng.uniform(1.6, 2.4))
+        world.background = np.clip(bg, 0, 255).astype(np.uint8)
+    return world
+
+
+def _inside_world(seed: int, window: Window, plain: bool | None) -> S.WallWorld:
     rng = np.random.default_rng([seed, 3])
     world = S.WallWorld(int(rng.integers(0, 2**31)), window, kind="inside")
     plain = bool(rng.random() < 0.5) if plain is None else plain

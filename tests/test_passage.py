@@ -467,7 +467,12 @@ def test_exit_not_seen_holds_searches_in_place_then_retraces_the_entry_path():
     tel = inside_telemetry(14.1, c, 0.6, off_m=0.05)   # 5 cm to the left of the line, facing the exit
     assert c.step(None, tel, 14.1).command == HOVER                      # stop first
     hold = c.step(None, tel, 14.8).command                               # then hold on the entry line
-    assert hold.right_m_s == pytest.approx(0.05, abs=1e-3) and abs(hold.forward_m_s) < 1e-3
+    assert hold.right_m_s == pytest.approx(0.05, abs=1e-3)
+    # ... backing (facing the exit) from 0.6 m to where the exit is all in view, the middle of Part 2's band
+    # (0.825 m), at the hold's 0.15 m/s at most
+    assert hold.forward_m_s == pytest.approx(-0.15, abs=1e-6)
+    there = c.step(None, inside_telemetry(14.9, c, 0.825, off_m=0.05), 14.9).command
+    assert abs(there.forward_m_s) < 1e-3 and there.right_m_s == pytest.approx(0.05, abs=1e-3)
     assert hold.yaw_rate_rad_s == 0.0
     swing = [c.step(None, tel, 14.1 + s).command for s in (1.7, 2.2, 2.7, 3.5, 4.0, 4.5)]
     rates = [cmd.yaw_rate_rad_s for cmd in swing]
@@ -747,3 +752,16 @@ def test_a_search_after_glimpses_advances_toward_their_estimate_after_its_first_
     bearing = yaw + math.atan2(move.right_m, move.forward_m)
     assert bearing == pytest.approx(math.atan2(-0.5 - here[1], 3.6 - here[0]), abs=0.02)
     assert c.closed_in_m == pytest.approx(math.hypot(back.forward_m, back.right_m) + min(0.5, want), abs=0.03)
+
+
+def test_exit_view_keeps_the_back_wall_margin_and_the_camera_offset():
+    from companion.config import CameraMount
+    from companion.control.inside import exit_view_m
+
+    def view(forward_m: float) -> float:
+        return exit_view_m(CFG.box, CFG.airframe, CFG.thresholds, CameraMount(offset_frd_m=(forward_m, 0.0, 0.0)))
+
+    assert view(0.0) == pytest.approx(0.825, abs=1e-9)   # the middle of (D_t3, D_t4) = (0.70, 0.95) m
+    assert view(0.05) == pytest.approx(0.875, abs=1e-9)  # a camera 5 cm ahead is 5 cm nearer the exit
+    # 20 cm ahead: the back wall's margin decides (1.2 m - 1 cm wall - 12 cm airframe radius - 10 cm)
+    assert view(0.20) == pytest.approx(1.2 - 0.01 - 0.17 / math.sqrt(2) - 0.1, abs=1e-9)

@@ -76,3 +76,25 @@ def test_sensor_model_compresses_and_blurs():
     assert 0.3 < d_jpeg < 8.0
     lap = {k: float(np.abs(cv2.Laplacian(v.mean(axis=2), cv2.CV_32F)).mean()) for k, v in imgs.items()}
     assert lap["blur"] < 0.7 * lap["raw"]
+
+
+def test_inside_world_with_a_darker_room_beyond_and_its_lit_floor():
+    from companion.config import PAPER_CAMERA
+    from companion.errors import InvalidArgument
+    from sitl import broad as B
+    from sitl import synthetic as Syn
+
+    lighter, darker = B.inside_world(5), B.inside_world(5, beyond="darker")
+    assert np.array_equal(lighter.wall, darker.wall)  # the same box; only the room beyond differs
+    assert np.array_equal(lighter.background, B.inside_world(5, beyond="lighter").background)
+    sc = darker.render(Syn.ViewPose(distance_m=0.75), Syn.Degrade(), PAPER_CAMERA, seed=1)
+    c = np.asarray(sc.corners_px)
+    x0, x1, y0, y1 = int(c[:, 0].min()) + 8, int(c[:, 0].max()) - 8, int(c[:, 1].min()) + 8, int(c[:, 1].max()) - 8
+    gray = cv2.cvtColor(sc.image, cv2.COLOR_BGR2GRAY).astype(float)
+    wall = np.median(np.concatenate([gray[y0:y1, max(0, x0 - 40):x0 - 16].ravel(), gray[y0:y1, x1 + 16:x1 + 40].ravel()]))
+    rows = np.median(gray[y0:y1, x0:x1], axis=1)
+    assert rows[0] < 0.85 * wall                  # the room above the horizon darker than the box's inside
+    assert rows[-1] > 1.4 * rows[0]               # its lit floor below it, across the opening's lower part
+    assert (rows > 1.4 * rows[0]).mean() <= 0.55  # ... across no more than about half of it
+    with pytest.raises(InvalidArgument):
+        B.inside_world(5, beyond="dim")

@@ -126,3 +126,26 @@ def test_face_first_fit_moves_the_prediction_onto_faint_edges():
     on, off = judged(WindowDetector()), judged(WindowDetector(face_first_fit=False))
     assert on.count("found") >= 4 and off.count("found") <= 1, (on, off)
     assert "wrong" not in on and "wrong" not in off
+
+
+def test_exit_found_in_flight_through_a_dark_room_by_its_contour_where_the_prior_puts_it():
+    """Tuning flights 300003 and 300008 of :func:`tests.vision_sets.flight_part2_set`, the room beyond darker
+    than the box's lit inside: no bright quad, and the edges cannot tell the horizon from the bottom side;
+    the contour of either polarity where the odometry puts the opening
+    (:meth:`companion.vision.exit.ExitFinder.whole_opening`) finds 28 of 60 when written, none without it,
+    with no wrong answer, and captures both references from it."""
+    res = E.eval_part2_flight([f for g in (300_003, 300_008) for f in V.flight_part2_set(1, 30, g, "darker")])
+    assert res["ours"]["found"] >= 24 and res["ours"]["wrong"] == 0 and res["captured"] == 2, res
+
+
+def test_part2_flights_on_held_out_dark_and_lighter_rooms():
+    """Held-out flights (30 frames after the half turn, no reference given, the reference captured in
+    flight, :func:`tests.vision_eval.eval_part2_flight`): the room beyond lighter than the box's inside, and
+    darker with its lit floor across the opening.  When written: 85 / 90 found, no wrong answer, every
+    reference captured; dark rooms 32 / 90, one wrong answer, 1 of 3 references captured (the same with and
+    without the contour of either polarity: these three flights' openings give no clean quad).  The dark room
+    is where Part 2 is weakest (issue 9): no bright quad, and a horizon that the edges take for a side."""
+    lighter = E.eval_part2_flight(V.flight_part2_set(3, 30, BASE + 3000, "lighter"))
+    darker = E.eval_part2_flight(V.flight_part2_set(3, 30, BASE + 3000, "darker"))
+    assert lighter["ours"]["found"] >= 80 and lighter["ours"]["wrong"] == 0 and lighter["captured"] == 3, lighter
+    assert darker["ours"]["found"] >= 28 and darker["ours"]["wrong"] <= 1 and darker["captured"] >= 1, darker

@@ -83,3 +83,26 @@ def test_a_reference_is_captured_from_the_edges_when_the_opening_is_no_bright_qu
     # the next frame is located by the homography on the captured reference
     nxt = finder.observe(sc.image, 5.2, prior)
     assert nxt is not None and nxt.source == "homography"
+
+
+def test_whole_opening_through_a_darker_room_only_where_the_prior_puts_it():
+    """The room beyond darker than the box's lit inside (its lit floor across the opening's bottom, the
+    broadened inside world 300004 of the tuning flights): no bright quad; with the odometry's prediction the
+    contour of either polarity finds it, and the same answer is refused when the prediction is elsewhere."""
+    from sitl import broad as B
+    from companion.vision.track import OpeningPrior
+
+    world = B.inside_world(300_004, beyond="darker")
+    sc = world.render(S.ViewPose(distance_m=0.8), S.Degrade(), CAM, seed=3)
+    finder = ExitFinder(CAM, WIN)
+    assert finder.bright.detect(sc.image) is None and finder.whole_opening(sc.image) is None
+    prior = T.simulated_prior(sc.corners_px, CAM, WIN, np.random.default_rng(1))
+    obs = finder.whole_opening(sc.image, prior)
+    assert obs is not None and obs.source == "contour"
+    assert math.hypot(obs.center_px[0] - sc.center_px[0], obs.center_px[1] - sc.center_px[1]) < 3.0
+    assert abs(obs.depth_m - sc.depth_m) < 0.03 * sc.depth_m
+    # the prediction 25 cm to the side (some 4 sigma at this range), or 20 cm nearer: not where it is
+    t = np.asarray(prior.tvec_m)
+    for dt in ((0.25, 0.0, 0.0), (0.0, 0.0, -0.2)):
+        off = OpeningPrior(prior.rvec, tuple(t + dt), prior.sigma_t_m, prior.sigma_r_rad)
+        assert finder.whole_opening(sc.image, off) is None

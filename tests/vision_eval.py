@@ -12,6 +12,9 @@ with ``part1`` frames (whole entrance in view, 1.0-2.6 m, +-15 deg), ``empty`` f
 * Part 2 found: centre <= 8 px and depth <= 10 %; wrong: an answer outside that (SIFT on every frame,
   ``track=False``, each frame on its own), without and with a prior from the vehicle's motion
   (``*_prior``: the true pose with odometry's error, see :func:`eval_part2`);
+* Part 2 over flights (``synthetic/flight``, ``synthetic/flight_dark_room``: 30 consecutive frames after
+  the half turn, no reference given, the room beyond lighter or darker than the box's inside; see
+  :func:`eval_part2_flight`): as the mission runs it, the reference captured in flight;
 * median ms per frame on one core (``cv2.setNumThreads(1)``; the thread's CPU time, so other load on the
   machine does not count), Part 2 also the mean.
 
@@ -104,17 +107,20 @@ def eval_part1(frames, hint: bool = True, hint_seed: int = 0) -> dict:
 
 def eval_part2(frames, plain: bool = True, prior: bool = True, prior_seed: int = 0) -> dict:
     """``locator``: the homography locator alone (SIFT every frame); ``ours``: Part 2 as the mission runs
-    it, the locator and, when it has no answer, the bright opening (``WindowDetector(polarity="bright")``,
-    whole opening in view only); ``plain``: the paper's plain way.  With ``prior``, ``locator_prior`` and
-    ``ours_prior`` too: the same with a prediction of the opening from the vehicle's motion, the true pose
+    it, the locator and, when it has no answer, the opening's contour
+    (:meth:`~companion.vision.exit.ExitFinder.whole_opening`: the bright opening; whole opening in view
+    only); ``plain``: the paper's plain way.  With ``prior``, ``locator_prior`` and ``ours_prior`` too: the
+    same with a prediction of the opening from the vehicle's motion (the contour then of either polarity,
+    where the prediction puts the opening), the true pose
     with the error odometry makes (:func:`companion.vision.track.simulated_prior`: 3 cm and 1.5 deg per
     axis, declared as 4 cm and 3 deg); a world whose reference is too plain for a locator is then located
     on the edges alone."""
+    from companion.vision.exit import ExitFinder
     from companion.vision.track import refine_on_edges, simulated_prior
 
     keys = ("ours", "locator", "plain") + (("locator_prior", "ours_prior") if prior else ())
     res = {k: ([], []) for k in keys}
-    bright = WindowDetector(PAPER_CAMERA, Window(), polarity="bright")
+    contour = ExitFinder(PAPER_CAMERA, Window())  # its whole_opening: the mission's contour fallback
     rng = np.random.default_rng([prior_seed, 0x9A1])
     loc = None
     group = None
@@ -138,7 +144,7 @@ def eval_part2(frames, plain: bool = True, prior: bool = True, prior_seed: int =
         t_loc = (time.thread_time() - t0) * 1e3
         put("locator", f, obs, t_loc)
         if obs is None:
-            obs = bright.detect(f.image)
+            obs = contour.whole_opening(f.image)
         put("ours", f, obs, (time.thread_time() - t0) * 1e3)
         if prior:
             pr = simulated_prior(f.corners_px, PAPER_CAMERA, Window(), rng)
@@ -151,7 +157,7 @@ def eval_part2(frames, plain: bool = True, prior: bool = True, prior_seed: int =
                                                                   source="edges", confidence=1.0)
             put("locator_prior", f, obs, (time.thread_time() - t0) * 1e3)
             if obs is None:
-                obs = bright.detect(f.image)
+                obs = contour.whole_opening(f.image, pr)
             put("ours_prior", f, obs, (time.thread_time() - t0) * 1e3)
         if plain:
             t0 = time.thread_time()
@@ -166,6 +172,33 @@ def eval_part2(frames, plain: bool = True, prior: bool = True, prior_seed: int =
     return out
 
 
+def eval_part2_flight(frames, frame_rate_hz: float = 10.0, prior_seed: int = 0) -> dict:
+    """Part 2 as the mission runs it from no reference (:class:`~companion.vision.exit.ExitFinder`: the
+    reference captured in flight, the odometry's prediction every frame) over each flight of
+    :func:`tests.vision_sets.flight_part2_set`.  The prediction's error is one draw per flight (the
+    odometry's offset does not change from frame to frame; :func:`~companion.vision.track.simulated_prior`).
+    Per frame as :func:`eval_part2` (``ours``); ``captured``: flights that captured a reference."""
+    from companion.vision.exit import ExitFinder
+    from companion.vision.track import simulated_prior
+
+    by_flight: dict[int, list] = {}
+    for f in frames:
+        by_flight.setdefault(f.group, []).append(f)
+    rows, times, captured = [], [], 0
+    for flight, seq in by_flight.items():
+        finder = ExitFinder(PAPER_CAMERA, Window())
+        for k, f in enumerate(seq):
+            pr = simulated_prior(f.corners_px, PAPER_CAMERA, Window(), np.random.default_rng([prior_seed, flight]))
+            t0 = time.thread_time()
+            obs = finder.observe(f.image, k / frame_rate_hz, prior=pr)
+            times.append((time.thread_time() - t0) * 1e3)
+            rows.append(_judge("part2", f, None if obs is None else obs.center_px,
+                               None if obs is None else obs.depth_m))
+        captured += finder.reference_captured_at is not None
+    return {"ours": _tally(rows, times), "flights": len(by_flight), "captured": captured,
+            "partial_frames": sum(f.partial for f in frames)}
+
+
 def build(split: str, n: int, sitl: bool = True) -> dict[str, list]:
     from tests import vision_sets as V
 
@@ -177,6 +210,9 @@ def build(split: str, n: int, sitl: bool = True) -> dict[str, list]:
         worlds = max(1, (n + per - 1) // per)
         for k, off in (("part1", 0), ("empty", 5000), ("part2", 10_000)):
             sets[f"sitl/{k}"] = V.sitl_set(k, worlds, per, base + off)[:n]
+    flights = max(1, n // 30)
+    for name, beyond in (("flight", "lighter"), ("flight_dark_room", "darker")):
+        sets[f"synthetic/{name}"] = V.flight_part2_set(flights, 30, base + 300_000, beyond)
     return sets
 
 
@@ -194,6 +230,8 @@ def main(argv: list[str] | None = None) -> int:
         src, kind = name.split("/")
         if kind == "part2":
             report[name] = eval_part2(frames)
+        elif kind.startswith("flight"):
+            report[name] = eval_part2_flight(frames)
         else:
             report[name] = eval_part1(frames)
     if args.json:
@@ -211,6 +249,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"  mean {d.get('mean_ms', float('nan')):.2f} ms")
         if "partial_frames" in r:
             print(f"  {'':18s} partial frames {r['partial_frames']}")
+        if "captured" in r:
+            print(f"  {'':18s} references captured in flight: {r['captured']} of {r['flights']}")
     return 0
 
 

@@ -10,7 +10,8 @@ Two sources, each a pure function of its seeds:
 
 Frames: ``part1`` (the whole entrance in view, 1.0-2.6 m, +-15 deg off its axis), ``empty`` (no
 entrance in view: room walls with posters and decoys), ``part2`` (from inside, 0.55-1.0 m from the exit,
-part of the opening often out of frame) with the reference each Part 2 frame is located against.
+part of the opening often out of frame) with the reference each Part 2 frame is located against, and
+Part 2 flights (:func:`flight_part2_set`: consecutive frames after the half turn, no reference given).
 """
 
 from __future__ import annotations
@@ -102,6 +103,34 @@ def _truth(w, side: str):
     ev = w.project_entrance(side=side)
     c = np.asarray(ev.corners_px, float)
     return ev, c
+
+
+def flight_part2_set(n_worlds: int, per_world: int, base: int, beyond: str = "lighter") -> list[Frame]:
+    """Part 2 as a flight sees it after the half turn, with no reference given: ``per_world`` consecutive
+    frames in each of ``n_worlds`` broadened inside worlds (:func:`sitl.broad.inside_world`, ``beyond``
+    as there), from 0.53-0.65 m backing to 0.75-0.9 m while an odometry offset of up to a quarter of the
+    frame is corrected (the first frames often partial), with a little wander; one sensor per flight."""
+    out: list[Frame] = []
+    cam = PAPER_CAMERA
+    for g in range(n_worlds):
+        seed = base + g
+        world = B.inside_world(seed, beyond=beyond)
+        rng = np.random.default_rng([seed, 6])
+        deg = B.broad_degrade(rng)
+        d0, d1 = float(rng.uniform(0.53, 0.65)), float(rng.uniform(0.75, 0.9))
+        off = rng.uniform(-0.25, 0.25, 2) * (cam.width, cam.height)
+        ph = rng.uniform(0, 2 * math.pi, 4)
+        for i in range(per_world):
+            s = i / max(1, per_world - 1)
+            pose = S.ViewPose(distance_m=d0 + (d1 - d0) * min(1.0, 2.0 * s) + 0.01 * math.sin(9 * s + ph[0]),
+                              yaw_deg=4.0 * math.sin(5 * s + ph[1]), pitch_deg=2.0 * math.sin(7 * s + ph[2]),
+                              roll_deg=2.0 * math.sin(6 * s + ph[3]),
+                              center_px=(cam.cx + off[0] * max(0.0, 1.0 - 1.5 * s) + 8.0 * math.sin(11 * s + ph[1]),
+                                         cam.cy + off[1] * max(0.0, 1.0 - 1.5 * s) + 6.0 * math.sin(13 * s + ph[2])))
+            sc = world.render(pose, deg, cam, seed=int(rng.integers(0, 2**31)))
+            out.append(Frame("part2", "synthetic", seed * 1000 + i, sc.image, sc.corners_px, sc.center_px, sc.depth_m,
+                             None, group=seed))
+    return out
 
 
 def sitl_set(kind: str, n_worlds: int, per_world: int, base: int) -> list[Frame]:

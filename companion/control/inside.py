@@ -15,7 +15,8 @@ import logging
 import math
 from dataclasses import dataclass, replace
 
-from companion.config import Airframe, Box
+from companion.config import Airframe, Box, Thresholds
+from companion.geometry import CameraMount
 from companion.control.decisions import ControllerSettings
 from companion.control.entry import EntryPath, level_delta
 from vehicles.base import BodyVelocity, Telemetry
@@ -75,14 +76,34 @@ def from_axis(along_m: float, across_m: float, yaw_rad: float, axis_rad: float) 
     return along_m * c + across_m * s, -along_m * s + across_m * c
 
 
+#: What is kept between the airframe's turning circle and the back wall by any hold inside (m).
+BACK_WALL_MARGIN_M = 0.1
+
+
+def deepest_hold_m(box: Box, airframe: Airframe) -> float:
+    """The deepest point past the entrance plane to hold at: the back wall's margin from the airframe's
+    turning circle."""
+    return box.depth_m - box.wall_thickness_m - airframe.radius_m - BACK_WALL_MARGIN_M
+
+
+def exit_view_m(box: Box, airframe: Airframe, thresholds: Thresholds, mount: CameraMount) -> float:
+    """Where to wait for the exit, past the entrance plane: the camera, turned round, has it at the middle
+    of Part 2's band (D_t3, D_t4), all of the opening in view with room for the odometry's drift (from the
+    box's middle, 0.60 m, it fills 420-460 of the frame's 480 px, and a few centimetres of drift take a side
+    out of view); never deeper than :func:`deepest_hold_m`."""
+    return min(thresholds.exit_depth_m + mount.offset_frd_m[0], deepest_hold_m(box, airframe))
+
+
 def hold_on_line(entry: EntryPath, tel: Telemetry, box: Box, airframe: Airframe, s: ControllerSettings,
-                 yaw_rate_rad_s: float = 0.0) -> BodyVelocity:
-    """Hold position on the entry line (odometry), never drifting toward a wall while the exit is unseen."""
+                 yaw_rate_rad_s: float = 0.0, along_m: float | None = None) -> BodyVelocity:
+    """Hold position on the entry line (odometry), never drifting toward a wall while the exit is unseen:
+    at ``along_m`` past the entrance plane (e.g. :func:`exit_view_m`), else where the vehicle is along it;
+    never nearer the entrance plane than 0.3 m nor deeper than :func:`deepest_hold_m`."""
     if entry.centre is None or entry.axis_rad is None:
         return BodyVelocity(yaw_rate_rad_s=yaw_rate_rad_s)
     along, _, _ = entry.along_and_off(tel.position_ned_m)
-    hi = box.depth_m - box.wall_thickness_m - airframe.radius_m - 0.1
-    target = entry.point(min(max(along, 0.3), hi))
+    along = along if along_m is None else along_m
+    target = entry.point(min(max(along, 0.3), deepest_hold_m(box, airframe)))
     f, r, d = level_delta(target, tel.position_ned_m, tel.yaw_rad)
     k, vmax = s.inside_hold_gain_per_s, s.inside_hold_max_m_s
     clip = lambda v: max(-vmax, min(vmax, k * v))  # noqa: E731

@@ -6,8 +6,8 @@
   entry heading turned round, by odometry) and Y_e measured across that axis, not across the heading: a
   vehicle the in-place search left yawed 15 deg would otherwise centre the opening in its view, 0.8 m x
   sin 15 deg = 20 cm off the axis, at the side wall (random-3-43).  ALIGN's patience.  Exit not seen:
-  hold position on the entry line, then search in place (a small yaw swing about the exit heading), then
-  RETRACE.
+  hold on the entry line where the exit is all in view (backing to the middle of the band), then search in
+  place (a small yaw swing about the exit heading), then RETRACE.
 * EXIT: an odometry move out through the centre, along the exit axis, to ``exit_clearance_m`` beyond the
   entrance plane.
 * RETRACE (:mod:`companion.control.entry`): square up to the entry line, then out along it by odometry
@@ -25,7 +25,7 @@ from companion.control.approach import approach_speed
 from companion.control.decisions import Decision, Move, Phase, TickInfo, Turn, Velocity
 from companion.control.entry import level_delta
 from companion.control.estimate import relaxed
-from companion.control.inside import from_axis, hold_on_line, odometry_drift_m, to_axis
+from companion.control.inside import exit_view_m, from_axis, hold_on_line, odometry_drift_m, to_axis
 from vehicles.base import HOVER, BodyVelocity, Telemetry
 
 if TYPE_CHECKING:
@@ -38,7 +38,12 @@ class LeavingPhases:
     """ALIGN_EXIT, EXIT and RETRACE of :class:`companion.control.passage.PassageController`."""
 
     def _hold_inside(self: "PassageController", tel: Telemetry, yaw_rate_rad_s: float = 0.0) -> BodyVelocity:
-        return hold_on_line(self.entry, tel, self.config.box, self.config.airframe, self.settings, yaw_rate_rad_s)
+        """Hold on the entry line where the exit is all in view (:func:`.inside.exit_view_m`): holding where
+        the vehicle happened to be let it drift along the line toward the exit, 0.6 -> 0.3 m by odometry in 5 s in a
+        tuning world with a 9 fps camera and 220 ms latency (hard-11-21), the opening ever larger in view."""
+        c = self.config
+        return hold_on_line(self.entry, tel, c.box, c.airframe, self.settings, yaw_rate_rad_s,
+                            exit_view_m(c.box, c.airframe, c.thresholds, c.camera_mount))
 
     def _exit_axis(self: "PassageController", tel: Telemetry) -> float:
         """The exit heading (odometry), or the present heading when no turn set one."""

@@ -8,13 +8,15 @@ this order:
    prior (:class:`~companion.vision.track.OpeningPrior`), refines the predicted opening on its edges when
    the homography fails;
 2. with a prior and no reference yet: the predicted opening refined on its edges alone;
-3. the bright opening (``WindowDetector(polarity="bright")``), whole opening in view only.
+3. the whole opening in view found as a contour (:meth:`ExitFinder.whole_opening`): the bright opening
+   (``WindowDetector(polarity="bright")``); when there is none and a prior is given, either polarity (a
+   room beyond darker than the box's lit inside shows no bright quad), only where the prior puts it.
 
 The reference is captured in flight from the first frame in which the whole opening is in view and
-located: by the bright quad, or, when the opening is no clean bright quad (the room's floor across it, a
-dim room beyond), by the predicted opening refined on all four of its edges.  A wall too plain for a
-reference (too few features) is retried every ``capture_retry_s``; the edges and the bright opening go on
-guiding meanwhile.
+located: by its contour (:meth:`ExitFinder.whole_opening`), or, when the opening is no clean quad (the
+room's floor across it, a dim room beyond), by the predicted opening refined on all four of its edges.  A
+wall too plain for a reference (too few features) is retried every ``capture_retry_s``; the edges and the
+contour go on guiding meanwhile.
 
 :class:`OpeningMemory` keeps where the entrance is in the odometry frame (from Part 1's poses before
 ENTER) and predicts it as the camera should see it from inside, facing out
@@ -94,7 +96,7 @@ class OpeningMemory:
 
 
 class ExitFinder:
-    """Part 2 over a flight's frames: reference (given or captured), locator, prior, bright opening."""
+    """Part 2 over a flight's frames: reference (given or captured), locator, prior, the opening's contour."""
 
     #: A captured reference needs the whole opening at least this far inside the frame (pixels).
     capture_margin_px = 6.0
@@ -108,6 +110,7 @@ class ExitFinder:
 
         self.camera, self.window = camera, window
         self.bright = WindowDetector(camera, window, polarity="bright")
+        self.either = WindowDetector(camera, window, polarity="either")
         self.locator = None
         self.reference_captured_at: float | None = None
         self.capture_failures = 0
@@ -145,9 +148,9 @@ class ExitFinder:
                                            extra={"edge_sides": float(sum(fit.sides)), "edge_rms_px": fit.rms_px,
                                                   "center_sigma_px": fit.center_sigma_px})
         if edges is not None and float(edges.extra["edge_sides"]) == 4:
-            obs = edges  # all four sides: preferred to the bright quad, which is then not looked for
-        else:  # the bright opening seen from inside, when all of it is in view
-            obs = self.bright.detect(image)
+            obs = edges  # all four sides: preferred to the contour, which is then not looked for
+        else:  # the opening seen from inside as a contour, when all of it is in view
+            obs = self.whole_opening(image, prior)
             obs = obs if obs is not None else edges
         if obs is None:
             return None
@@ -156,7 +159,7 @@ class ExitFinder:
             try:
                 self._make_locator(image, obs.corners_px)
             except VisionInputError as exc:
-                # too plain a wall for a homography: the bright opening or the edges alone guide the exit
+                # too plain a wall for a homography: the opening's contour or the edges alone guide the exit
                 # and the capture is tried again on a later frame
                 self.capture_failures += 1
                 self._capture_failed_at = time_s
@@ -164,7 +167,35 @@ class ExitFinder:
                 return obs
             self.reference_captured_at = time_s
             log.info("Part 2 reference captured in flight at t=%.2f s (from the %s)", time_s,
-                     "opening's edges" if obs.source == "edges" else "bright opening")
+                     "opening's edges" if obs.source == "edges" else "opening's contour")
+        return obs
+
+    #: A contour answer with a prior must lie within this many of the prior's sigmas of it: its centre (px,
+    #: the prior's 1-sigma in pixels at its range) and its depth (the prior's translation sigma).
+    whole_opening_sigmas = (2.5, 3.0)
+
+    def whole_opening(self, image: np.ndarray, prior: OpeningPrior | None = None) -> WindowObservation | None:
+        """The whole opening in view found as a contour: the bright opening (the room beyond brighter than
+        the box's inside, as the paper has it); when there is none and a prior is given, either polarity (a
+        room beyond darker than the box's lit inside, its lit floor across the opening, shows no bright
+        quad), held to where the prior puts the opening (:attr:`whole_opening_sigmas`), so that a dark print
+        on the box's wall is not taken for it."""
+        obs = self.bright.detect(image)
+        if obs is not None or prior is None:
+            # the bright opening, as the paper has it, stands without the prior: a long search in place
+            # leaves the odometry's prediction further off than its sigmas (hard-11-40, a tuning world:
+            # held to the prediction, the bright opening was refused after 20 s and the flight retraced)
+            return obs
+        obs = self.either.detect(image)
+        if obs is None:
+            return None
+        z = max(0.1, float(prior.tvec_m[2]))
+        sigma_px = self.camera.fx * (prior.sigma_t_m / z + prior.sigma_r_rad)
+        u, v = Q.diagonal_center(prior.corners_px(self.camera, self.window))
+        k_c, k_d = self.whole_opening_sigmas
+        if math.hypot(obs.center_px[0] - u, obs.center_px[1] - v) > k_c * sigma_px \
+                or abs(obs.depth_m - z) > k_d * prior.sigma_t_m:
+            return None
         return obs
 
     def _capturable(self, obs: WindowObservation) -> bool:
