@@ -95,15 +95,13 @@ def exit_view_m(box: Box, airframe: Airframe, thresholds: Thresholds, mount: Cam
 
 
 def hold_on_line(entry: EntryPath, tel: Telemetry, box: Box, airframe: Airframe, s: ControllerSettings,
-                 yaw_rate_rad_s: float = 0.0, along_m: float | None = None) -> BodyVelocity:
+                 yaw_rate_rad_s: float, along_m: float) -> BodyVelocity:
     """Hold position on the entry line (odometry), never drifting toward a wall while the exit is unseen:
-    at ``along_m`` past the entrance plane (e.g. :func:`exit_view_m`), else where the vehicle is along it;
-    never nearer the entrance plane than 0.3 m nor deeper than :func:`deepest_hold_m`."""
+    at ``along_m`` past the entrance plane (:func:`exit_view_m`), never nearer it than 0.3 m nor deeper
+    than :func:`deepest_hold_m`."""
     if entry.centre is None or entry.axis_rad is None:
         return BodyVelocity(yaw_rate_rad_s=yaw_rate_rad_s)
-    along, _, _ = entry.along_and_off(tel.position_ned_m)
-    along = along if along_m is None else along_m
-    target = entry.point(min(max(along, 0.3), deepest_hold_m(box, airframe)))
+    target = entry.point(min(max(along_m, 0.3), deepest_hold_m(box, airframe)))
     f, r, d = level_delta(target, tel.position_ned_m, tel.yaw_rad)
     k, vmax = s.inside_hold_gain_per_s, s.inside_hold_max_m_s
     clip = lambda v: max(-vmax, min(vmax, k * v))  # noqa: E731

@@ -189,12 +189,10 @@ class ExitFinder:
         obs = self.either.detect(image)
         if obs is None:
             return None
-        z = max(0.1, float(prior.tvec_m[2]))
-        sigma_px = self.camera.fx * (prior.sigma_t_m / z + prior.sigma_r_rad)
         u, v = Q.diagonal_center(prior.corners_px(self.camera, self.window))
         k_c, k_d = self.whole_opening_sigmas
-        if math.hypot(obs.center_px[0] - u, obs.center_px[1] - v) > k_c * sigma_px \
-                or abs(obs.depth_m - z) > k_d * prior.sigma_t_m:
+        if math.hypot(obs.center_px[0] - u, obs.center_px[1] - v) > k_c * prior.sigma_px(self.camera) \
+                or abs(obs.depth_m - prior.depth_m) > k_d * prior.sigma_t_m:
             return None
         return obs
 

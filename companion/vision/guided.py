@@ -26,9 +26,7 @@ def predicted_homography(prior: OpeningPrior, reference_corners_px: np.ndarray, 
     if not np.all(np.isfinite(pc)):
         return None
     h = Q.plane_homography(pc, window) @ np.linalg.inv(Q.plane_homography(reference_corners_px, window))
-    z = max(0.1, float(prior.tvec_m[2]))
-    sigma_px = camera.fx * (prior.sigma_t_m / z + prior.sigma_r_rad)
-    return h, min(max_px, sigmas * sigma_px)
+    return h, min(max_px, sigmas * prior.sigma_px(camera))
 
 
 def ratio_in_gate(dd: np.ndarray, gate: np.ndarray, rivals: np.ndarray, same_place: np.ndarray,

@@ -65,6 +65,15 @@ class OpeningPrior:
     def params(self) -> np.ndarray:
         return np.array([*self.rvec, *self.tvec_m], np.float64)
 
+    @property
+    def depth_m(self) -> float:
+        """The predicted range along the optical axis (z of the opening's centre), at least 0.1 m."""
+        return max(0.1, float(self.tvec_m[2]))
+
+    def sigma_px(self, camera: CameraModel) -> float:
+        """The prediction's 1-sigma in pixels at its range: ``fx (sigma_t / z + sigma_r)``."""
+        return camera.fx * (self.sigma_t_m / self.depth_m + self.sigma_r_rad)
+
     def corners_px(self, camera: CameraModel, window: Window) -> np.ndarray:
         """The predicted corners TL, TR, BR, BL in the image (4 x 2; may lie outside it)."""
         return _project(self.params, _corners3(window), camera)
@@ -363,8 +372,7 @@ def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window:
     """:func:`refine_on_edges` on the blurred image, without the rivals' check; ``forced``: side index ->
     the offset (px from the prediction) at which its edge is taken.  (fit, why, the sides used)."""
     x0 = prior.params
-    z = max(0.1, float(x0[5]))
-    sigma_px = camera.fx * (prior.sigma_t_m / z + prior.sigma_r_rad)
+    sigma_px = prior.sigma_px(camera)
     search = min(max_search_px, search_sigmas * sigma_px)
     sides, why = [], []
     for i in range(4):
