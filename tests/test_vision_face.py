@@ -1,5 +1,6 @@
-"""The face-first gate (companion.vision.face.face_ring_contrast): is the middle of the opening a face
-outline predicts darker than the face around it?"""
+"""The box face's evidence (companion.vision.face): the face-first gate (face_ring_contrast: is the middle
+of the opening a face outline predicts darker than the face around it?), the colour face-first, and
+side_support / FaceEvidence (is a side of the predicted face an edge between two surfaces?)."""
 
 from __future__ import annotations
 
@@ -137,3 +138,84 @@ def test_a_hint_is_refined_under_the_same_checks_and_a_bad_one_is_refused():
         det.detect(img, hint_px=np.zeros(6))
     with pytest.raises(InvalidArgument, match="finite"):
         det.detect(img, hint_px=np.full((4, 2), np.nan))
+
+
+def test_an_edge_with_the_same_surface_on_both_sides_is_an_edge_but_no_face_side():
+    """side_support's ``min_step``: a thin dark line along the top of a predicted face (a stripe of the
+    wall's grain, a clutter's outline) has a strong gradient at the line and every profile agrees on it,
+    yet the wall is the same on both sides: an edge, not a side of the face.  A face 15 grey levels lighter
+    than the wall is both; in grey as in colour."""
+    from companion.vision.face import side_support
+
+    quad = np.array([[140.0, 100.0], [340.0, 100.0], [340.0, 300.0], [140.0, 300.0]])
+    noise = np.random.default_rng(4).normal(0.0, 3.0, (360, 480, 3)).astype(np.float32)
+    line = np.full((360, 480, 3), (100.0, 120.0, 140.0), np.float32)
+    cv2.line(line, (120, 100), (360, 100), (60.0, 75.0, 90.0), 2)
+    face = np.full((360, 480, 3), (100.0, 120.0, 140.0), np.float32)
+    cv2.fillConvexPoly(face, quad.astype(np.int32), (115.0, 135.0, 155.0))
+    for img in (line, face):
+        img += noise
+    line, face = (np.clip(x, 0, 255).astype(np.uint8) for x in (line, face))
+    for as_grey in (False, True):
+        def top(img, step):
+            src = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(np.float32) if as_grey else img
+            return side_support(src, quad, band=4.0, sides=(0,), min_step=step)[0]
+        on_line, on_face = top(line, 5.0), top(face, 5.0)
+        assert on_line.edge and on_line.agree >= 0.9 and not on_line.supported, on_line
+        assert on_face.edge and on_face.supported, on_face
+        assert top(line, 0.0).supported  # without the region test the line passes, as it used to
+
+
+def test_a_face_is_confirmed_by_its_found_sides_or_by_its_whole_outlines_edges():
+    """FaceEvidence.ok: all sides in view but one, at least two; or every side's edge found (a face about
+    the wall's shade steps by less than the region test asks on a side or two)."""
+    from companion.vision.face import FaceEvidence
+
+    assert FaceEvidence(4, 3, edges=3).ok()
+    assert not FaceEvidence(4, 2, edges=3).ok()
+    assert FaceEvidence(4, 2, edges=4).ok()
+    assert FaceEvidence(3, 2, edges=2).ok() and not FaceEvidence(3, 1, edges=2).ok()
+    assert FaceEvidence(2, 2, edges=2).ok() and not FaceEvidence(2, 1, edges=1).ok()
+    assert FaceEvidence(0, 0).ok()  # nothing in view: nothing decided
+
+
+def _shaded_face_scene(seed: int = 0):
+    """A frontal view from 2 m of a box face 2 grey levels off the wall's shade, three of its sides drawn
+    as dark folds (edges with the same surface both sides), the bottom none; the opening dark.  Returns the
+    frame and the opening's true corners."""
+    from companion.config import PAPER_CAMERA as K
+
+    def quad(hw, hh, z=2.0):
+        return np.array([[K.cx + K.fx * x / z, K.cy + K.fy * y / z] for x, y in
+                         ((-hw, -hh), (hw, -hh), (hw, hh), (-hw, hh))])
+
+    img = np.full((K.height, K.width, 3), (110.0, 120.0, 130.0), np.float32)
+    face = quad(BOX.width_m / 2, BOX.height_m / 2)
+    cv2.fillConvexPoly(img, np.round(face).astype(np.int32), (112.0, 122.0, 132.0))
+    for a, b in ((0, 1), (1, 2), (3, 0)):  # top, right, left: a fold's shadow line; the bottom: none
+        cv2.line(img, tuple(np.round(face[a]).astype(int)), tuple(np.round(face[b]).astype(int)),
+                 (95.0, 105.0, 115.0), 1)
+    opening = quad(WINDOW.width_m / 2, WINDOW.height_m / 2)
+    cv2.fillConvexPoly(img, np.round(opening).astype(np.int32), (35.0, 40.0, 45.0))
+    img = cv2.GaussianBlur(img, (3, 3), 0.7)
+    img += np.random.default_rng(seed).normal(0.0, 2.0, img.shape).astype(np.float32)
+    return np.clip(img, 0, 255).astype(np.uint8), opening
+
+
+def test_a_face_held_by_its_edges_where_the_hint_puts_the_entrance_and_not_at_first_sight():
+    """Three sides of a face about the wall's shade show edges but no step to the wall: at first sight
+    (no hint) that is no face (a decoy's chance edges look the same), where the caller's hint (the entrance
+    seen in the frames before) puts the entrance it is; a hint elsewhere changes nothing."""
+    from companion.vision.detector import WindowDetector
+
+    for seed in range(3):
+        img, truth = _shaded_face_scene(seed)
+        d = WindowDetector()
+        assert d.detect(img) is None
+        off = truth + np.array([0.06 * (truth[1, 0] - truth[0, 0]), 0.0])  # the hint 6 % of the width aside
+        o = d.detect(img, hint_px=off)
+        assert o is not None and np.hypot(*(np.array(o.center_px) - truth.mean(axis=0))) < 1.5
+        assert abs(o.depth_m - 2.0) < 0.1
+        far = truth + np.array([-150.0, 0.0])
+        assert d.detect(img, hint_px=far) is None
+        assert WindowDetector(face_min_step=0.0).detect(img) is not None  # as before the region test

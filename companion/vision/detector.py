@@ -98,6 +98,9 @@ _LINE_FACE_CONFIDENCE = 0.6
 #: How much wider the rectangle test is for an answer refined from the caller's hint (the entrance was
 #: just seen there): a far, faint opening's sides found on the colour-projected frame are 1-3 px off.
 _HINT_RECT = 2.5
+#: How close (a fraction of the hint's width, per corner) a candidate must be to the caller's hint to count
+#: as the entrance seen before: about the odometry's error over a frame or two at the ranges of Part 1.
+_HINT_NEAR = 0.3
 
 
 class WindowDetector(FaceFirst):
@@ -115,7 +118,10 @@ class WindowDetector(FaceFirst):
     widening, px of height), ``max_fill`` (light-middle rejection), ``face_check`` / ``min_face_sides``
     / ``face_band_frac`` (the box face's outline around the opening: all sides of it in view but one, at
     least ``min_face_sides``, found in colour within ``face_band_frac`` of the face's diagonal of where
-    the opening puts it), ``weak_canny`` (the last-resort Canny thresholds), ``face_first`` /
+    the opening puts it), ``face_min_step`` (grey levels between the face and what lies beyond a side of
+    it, over a few pixels each side of the line, for the side to count: stripes of a wall's grain or
+    clutter's edges have a gradient at the line but the same surface both sides; not asked where the
+    caller's hint puts the entrance), ``weak_canny`` (the last-resort Canny thresholds), ``face_first`` /
     ``face_first_contrast`` / ``face_first_support`` (the opening predicted from the face's outline when
     nothing else passed; its faint sides' least support and contrast), ``face_first_fit`` (a prediction
     whose refinement failed is moved onto the opening's edges by a fitted shift and scale and refined
@@ -134,7 +140,8 @@ class WindowDetector(FaceFirst):
                  fallback: bool = True, good_confidence: float = 0.85,
                  coarse_slack_px: float = 8.0, rect_slack_px: float = 1.5, max_fill: float = 0.5,
                  box: Box | None = Box(), face_check: bool | None = None, min_face_sides: int = 2,
-                 face_band_frac: float = 0.02, weak_canny: tuple[float, float] = (10.0, 30.0),
+                 face_band_frac: float = 0.02, face_min_step: float = 5.0,
+                 weak_canny: tuple[float, float] = (10.0, 30.0),
                  face_first: bool = True, face_first_contrast: float = 4.0,
                  face_first_support: float = 0.2, face_first_fit: bool = True,
                  face_first_dev: float = 0.07, face_lines: bool = True,
@@ -173,6 +180,7 @@ class WindowDetector(FaceFirst):
             raise InvalidArgument("face_check needs the box geometry (box=Box(...))")
         self.min_face_sides = int(min_face_sides)
         self.face_band_frac = float(face_band_frac)
+        self.face_min_step = float(face_min_step)
         self.weak_canny = (float(weak_canny[0]), float(weak_canny[1]))
         self._bgr: np.ndarray | None = None
         # the segmentations tried in turn; the global threshold is for an opening seen from inside, split by
@@ -515,10 +523,20 @@ class WindowDetector(FaceFirst):
             # a face-first answer's face outline is an edge loop or three straight sides already: its sides
             # may be checked half by half (what lies beyond a side may change along it)
             c.face = face_evidence(self._grayf if self._bgr is None else self._bgr, c.corners, self.window,
-                                   self.box, band_frac=self.face_band_frac, halves=c.prior is not None)
+                                   self.box, band_frac=self.face_band_frac, halves=c.prior is not None,
+                                   min_step=self.face_min_step)
+        # where the caller's hint puts the entrance (seen in the frames before), a face is held by its
+        # outline's edges alone: the region test guards the first sight of the entrance against a decoy
+        by_edges = c.hinted or self._near_hint(c.corners)
         if c.prior is not None:  # face-first: every side of the face in view, at least three
-            return c.face.visible >= 3 and c.face.supported >= c.face.visible - 1
-        return c.face.ok(self.min_face_sides)
+            found = c.face.edges if by_edges else c.face.supported
+            return c.face.visible >= 3 and found >= c.face.visible - 1
+        return c.face.ok(self.min_face_sides, edges=by_edges)
+
+    def _near_hint(self, corners: np.ndarray) -> bool:
+        """``corners`` lie where this frame's hint puts the entrance (within ``_HINT_NEAR`` of its width)."""
+        q = self._hint
+        return q is not None and float(np.abs(corners - q).max()) <= _HINT_NEAR * Q.width_px(q)
 
     def _refine(self, grayf: np.ndarray, quad: np.ndarray, radius: int, lenient: bool = False,
                 polarity: str | None = None, hinted: bool = False) -> Candidate | None:

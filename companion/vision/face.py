@@ -15,12 +15,16 @@ in colour (the step across each side, projected on its own colour direction: a t
 wall has the wall's grey level; for an opening predicted from the face's own outline, failing that, each
 half of the side on its own, for what lies beyond a side may change along it) and within 2 % of the
 face's size of the predicted line (refined corners put it there to a pixel or two; a look-alike framed by
-a panel of about the face's size rarely lines up).
+a panel of about the face's size rarely lines up).  A side's edge counts only where the face and what
+lies beyond it differ (``min_step``, the detector's 5 grey levels): the grain of a wall or the outline of
+clutter gives an edge within the band by chance, with the same surface on both sides of it.  A face about
+the wall's own shade may fall short of that on a side or two; its whole outline's edges confirm it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -31,18 +35,33 @@ from companion.vision import quad as Q
 
 @dataclass(frozen=True)
 class FaceEvidence:
-    """Sides of the face in view (top, right, bottom, left) and of those, the ones whose edge was found."""
+    """Sides of the face in view (top, right, bottom, left), of those the ones found (an edge where the face
+    puts it and a step between the face and what lies beyond), and the ones whose edge alone was found."""
 
     visible: int
     supported: int
     per_side: tuple[float, ...] = ()
+    edges: int = 0
 
-    def ok(self, min_supported: int = 2) -> bool:
+    def ok(self, min_supported: int = 2, edges: bool = False) -> bool:
         """The face is confirmed by all sides in view but one, and by at least ``min_supported`` (or by
-        every side in view when fewer are); nothing is decided when no side is in view."""
+        every side in view when fewer are), or by its whole outline's edges (a face about the shade of the
+        wall behind it steps by less than the region test asks on a side or two, but its four edges are
+        there).  With ``edges`` (the entrance is expected there) every side whose edge was found counts,
+        whatever its step.  Nothing is decided when no side is in view."""
         if self.visible == 0:
             return True
-        return self.supported >= max(min(min_supported, self.visible), self.visible - 1)
+        found = self.edges if edges else self.supported
+        return found >= max(min(min_supported, self.visible), self.visible - 1) or self.edges == self.visible
+
+
+class SideSupport(NamedTuple):
+    """One side of :func:`side_support`: the fraction of its profiles that agree on the edge, whether it is
+    supported (the edge and the step), and whether its edge alone was found."""
+
+    agree: float
+    supported: bool
+    edge: bool
 
 
 _SAMPLES = 14
@@ -54,18 +73,22 @@ _ALONG = np.array([-1.0, 0.0, 1.0])
 
 def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: float = 3.0,
                  agree_px: float = 1.5, min_agree: float = 0.6, polarity: int = 0, min_visible: float = 1.0,
-                 sides: tuple[int, ...] = (0, 1, 2, 3), halves: bool = False) -> list[tuple[float, bool] | None]:
+                 sides: tuple[int, ...] = (0, 1, 2, 3), halves: bool = False,
+                 min_step: float = 0.0) -> list[SideSupport | None]:
     """Per side of ``quad`` (4 x 2, clockwise; side i runs from corner i to i+1): ``None`` when fewer than
-    ``min_visible`` of its profiles lie inside the image, else (agreeing fraction, supported).
+    ``min_visible`` of its profiles lie inside the image, else its :class:`SideSupport`.
 
     ``polarity``: 0 either; +1 the inside of the quad brighter than the outside; -1 darker.  ``halves``
     (colour only): a side not supported on its own colour step gets a second chance, each half of it on
-    its own step.
+    its own step.  ``min_step``: a supported side must also separate two regions, the mean of its profiles
+    beyond the line differing from the mean within by at least this many grey levels (colour: the norm of
+    the step; with ``halves``, each half's): an edge of texture or clutter has a gradient at the line but
+    the same surface on both sides of it.
     """
     h, w = grayf.shape[:2]
     r = int(np.ceil(band)) + 2
     offs = np.arange(-r, r + 1, dtype=np.float64)
-    out: list[tuple[float, bool] | None] = [None] * 4
+    out: list[SideSupport | None] = [None] * 4
     q4 = np.asarray(quad, np.float64).reshape(4, 2)
     d = q4[_NEXT] - q4
     ln = np.hypot(d[:, 0], d[:, 1])
@@ -94,25 +117,30 @@ def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: 
     if prof.ndim == 3:  # colour: each side's profiles projected on the colour step across it
         prof = prof.reshape(k, 3, _SAMPLES, offs.size, prof.shape[2]).sum(axis=1, dtype=np.float32) * (1.0 / 3.0)
         step = prof[:, :, r + 1:].mean(axis=(1, 2)) - prof[:, :, :r].mean(axis=(1, 2))  # sides x C
-        step /= np.linalg.norm(step, axis=1, keepdims=True) + 1e-6
-        frac, ok = _agreement(np.einsum("ksoc,kc->kso", prof, step.astype(np.float32)), ins, cs, offs, band,
-                              min_grad, agree_px, min_agree, polarity)
+        size = np.linalg.norm(step, axis=1)
+        step /= size[:, None] + 1e-6
+        frac, edge = _agreement(np.einsum("ksoc,kc->kso", prof, step.astype(np.float32)), ins, cs, offs, band,
+                                min_grad, agree_px, min_agree, polarity)
+        ok = edge & (size >= min_step)
         if halves and not ok.all():
             # a second chance, each half of a side on its own step: what lies beyond a side may change
             # along it (a dark print behind one end of the face's top, the light wall behind the other),
             # and one step for the whole side cancels the two
             half = (prof[:, :, r + 1:].reshape(k, _CHUNKS, -1, prof.shape[3]).mean(axis=2)
                     - prof[:, :, :r].reshape(k, _CHUNKS, -1, prof.shape[3]).mean(axis=2))  # sides x 2 x C
-            half /= np.linalg.norm(half, axis=2, keepdims=True) + 1e-6
+            hsize = np.linalg.norm(half, axis=2)
+            half /= hsize[:, :, None] + 1e-6
             half = np.repeat(half, _SAMPLES // _CHUNKS, axis=1)  # sides x S x C
-            frac2, ok2 = _agreement(np.einsum("ksoc,ksc->kso", prof, half.astype(np.float32)), ins, cs, offs,
-                                    band, min_grad, agree_px, min_agree, polarity)
-            frac, ok = np.where(ok2 & ~ok, frac2, frac), ok | ok2
+            frac2, edge2 = _agreement(np.einsum("ksoc,ksc->kso", prof, half.astype(np.float32)), ins, cs, offs,
+                                      band, min_grad, agree_px, min_agree, polarity)
+            ok2 = edge2 & (hsize.min(axis=1) >= min_step)
+            frac, ok, edge = np.where(ok2 & ~ok, frac2, frac), ok | ok2, edge | edge2
     else:
-        frac, ok = _agreement(prof.reshape(k, 3, _SAMPLES, offs.size).sum(axis=1) * (1.0 / 3.0), ins, cs, offs,
-                              band, min_grad, agree_px, min_agree, polarity)
+        prof = prof.reshape(k, 3, _SAMPLES, offs.size).sum(axis=1) * (1.0 / 3.0)
+        frac, edge = _agreement(prof, ins, cs, offs, band, min_grad, agree_px, min_agree, polarity)
+        ok = edge & (np.abs(prof[:, :, r + 1:].mean(axis=(1, 2)) - prof[:, :, :r].mean(axis=(1, 2))) >= min_step)
     for j, i in enumerate(sel):
-        out[i] = (float(frac[j]), bool(ok[j]))
+        out[i] = SideSupport(float(frac[j]), bool(ok[j]), bool(edge[j]))
     return out
 
 
@@ -142,12 +170,15 @@ def _agreement(prof: np.ndarray, ins: np.ndarray, cs: np.ndarray, offs: np.ndarr
 
 def face_evidence(image: np.ndarray, corners: np.ndarray, window: Window, box: Box, *,
                   band_frac: float = 0.02, min_grad: float = 3.0, agree_px: float = 1.5,
-                  min_agree: float = 0.6, min_visible: float = 0.5, halves: bool = False) -> FaceEvidence:
+                  min_agree: float = 0.6, min_visible: float = 0.5, halves: bool = False,
+                  min_step: float = 0.0) -> FaceEvidence:
     """Look for the box face's outline around the opening ``corners`` (TL, TR, BR, BL) in ``image`` (the
     BGR frame, or a float grey one).  In colour each side's edge is looked for along the colour step
     across it (a tan face on a grey-blue wall has the wall's grey level); it must lie within
     ``band_frac`` of the face's diagonal (at least 3 px) of where the opening's corners put it.  A side
-    counts as in view when ``min_visible`` of it is (a side cut by the image border is evidence too)."""
+    counts as in view when ``min_visible`` of it is (a side cut by the image border is evidence too), and as
+    supported when the face and what lies beyond it also differ by ``min_step`` grey levels
+    (:func:`side_support`; ``edges`` counts the sides whose edge alone was found)."""
     grayf = image
     hgr = Q.plane_homography(corners, window)
     pf = cv2.perspectiveTransform(box.face_corners_m().reshape(-1, 1, 2), hgr).reshape(4, 2)
@@ -155,9 +186,10 @@ def face_evidence(image: np.ndarray, corners: np.ndarray, window: Window, box: B
         return FaceEvidence(0, 0)
     band = max(3.0, band_frac * float(np.hypot(*(pf[2] - pf[0]))))
     res = side_support(grayf, pf, band=band, min_grad=min_grad, agree_px=agree_px, min_agree=min_agree,
-                       min_visible=min_visible, halves=halves)
+                       min_visible=min_visible, halves=halves, min_step=min_step)
     seen = [x for x in res if x is not None]
-    return FaceEvidence(len(seen), sum(ok for _f, ok in seen), tuple(f for f, _ok in seen))
+    return FaceEvidence(len(seen), sum(x.supported for x in seen), tuple(x.agree for x in seen),
+                        sum(x.edge for x in seen))
 
 
 def face_ring_contrast(small: np.ndarray, face_quad_px: np.ndarray, window: Window, box: Box, *,

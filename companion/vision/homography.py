@@ -398,7 +398,7 @@ class HomographyLocator:
             return ""
         size = float(np.hypot(*(corners[2] - corners[0])))
         res = side_support(self._gray, corners, band=2.5 + 0.01 * size, min_grad=3.0, min_visible=0.5)
-        seen = [ok for x in res if x is not None for ok in (x[1],)]
+        seen = [x.supported for x in res if x is not None]
         if not seen:
             return f"{chk.inliers} inliers < {self.min_inliers} and no side in view" if weak else ""
         if 2 * sum(seen) < len(seen) or (weak and not any(seen)):
