@@ -103,3 +103,26 @@ def test_colour_step_ranks_a_face_whose_middle_differs_only_in_colour():
     assert 12.0 < step < 18.0  # |(40, 60, 76) - (41, 66, 62)| = 15.2
     two_tone = frame((41.0, 66.0, 62.0), right_half=(120.0, 70.0, 30.0))
     assert box_ring_colour_step(cv2.integral(two_tone), quads, scale=0.5, opening_frac=frac)[0] == 0.0
+
+
+def test_a_face_whose_top_and_bottom_runs_are_cut_short_is_put_square_on():
+    """The face's right side of the wall's shade beyond it (no edge), a print above and a mat below it of
+    the face's own shade (the top and bottom edges run only 0.6 of the face's width): the two runs alone
+    would put the right side at 0.75 of the height (the narrowest yawed face); the face seen square on puts
+    it at the height, where it is, and face-first finds the faint entrance in it."""
+    img = np.full((360, 480), 110.0, np.float32)
+    cv2.fillConvexPoly(img, FACE.astype(np.int32), 150.0)
+    cv2.rectangle(img, (255, 50), (345, 99), 150.0, -1)    # the print above, the face's shade
+    cv2.rectangle(img, (255, 220), (345, 269), 150.0, -1)  # the mat below
+    cv2.rectangle(img, (300, 100), (345, 219), 150.0, -1)  # beyond the right side: no edge
+    sx = 60.0 / (BOX.width_m / 2)
+    ww, wh = WINDOW.width_m / 2 * sx, WINDOW.height_m / 2 * sx
+    cv2.rectangle(img, (round(240 - ww), round(160 - wh)), (round(240 + ww) - 1, round(160 + wh) - 1), 138.0, -1)
+    img += np.random.default_rng(5).normal(0.0, 3.0, img.shape).astype(np.float32)
+    bgr = cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    quads = face_quads_from_lines(_outlines(_small(bgr)), scale=0.5, side_px=(38.0, 180.0), aspect=1.0)
+    assert min(float(np.abs(q - FACE).max()) for q in quads) <= 4.0  # 2 px of the downscaled outlines
+    obs = WindowDetector().detect(bgr)
+    assert obs is not None and obs.extra.get("face_first") == 1.0
+    assert abs(obs.center_px[0] - 239.5) <= 1.0 and abs(obs.center_px[1] - 159.5) <= 1.0
+    assert abs(float(np.ptp(obs.corners_px[:, 0])) - 2 * ww) <= 1.5

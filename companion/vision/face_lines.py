@@ -182,7 +182,9 @@ def face_quads_from_lines(outlines: list[np.ndarray], *, scale: float, side_px: 
     corners are the lines' meeting points, the face on the side of the third where both run on for 0.3
     of the gap, the fourth side at the face's height along a left-right pair (or the pair's own run when
     longer, up to 1.3 x), at the pair's own run along a top-bottom one (0.75-1 x the height: the face
-    seen at an angle is narrower, not shorter).  Every such quad, k x 4 x 2, unranked."""
+    seen at an angle is narrower, not shorter) and also at the height (the face seen square on, when
+    what touches its top and bottom cut their runs short: a print above it, the stand below).  Every such
+    quad, k x 4 x 2, unranked."""
     lo, hi = side_px
     hs, vs = _segments(outlines, max(6.0, 0.3 * lo))
 
@@ -192,8 +194,12 @@ def face_quads_from_lines(outlines: list[np.ndarray], *, scale: float, side_px: 
     def width(length: np.ndarray, on: np.ndarray) -> np.ndarray:  # the sides' own run: yaw narrows a face
         return np.minimum(np.maximum(on, 0.75 * length / aspect), length / aspect)
 
-    qv, sv = _three_sides(vs, hs, 0.8 * lo, hi, height)
-    qh, sh = _three_sides(hs[:, [1, 0, 3, 2]], vs[:, [1, 0, 3, 2]], lo, hi, width)
+    def frontal(length: np.ndarray, on: np.ndarray) -> np.ndarray:  # the pair's runs cut short, no yaw
+        return length / aspect
+
+    qv, _ = _three_sides(vs, hs, 0.8 * lo, hi, height)
+    hs_t, vs_t = hs[:, [1, 0, 3, 2]], vs[:, [1, 0, 3, 2]]
+    qh = np.concatenate([_three_sides(hs_t, vs_t, lo, hi, width)[0], _three_sides(hs_t, vs_t, lo, hi, frontal)[0]])
     # a quad of the transposed image, back: x and y swapped, then TL stays and TR and BL trade places
     quads = np.concatenate([qv, qh[:, :, ::-1][:, [0, 3, 2, 1]]])
     return (quads + 0.5) / scale - 0.5
