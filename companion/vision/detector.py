@@ -527,7 +527,7 @@ class WindowDetector(FaceFirst):
                                    min_step=self.face_min_step)
         # where the caller's hint puts the entrance (seen in the frames before), a face is held by its
         # outline's edges alone: the region test guards the first sight of the entrance against a decoy
-        by_edges = c.hinted or self._near_hint(c.corners)
+        by_edges = self._near_hint(c.corners)  # a hinted candidate too: _accept held it near the hint
         if c.prior is not None:  # face-first: every side of the face in view, at least three
             found = c.face.edges if by_edges else c.face.supported
             return c.face.visible >= 3 and found >= c.face.visible - 1

@@ -138,7 +138,8 @@ def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: 
     else:
         prof = prof.reshape(k, 3, _SAMPLES, offs.size).sum(axis=1) * (1.0 / 3.0)
         frac, edge = _agreement(prof, ins, cs, offs, band, min_grad, agree_px, min_agree, polarity)
-        ok = edge & (np.abs(prof[:, :, r + 1:].mean(axis=(1, 2)) - prof[:, :, :r].mean(axis=(1, 2))) >= min_step)
+        ok = edge if min_step <= 0 else edge & (
+            np.abs(prof[:, :, r + 1:].mean(axis=(1, 2)) - prof[:, :, :r].mean(axis=(1, 2))) >= min_step)
     for j, i in enumerate(sel):
         out[i] = SideSupport(float(frac[j]), bool(ok[j]), bool(edge[j]))
     return out

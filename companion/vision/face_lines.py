@@ -106,12 +106,12 @@ def _merge(segs: np.ndarray, k: int, gap_px: float) -> np.ndarray:
 
 
 def _three_sides(pairs: np.ndarray, across: np.ndarray, gap_lo: float, gap_hi: float,
-                 other_of) -> tuple[np.ndarray, np.ndarray]:
+                 *extents) -> tuple[np.ndarray, np.ndarray]:
     """Faces from a pair of sides running top to bottom (x0, y0, x1, y1 with y0 < y1; transpose the
     image for left-to-right ones) and a side across them: (k x 4 x 2 corners TL, TR, BR, BL of this
-    frame, k scores: the three sides' length over the gap).  ``other_of(length, on)`` (arrays): the face's
-    extent along the pair, from the across side's length between the pair and how far both sides run on
-    from it."""
+    frame, k scores: the three sides' length over the gap).  ``extents``: functions ``(length, on)``
+    (arrays) of the face's extent along the pair, from the across side's length between the pair and how
+    far both sides run on from it; one face per function for every three sides, in the functions' order."""
     none = np.zeros((0, 4, 2)), np.zeros(0)
     if len(pairs) < 2 or len(across) == 0:
         return none
@@ -157,17 +157,18 @@ def _three_sides(pairs: np.ndarray, across: np.ndarray, gap_lo: float, gap_hi: f
     db = np.stack([dx[ib], dy[ib]], axis=1) / ln[ib, None]
     score = (ln[ia] + ln[ib] + np.hypot(cdx[0, c], cdy[0, c])) / gg
     quads, scores = [], []
-    for below in (True, False):
-        # the face on the side of c where both sides run on for 0.3 of the gap at least (the stand or a
-        # print may continue a side past the face: either side may hold)
-        on = (np.minimum(y1[ia] - pa[:, 1], y1[ib] - pb[:, 1]) if below
-              else np.minimum(pa[:, 1] - y0[ia], pb[:, 1] - y0[ib]))
-        keep = on >= 0.3 * gg
-        ext = (1.0 if below else -1.0) * other_of(length, on)[:, None]
-        qa, qb = pa + ext * da, pb + ext * db
-        q = np.stack([pa, pb, qb, qa] if below else [qa, qb, pb, pa], axis=1)
-        quads.append(q[keep])
-        scores.append(score[keep])
+    for other_of in extents:
+        for below in (True, False):
+            # the face on the side of c where both sides run on for 0.3 of the gap at least (the stand or a
+            # print may continue a side past the face: either side may hold)
+            on = (np.minimum(y1[ia] - pa[:, 1], y1[ib] - pb[:, 1]) if below
+                  else np.minimum(pa[:, 1] - y0[ia], pb[:, 1] - y0[ib]))
+            keep = on >= 0.3 * gg
+            ext = (1.0 if below else -1.0) * other_of(length, on)[:, None]
+            qa, qb = pa + ext * da, pb + ext * db
+            q = np.stack([pa, pb, qb, qa] if below else [qa, qb, pb, pa], axis=1)
+            quads.append(q[keep])
+            scores.append(score[keep])
     return np.concatenate(quads), np.concatenate(scores)
 
 
@@ -198,8 +199,7 @@ def face_quads_from_lines(outlines: list[np.ndarray], *, scale: float, side_px: 
         return length / aspect
 
     qv, _ = _three_sides(vs, hs, 0.8 * lo, hi, height)
-    hs_t, vs_t = hs[:, [1, 0, 3, 2]], vs[:, [1, 0, 3, 2]]
-    qh = np.concatenate([_three_sides(hs_t, vs_t, lo, hi, width)[0], _three_sides(hs_t, vs_t, lo, hi, frontal)[0]])
+    qh, _ = _three_sides(hs[:, [1, 0, 3, 2]], vs[:, [1, 0, 3, 2]], lo, hi, width, frontal)
     # a quad of the transposed image, back: x and y swapped, then TL stays and TR and BL trade places
     quads = np.concatenate([qv, qh[:, :, ::-1][:, [0, 3, 2, 1]]])
     return (quads + 0.5) / scale - 0.5
