@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -106,3 +107,23 @@ def test_whole_opening_through_a_darker_room_only_where_the_prior_puts_it():
     for dt in ((0.25, 0.0, 0.0), (0.0, 0.0, -0.2)):
         off = OpeningPrior(prior.rvec, tuple(t + dt), prior.sigma_t_m, prior.sigma_r_rad)
         assert finder.whole_opening(sc.image, off) is None
+
+
+def test_a_bright_quad_at_a_range_the_box_cannot_hold_is_not_the_exit():
+    """A light print of the opening's shape on the inside wall, 82 x 48 px: the bright contour puts it 2.7 m
+    away.  Without a prediction it stands, as the paper's bright opening; with the odometry's prediction of
+    the exit 0.7 m ahead it is refused (beyond :attr:`ExitFinder.bright_depth_ratio`), and the same quad
+    at about the predicted range stands with it."""
+    img = np.full((CAM.height, CAM.width, 3), 70, np.uint8)
+    for w_px, depth in ((82.0, 2.7), (300.0, 0.75)):
+        x0, y0 = 240.0 - w_px / 2, 180.0 - 0.29 * w_px
+        quad = np.array([[x0, y0], [x0 + w_px, y0], [x0 + w_px, y0 + 0.5833 * w_px], [x0, y0 + 0.5833 * w_px]])
+        im = img.copy()
+        cv2.fillPoly(im, [np.round(quad * 16).astype(np.int32)], (200, 200, 200), lineType=cv2.LINE_AA, shift=4)
+        im = cv2.GaussianBlur(im, (0, 0), 0.8)
+        finder = ExitFinder(CAM, WIN)
+        alone = finder.whole_opening(im)
+        assert alone is not None and abs(alone.depth_m - depth) < 0.1 * depth, alone
+        prior = T.OpeningPrior((0.0, 0.0, 0.0), (0.0, 0.0, 0.7))
+        with_prior = finder.whole_opening(im, prior)
+        assert (with_prior is None) == (depth > 2.0)

@@ -10,6 +10,7 @@ import pytest
 
 from companion.config import PAPER_CAMERA, Window
 from companion.errors import InvalidArgument
+from companion.vision import edge_sides
 from companion.vision import quad as Q
 from companion.vision import track as T
 from companion.vision.homography import HomographyLocator
@@ -178,3 +179,79 @@ def test_a_side_with_a_rival_edge_beyond_it_and_nothing_to_decide_gives_no_answe
     fit, why = T.refine_on_edges(img, prior, CAM, WIN)
     assert fit is None, np.subtract(Q.diagonal_center(fit.corners_px), (cu, cv_))
     assert "rival edge" in why
+
+
+_WALL_BGR = (150, 110, 120)  # a pinkish wall, grey 118
+
+
+def _dark_room(shift_px: float = 0.0, floor_grey: int = 118, depth_m: float = 0.75, horizon: float = 0.8):
+    """From inside: the opening (``shift_px`` to the right) showing a dark room above its floor's horizon
+    (``horizon`` of the way down) and the lit floor below, grey ``floor_grey`` (118: the wall's grey, in another
+    colour), on a plain wall; BGR image and the opening's corners."""
+    corners = T.OpeningPrior((0.0, 0.0, 0.0), (0.0, 0.0, depth_m)).corners_px(CAM, WIN) + [shift_px, 0.0]
+    img = np.empty((CAM.height, CAM.width, 3), np.uint8)
+    img[:] = _WALL_BGR
+    cv2.fillPoly(img, [np.round(corners * 16).astype(np.int32)], (floor_grey,) * 3, lineType=cv2.LINE_AA, shift=4)
+    room = corners.copy()
+    room[2:, 1] = corners[0, 1] + horizon * (corners[3, 1] - corners[0, 1])
+    cv2.fillPoly(img, [np.round(room * 16).astype(np.int32)], (40, 40, 40), lineType=cv2.LINE_AA, shift=4)
+    return cv2.GaussianBlur(img, (0, 0), 0.8), corners
+
+
+def _refine_off(img, corners, dt, color: bool = True):
+    """:func:`T.refine_on_edges` on ``img`` from the true pose moved by ``dt`` (m), with or without colour."""
+    truth = Q.solve_pose(corners, CAM, WIN)
+    prior = T.OpeningPrior(tuple(truth.rvec), tuple(np.asarray(truth.center_cam_m) + dt))
+    return T.refine_on_edges(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), prior, CAM, WIN, color=img if color else None)
+
+
+def _centre_error(fit, corners) -> float:
+    return math.hypot(*np.subtract(Q.diagonal_center(fit.corners_px), Q.diagonal_center(corners)))
+
+
+def test_a_horizon_taken_for_the_bottom_is_found_out_by_leaving_each_side_out():
+    """The whole opening in view, its floor's edge against the wall invisible in grey: the bottom side is found
+    on the horizon, 5.6 cm inside the opening, and the four sides do not fit one opening.  Left out in turn:
+    without the top, the sides and the horizon fit an opening 5.6 cm higher, whose top would lie on plain wall
+    (no colour step across it: refused); without the bottom, the true opening, whose bottom separates the
+    floor from the wall in colour.  The answer is the true opening, within 1 px and 1 %."""
+    img, corners = _dark_room()
+    fit, why = _refine_off(img, corners, [0.01, 0.015, 0.02])
+    assert fit is not None, why
+    assert fit.sides == (True, True, False, True)
+    assert _centre_error(fit, corners) < 1.0
+    assert abs(Q.width_depth_m(fit.corners_px, CAM, WIN) / 0.75 - 1.0) < 0.01
+    # in grey alone the region steps cannot tell the two fits apart: no answer rather than a wrong one
+    fit, why = _refine_off(img, corners, [0.01, 0.015, 0.02], color=False)
+    assert fit is None, why
+
+
+def test_a_fit_whose_sides_run_on_past_its_corners_is_refused_and_the_next_edge_out_tried():
+    """The opening's right side out of the frame, the floor lighter than the wall, the prediction 8 cm too far:
+    top, left and the horizon (taken for the bottom) fit a smaller opening farther away, its centre 30 px
+    left and 18 px high, but the left side's edge runs on below that opening's bottom-left corner.  The
+    bottom taken at its next edge out instead gives the true opening."""
+    img, corners = _dark_room(shift_px=150.0, floor_grey=170)
+    fit, why = _refine_off(img, corners, [0.0, 0.02, 0.08])
+    assert fit is not None, why
+    assert fit.sides == (True, False, True, True)
+    assert _centre_error(fit, corners) < 1.0
+
+
+def test_a_side_runs_on_past_a_corner_only_where_its_edge_goes_on():
+    """A dark opening on a speckled wall (noise sigma 12): its left side's edge stops at its corners, so it
+    does not run on past the true ones (the wall's grain there is no coherent edge); past the corners of
+    an opening 30 % shorter it does."""
+    corners = T.OpeningPrior((0.0, 0.0, 0.0), (0.0, 0.0, 0.8)).corners_px(CAM, WIN)
+    img = np.full((CAM.height, CAM.width), 110.0, np.float32)
+    cv2.fillPoly(img, [np.round(corners * 16).astype(np.int32)], 40.0, lineType=cv2.LINE_AA, shift=4)
+    img += np.random.default_rng(0).normal(0.0, 12.0, img.shape).astype(np.float32)
+    grayf = cv2.GaussianBlur(img, (0, 0), 1.0)
+    truth = Q.solve_pose(corners, CAM, WIN)
+    x = np.array([*truth.rvec, *truth.center_cam_m])
+    left, why = edge_sides.find_side(grayf, x, 3, WIN, CAM, 4.0, 4.0, 2.5, 1.2, 0.5)
+    assert left is not None, why
+    assert not edge_sides.runs_past(grayf, corners, left)
+    shorter = corners.copy()
+    shorter[2:, 1] = corners[0, 1] + 0.7 * (corners[3, 1] - corners[0, 1])
+    assert edge_sides.runs_past(grayf, shorter, left)

@@ -141,7 +141,7 @@ class ExitFinder:
         edges = None
         if self.locator is None and prior is not None:
             gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-            fit, why = refine_on_edges(gray, prior, self.camera, self.window)
+            fit, why = refine_on_edges(gray, prior, self.camera, self.window, color=image)
             if fit is not None:
                 edges = Q.make_observation(fit.corners_px, self.camera, self.window, source="edges",
                                            confidence=math.exp(-0.5 * (fit.center_sigma_px / 2.5) ** 2),
@@ -173,18 +173,26 @@ class ExitFinder:
     #: A contour answer with a prior must lie within this many of the prior's sigmas of it: its centre (px,
     #: the prior's 1-sigma in pixels at its range) and its depth (the prior's translation sigma).
     whole_opening_sigmas = (2.5, 3.0)
+    #: With a prior, the bright opening's range must lie within this factor of the predicted range (only a
+    #: gross error is refused: the prediction may have drifted beyond its sigmas, see :meth:`whole_opening`).
+    bright_depth_ratio = 1.6
 
     def whole_opening(self, image: np.ndarray, prior: OpeningPrior | None = None) -> WindowObservation | None:
         """The whole opening in view found as a contour: the bright opening (the room beyond brighter than
-        the box's inside, as the paper has it); when there is none and a prior is given, either polarity (a
+        the box's inside, as the paper has it; with a prior, at a range within :attr:`bright_depth_ratio` of
+        the predicted one); when there is none and a prior is given, either polarity (a
         room beyond darker than the box's lit inside, its lit floor across the opening, shows no bright
         quad), held to where the prior puts the opening (:attr:`whole_opening_sigmas`), so that a dark print
         on the box's wall is not taken for it."""
         obs = self.bright.detect(image)
-        if obs is not None or prior is None:
-            # the bright opening, as the paper has it, stands without the prior: a long search in place
-            # leaves the odometry's prediction further off than its sigmas (hard-11-40, a tuning world:
-            # held to the prediction, the bright opening was refused after 20 s and the flight retraced)
+        if obs is not None and prior is not None and not (
+                prior.depth_m / self.bright_depth_ratio <= obs.depth_m <= prior.depth_m * self.bright_depth_ratio):
+            # a bright quad at a range the box cannot hold (a light print on the wall, 4 m away by its size)
+            obs = None
+        elif obs is not None or prior is None:
+            # the bright opening, as the paper has it, stands without the prior's sigmas: a long search in
+            # place leaves the odometry's prediction further off than them (hard-11-40, a tuning world: held
+            # to the prediction, the bright opening was refused after 20 s and the flight retraced)
             return obs
         obs = self.either.detect(image)
         if obs is None:

@@ -299,7 +299,7 @@ class HomographyLocator:
         if result is not None and result[1].inliers < self.verify_below and not self._edges_confirm(gray, result[0]):
             result = None
         if result is None and prior is not None:
-            return self._from_edges(gray, prior)
+            return self._from_edges(gray, prior, img)
         if result is None:
             self._last_quad, self._trk_cur, self._trk_ref, self._prev_gray = None, None, None, None
             return None
@@ -337,13 +337,13 @@ class HomographyLocator:
             return False
         return True
 
-    def _from_edges(self, gray: np.ndarray, prior: OpeningPrior) -> WindowObservation | None:
+    def _from_edges(self, gray: np.ndarray, prior: OpeningPrior, bgr: np.ndarray) -> WindowObservation | None:
         self._last_quad, self._trk_cur, self._trk_ref, self._prev_gray = None, None, None, None
         p3 = pp = None
         if self._matches is not None:
             p3, pp = wall_points(self.reference_corners, self._matches[0], self.window), self._matches[1]
         fit, why = refine_on_edges(self._gray if self._gray is not None else gray, prior, self.camera, self.window,
-                                   points3=p3, points_px=pp)
+                                   points3=p3, points_px=pp, color=bgr)
         if fit is None:
             self.last_check = HomographyCheck(False, why)
             return None

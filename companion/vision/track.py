@@ -7,9 +7,9 @@ sees it, z through it) and its 1-sigma uncertainty.  :func:`prior_from_odometry`
 opening's place in the odometry frame (world NED) and the vehicle's pose.
 
 :func:`refine_on_edges` is model-based tracking (RAPiD-style): each side of the predicted opening is
-searched for along its normals (first as a whole: the offset at which the mean gradient across all of its
-profiles peaks, weighted by the prior; then profile by profile near that offset), a line is fitted to the
-edge points of each side found, and the opening's 6-DoF pose is fitted to those points (point-to-line
+searched for along its normals (:mod:`companion.vision.edge_sides`; first as a whole: the offset at which
+the mean gradient across all of its profiles peaks, weighted by the prior; then profile by profile near
+that offset), a line is fitted to the edge points of each side found, and the opening's 6-DoF pose is fitted to those points (point-to-line
 distances, Huber-weighted) with the prior as a regulariser, so that sides out of view are held by the
 prediction and sides in view by the image.  An answer is given only when it is validated:
 
@@ -18,6 +18,8 @@ prediction and sides in view by the image.  An answer is given only when it is v
 * the fit's residuals small, the correction from the prior plausible (Mahalanobis per parameter
   <= ``max_prior_sigmas``), and the centre and depth well constrained by the measurements (their
   posterior 1-sigma <= ``max_center_sigma_px`` and ``max_depth_sigma``);
+* with no point matches, no side's edge running on past the fitted corners (with four sides: the left and
+  right sides, at their full strength);
 * with all four sides found, their free lines meet in a quad that is the image of the W x H rectangle
   (:func:`~companion.vision.quad.rectangle_error` <= 0.1) within a few pixels of the fitted one.
 
@@ -26,6 +28,7 @@ Everything here is a pure function of (image, camera, window, prior): no state, 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -36,6 +39,8 @@ from companion.config import CameraModel, Window
 from companion.errors import InvalidArgument
 from companion.geometry import LEVEL_MOUNT, CameraMount
 from companion.vision import quad as Q
+from companion.vision.edge_sides import (Side, corners3, find_side, project, region_step,
+                                           runs_past)
 
 
 @dataclass(frozen=True)
@@ -76,7 +81,7 @@ class OpeningPrior:
 
     def corners_px(self, camera: CameraModel, window: Window) -> np.ndarray:
         """The predicted corners TL, TR, BR, BL in the image (4 x 2; may lie outside it)."""
-        return _project(self.params, _corners3(window), camera)
+        return project(self.params, corners3(window), camera)
 
     @staticmethod
     def from_corners(corners_px: np.ndarray, camera: CameraModel, window: Window, *,
@@ -108,17 +113,6 @@ def prior_from_odometry(center_ned_m, through_yaw_rad: float, position_ned_m, ro
     return OpeningPrior(tuple(float(v) for v in rvec.reshape(3)), tuple(float(v) for v in t), sigma_t_m, sigma_r_rad)
 
 
-def _corners3(window: Window) -> np.ndarray:
-    c = np.zeros((4, 3), np.float64)
-    c[:, :2] = window.corners_m()
-    return c
-
-
-def _project(x: np.ndarray, pts3: np.ndarray, camera: CameraModel) -> np.ndarray:
-    p, _ = cv2.projectPoints(pts3.reshape(-1, 1, 3), x[:3], x[3:], camera.K, camera.dist_coeffs)
-    return p.reshape(-1, 2)
-
-
 @dataclass(frozen=True)
 class EdgeFit:
     """A validated opening from its edges: ``corners_px`` (TL, TR, BR, BL), the sides found (top, right,
@@ -133,118 +127,11 @@ class EdgeFit:
     prior_sigmas: float
     points: int
     matches: int = 0
+    pose: tuple[float, ...] = ()  # the fitted (rvec, tvec_m)
 
-
-@dataclass(frozen=True)
-class _Side:
-    index: int
-    pts3: np.ndarray      # 3D sample points on the side (window frame)
-    edge_px: np.ndarray   # measured edge points (image)
-    rms_px: float
-    sign: int
-    agree: float = 1.0
-    gradient: float = 0.0
-    purity: float = 1.0   # of its edge points, the fraction of its polarity
-    rival_out: float = 0.0  # the strongest other edge of its polarity beyond it (outward), relative to it
-    rival_out_px: float = 0.0  # the outward rival's offset from the prediction (px, along the outward normal)
-
-
-_T = np.linspace(0.06, 0.94, 28)
-_BORDER_PX = 5.0  # edge points this close to the frame's border are not used
-
-
-def _find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera: CameraModel, search_px: float,
-               sigma_px: float, min_grad: float, max_side_rms_px: float, min_fraction: float,
-               at_px: float | None = None) -> tuple[_Side | None, str]:
-    """Side ``i`` of the opening predicted at ``x0``, searched along its normals within ``search_px``; with
-    ``at_px``, the edge at that offset from the prediction (the rival of a first search) instead of the
-    one the prior's weight prefers."""
-    c3 = _corners3(window)
-    a3, b3 = c3[i], c3[(i + 1) % 4]
-    pts3 = a3[None, :] + _T[:, None] * (b3 - a3)[None, :]
-    p = _project(x0, np.vstack([pts3, a3, b3]), camera)  # the samples and the ends, each on its own
-    p, ends = p[:-2], p[-2:]
-    d = ends[1] - ends[0]
-    ln = float(np.hypot(*d))
-    if ln < 20 or not np.all(np.isfinite(p)):
-        return None, "too short"
-    d /= ln
-    n = np.array([d[1], -d[0]])  # outward for a clockwise quad (v down)
-    h, w = grayf.shape
-    r = int(math.ceil(search_px)) + 4
-    offs = np.arange(-r, r + 1, dtype=np.float64)
-    # a profile counts where the side itself is in view (3 px either side of it); the part of its search
-    # range beyond the frame samples the border replicated, flat, so no edge is found there
-    inside = np.ones(len(p), bool)
-    for e in (p + 3 * n, p - 3 * n):
-        inside &= (e[:, 0] >= 1) & (e[:, 0] <= w - 2) & (e[:, 1] >= 1) & (e[:, 1] <= h - 2)
-    if inside.sum() < 8 or inside.sum() * ln / len(p) < 25:
-        return None, "out of view"
-    p, pts3 = p[inside], pts3[inside]
-    mx = (p[:, 0, None] + offs[None, :] * n[0]).astype(np.float32)
-    my = (p[:, 1, None] + offs[None, :] * n[1]).astype(np.float32)
-    prof = cv2.remap(grayf, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    g = (prof[:, 2:] - prof[:, :-2]) * 0.5                     # signed gradient along the outward normal
-    o = offs[1:-1]
-    gm = g.mean(axis=0)
-    keep = np.abs(o) <= search_px
-    weight = np.exp(-0.5 * (o / max(sigma_px, 1.0)) ** 2) * keep
-    # agreement: per profile, is there an edge within 2 px of each offset?  Either polarity, profile by
-    # profile: the room's floor across the opening makes it brighter than the wall above the horizon and
-    # darker below, so one side can change polarity along its length
-    ag = np.abs(g)
-    am = ag.mean(axis=0)
-    wrap = np.concatenate([ag[:, -2:], ag, ag[:, :2]], axis=1)  # local[:, j]: max of ag[:, j-2 .. j+2], cyclic
-    local = np.maximum(np.maximum(np.maximum(wrap[:, :-4], wrap[:, 1:-3]), np.maximum(wrap[:, 2:-2], wrap[:, 3:-1])),
-                       wrap[:, 4:])
-    frac_all = (local >= np.maximum(min_grad, 0.3 * am)[None, :]).mean(axis=0)
-    score = am * frac_all * weight
-    k = int(np.argmax(score)) if at_px is None else int(np.argmin(np.abs(o - at_px)))
-    if score[k] <= 0:
-        return None, "no edge"
-    frac, peak = float(frac_all[k]), float(am[k])
-    if peak < min_grad or frac < min_fraction:
-        return None, f"weak edge (gradient {peak:.1f}, {100 * frac:.0f} % of profiles)"
-    # per profile: the strongest gradient within 3 px of the side's offset, sub-pixel
-    lo, hi = max(1, k - 3), min(len(o) - 2, k + 3)
-    j = np.argmax(ag[:, lo:hi + 1], axis=1)
-    jj = np.clip(j + lo, 1, len(o) - 2)
-    rows = np.arange(len(g))
-    val = ag[rows, jj]
-    ok = val >= max(min_grad * 0.6, 0.3 * peak)
-    sg = np.sign(g[rows, jj])
-    gl, gc, gr = sg * g[rows, jj - 1], sg * g[rows, jj], sg * g[rows, jj + 1]
-    den = gl - 2 * gc + gr
-    sub = np.where(np.abs(den) > 1e-6, 0.5 * (gl - gr) / np.where(np.abs(den) > 1e-6, den, 1.0), 0.0)
-    off = o[jj] + np.clip(sub, -1, 1)
-    sign = int(np.sign(np.sum(sg[ok]))) or 1
-    purity = float(np.mean(sg[ok] == sign)) if ok.any() else 0.0
-    # rivals: edges of the same polarity more than 3 px from the chosen one, unweighted by the prior
-    ss = np.maximum(0.0, sign * gm) * frac_all * keep
-    base = max(float(ss[k]), 1e-9)
-    peak_at = np.zeros(len(ss), bool)
-    peak_at[1:-1] = (ss[1:-1] >= ss[:-2]) & (ss[1:-1] >= ss[2:])
-    far_out = peak_at & (o > o[k] + 3)
-    rival_out = float(ss[far_out].max()) / base if far_out.any() else 0.0
-    rival_out_px = float(o[far_out][np.argmax(ss[far_out])]) if far_out.any() else 0.0
-    e = p + off[:, None] * n[None, :]
-    # an edge at the frame's own border (its last columns or rows) is not the opening's
-    ok &= (e[:, 0] >= _BORDER_PX) & (e[:, 0] <= w - 1 - _BORDER_PX) & (e[:, 1] >= _BORDER_PX) & (e[:, 1] <= h - 1 - _BORDER_PX)
-    if ok.sum() < max(6, min_fraction * len(p)):
-        return None, f"edge on {ok.sum()} of {len(p)} profiles"
-    e, pts3 = e[ok], pts3[ok]
-    for _ in range(2):  # a line through the edge points, outliers dropped
-        vx, vy, x, y = cv2.fitLine(e.astype(np.float32), cv2.DIST_HUBER, 0, 0.01, 0.01).reshape(4)
-        dist = np.abs((e[:, 0] - x) * vy - (e[:, 1] - y) * vx)
-        good = dist <= max(1.5, 2.5 * float(np.median(dist)))
-        e, pts3 = e[good], pts3[good]
-        if len(e) < max(6, min_fraction * inside.sum()):
-            return None, "edge points not on a line"
-    vx, vy, x, y = cv2.fitLine(e.astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).reshape(4)
-    rms = float(np.sqrt(np.mean(((e[:, 0] - x) * vy - (e[:, 1] - y) * vx) ** 2)))
-    if rms > max_side_rms_px:
-        return None, f"edge not straight (RMS {rms:.2f} px)"
-    return _Side(i, pts3, e, rms, sign, frac, peak, purity, rival_out, rival_out_px), ""
+    @property
+    def params(self) -> np.ndarray:
+        return np.asarray(self.pose, np.float64)
 
 
 @dataclass(frozen=True)
@@ -261,7 +148,7 @@ class _FitData:
     pts_px: np.ndarray | None
 
     @staticmethod
-    def of(sides: list[_Side], pts3: np.ndarray | None, pts_px: np.ndarray | None) -> "_FitData":
+    def of(sides: list[Side], pts3: np.ndarray | None, pts_px: np.ndarray | None) -> "_FitData":
         blocks = [s.pts3 for s in sides]
         with_matches = pts3 is not None and len(pts3) > 0
         if with_matches:
@@ -315,9 +202,21 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
                     max_center_sigma_px: float = 2.5, max_depth_sigma: float = 0.04,
                     max_rms_px: float = 1.2, points3: np.ndarray | None = None,
                     points_px: np.ndarray | None = None, min_matches: int = 2, rival_ratio: float = 0.2,
-                    rival_px: float = 3.0, rival_depth: float = 0.03) -> tuple[EdgeFit | None, str]:
+                    rival_px: float = 3.0, rival_depth: float = 0.03, color: np.ndarray | None = None,
+                    min_region_step: float = 5.0) -> tuple[EdgeFit | None, str]:
     """The opening refined on the edges of ``gray`` (H x W, uint8 or float32) from ``prior``; (fit, '') or
-    (None, why not).
+    (None, why not).  ``color``: the same frame in BGR (optional), for the region step below.
+
+    Four sides whose fit leaves too large a residual hold a wrong edge (the room's floor seen through the
+    opening makes a horizon of the sides' polarity, often stronger than the floor's own edge against the
+    wall): each side is left out in turn, and searched again where the other three put it.  Fits with all
+    four sides so found are preferred; fits of three whose left-out side separates nothing (the mean colour
+    either side of it differs by less than ``min_region_step`` grey levels: the same wall on both sides,
+    where an opening cannot end) are dropped; what remains must agree (``rival_px``, ``rival_depth``).
+    Three sides and no matches: a fit a side of which runs on past its corners (:func:`runs_past`) is
+    refused, and the top or the bottom taken at its next edge out instead (the horizon taken for it puts a
+    smaller opening farther away, past whose corners the true sides go on).  Three sides that fit have their
+    fourth searched again where they put it, and kept when the four agree.
 
     ``points3`` / ``points_px``: optional point matches (wall points in the opening's frame, see
     :func:`wall_points`, and where they were matched in ``gray``), e.g. the few SIFT matches of a frame
@@ -335,13 +234,16 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
     settings = dict(search_sigmas=search_sigmas, max_search_px=max_search_px, min_grad=min_grad,
                     max_side_rms_px=max_side_rms_px, min_fraction=min_fraction, max_prior_sigmas=max_prior_sigmas,
                     max_center_sigma_px=max_center_sigma_px, max_depth_sigma=max_depth_sigma, max_rms_px=max_rms_px,
-                    points3=points3, points_px=points_px, min_matches=min_matches)
+                    points3=points3, points_px=points_px, min_matches=min_matches, rival_px=rival_px,
+                    rival_depth=rival_depth, min_region_step=min_region_step,
+                    region=color if color is not None else gray)
     fit, why, sides = _refine(grayf, prior, camera, window, None, **settings)
     if fit is None:
         return fit, why
     c0 = Q.diagonal_center(fit.corners_px)
     d0 = Q.width_depth_m(fit.corners_px, camera, window)
-    unpinned = fit.matches == 0 and len(sides) < 4
+    # a side found only where the others put it (a second look) confirms them; it does not pin them
+    unpinned = fit.matches == 0 and sum(not s.second_look for s in sides) < 4
     for s in sides:
         if s.rival_out < rival_ratio:
             continue
@@ -368,15 +270,18 @@ def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window:
             forced: dict[int, float] | None, *, search_sigmas: float, max_search_px: float, min_grad: float,
             max_side_rms_px: float, min_fraction: float, max_prior_sigmas: float, max_center_sigma_px: float,
             max_depth_sigma: float, max_rms_px: float, points3: np.ndarray | None, points_px: np.ndarray | None,
-            min_matches: int) -> tuple[EdgeFit | None, str, list[_Side]]:
+            min_matches: int, rival_px: float, rival_depth: float, min_region_step: float,
+            region: np.ndarray) -> tuple[EdgeFit | None, str, list[Side]]:
     """:func:`refine_on_edges` on the blurred image, without the rivals' check; ``forced``: side index ->
-    the offset (px from the prediction) at which its edge is taken.  (fit, why, the sides used)."""
+    the offset (px from the prediction) at which its edge is taken.  (fit, why, the sides used).  Without
+    ``forced``, the second looks at the sides that :func:`refine_on_edges` describes (``region``: the image
+    whose colour steps judge a left-out side)."""
     x0 = prior.params
     sigma_px = prior.sigma_px(camera)
     search = min(max_search_px, search_sigmas * sigma_px)
     sides, why = [], []
     for i in range(4):
-        s, reason = _find_side(grayf, x0, i, window, camera, search, sigma_px, min_grad, max_side_rms_px,
+        s, reason = find_side(grayf, x0, i, window, camera, search, sigma_px, min_grad, max_side_rms_px,
                                min_fraction, None if forced is None else forced.get(i))
         if s is None:
             why.append(f"{('top', 'right', 'bottom', 'left')[i]}: {reason}")
@@ -395,11 +300,123 @@ def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window:
     p3 = pp = None
     if points3 is not None and points_px is not None and len(points3):
         p3, pp = np.asarray(points3, np.float64).reshape(-1, 3), np.asarray(points_px, np.float64).reshape(-1, 2)
-        gate = np.hypot(*(_project(x0, p3, camera) - pp).T) <= search
+        gate = np.hypot(*(project(x0, p3, camera) - pp).T) <= search
         p3, pp = p3[gate], pp[gate]
+    checks = dict(grayf=grayf, max_prior_sigmas=max_prior_sigmas, max_center_sigma_px=max_center_sigma_px,
+                  max_depth_sigma=max_depth_sigma, max_rms_px=max_rms_px, min_matches=min_matches)
+    if forced is not None:  # a rival's fit, held to the checks the first fit was held to before the second looks
+        fit, why_not = _fit_sides(x0, prior_sig, sides, camera, window, p3, pp, ends=False, **checks)
+        return fit, why_not, sides
+    ran_past: list[int] = []
+    fit, why_not = _fit_sides(x0, prior_sig, sides, camera, window, p3, pp, ran_past=ran_past, **checks)
+    relook = dict(min_grad=min_grad, max_side_rms_px=max_side_rms_px, min_fraction=min_fraction)
+    if fit is None and len(sides) == 4 and why_not.startswith("edges: residual"):
+        found: list[tuple[EdgeFit, list[Side]]] = []
+        for left_out in range(4):
+            three = [s for s in sides if s.index != left_out]
+            fit3, _ = _fit_sides(x0, prior_sig, three, camera, window, p3, pp, **checks)
+            if fit3 is not None:
+                found.append(_with_fourth(grayf, x0, prior_sig, three, fit3, left_out, camera, window, p3, pp,
+                                          relook, checks, rival_px, rival_depth))
+        best = [c for c in found if len(c[1]) == 4]
+        if not best:  # three sides each: the opening cannot end where nothing changes across the side left out
+            best = [c for c in found if region_step(region, c[0].params, _left_out(c[1]), window, camera)
+                    >= min_region_step]
+        if not best:
+            return None, (f"{why_not} with all four sides, and no side left out leaves a fit whose fourth side "
+                          f"is found or separates two regions"), sides
+        if not _agree([c[0] for c in best], camera, window, rival_px, rival_depth):
+            return None, (f"edges: residual too large with all four sides, and leaving one out gives "
+                          f"{len(best)} fits that disagree"), sides
+        fit, sides = min(best, key=lambda c: c[0].rms_px)
+        return fit, "", sides
+    if fit is None and len(sides) == 3 and ran_past:
+        # three sides, one of them another edge (the horizon seen through the opening for its top or bottom),
+        # and a side runs on past the corners so fitted: the top or the bottom (not the side that ran on)
+        # taken at its next edge out instead; only a single answer, or answers that agree, stand
+        found = []
+        for k, s in enumerate(sides):
+            if s.alt_px is None or s.index in (1, 3) or s.index in ran_past:
+                continue
+            alt, _ = find_side(grayf, x0, s.index, window, camera, search, sigma_px, min_grad, max_side_rms_px,
+                                min_fraction, s.alt_px)
+            if alt is None:
+                continue
+            trial = sides[:k] + [alt] + sides[k + 1:]
+            fit2, _ = _fit_sides(x0, prior_sig, trial, camera, window, p3, pp, **checks)
+            if fit2 is not None:
+                found.append((fit2, trial))
+        if found and _agree([c[0] for c in found], camera, window, rival_px, rival_depth):
+            (fit, sides), why_not = found[0], ""
+    if fit is not None and len(sides) == 3:
+        fit, sides = _with_fourth(grayf, x0, prior_sig, sides, fit, _left_out(sides), camera, window, p3, pp, relook,
+                                  checks, rival_px, rival_depth)
+        if len(sides) == 3 and p3 is None and fit.matches == 0 \
+                and region_step(region, fit.params, _left_out(sides), window, camera) < min_region_step:
+            # the side not found lies where nothing changes: the same wall on both sides of it, where the
+            # opening cannot end (its sides fitted with the horizon seen through it for its top or bottom)
+            return None, (f"edges: the {('top', 'right', 'bottom', 'left')[_left_out(sides)]} side, not found, "
+                          f"would lie where nothing changes"), sides
+    return fit, why_not, sides
+
+
+#: How far (px) a side left out of a fit, or not found at first, is searched for where the other sides put it.
+_RELOOK_PX = 4.0
+#: With four sides, only a left or right side at least this strong (mean gradient, grey levels per px) is held
+#: to end at its corners: a faint side (the opening about the wall's grey) is matched in strength by any
+#: print's edge near a corner (SITL hard-7-64: a barcode's bars above the top-left corner, side gradient 6).
+_FOUR_MIN_GRAD = 9.0
+
+
+def _left_out(three: list[Side]) -> int:
+    return next(i for i in range(4) if all(s.index != i for s in three))
+
+
+def _with_fourth(grayf: np.ndarray, x0: np.ndarray, prior_sig: np.ndarray, three: list[Side], fit3: EdgeFit,
+                 missing: int, camera: CameraModel, window: Window, p3, pp, relook: dict, checks: dict,
+                 rival_px: float, rival_depth: float) -> tuple[EdgeFit, list[Side]]:
+    """The fit of three sides with side ``missing`` searched for where they put it: the four sides' fit when
+    that side is found and the four validate and agree with the three, else the three's."""
+    s, _ = find_side(grayf, fit3.params, missing, window, camera, _RELOOK_PX, _RELOOK_PX, **relook)
+    if s is None:
+        return fit3, three
+    s = dataclasses.replace(s, second_look=True)
+    four = sorted([*three, s], key=lambda o: o.index)
+    fit4, _ = _fit_sides(x0, prior_sig, four, camera, window, p3, pp, **checks)
+    if fit4 is None or not _agree([fit3, fit4], camera, window, rival_px, rival_depth):
+        return fit3, three
+    return fit4, four
+
+
+def _agree(fits: list[EdgeFit], camera: CameraModel, window: Window, rival_px: float, rival_depth: float) -> bool:
+    """Whether the fits put the opening's centre within ``rival_px`` and its depth within ``rival_depth`` of
+    the first's."""
+    c0 = Q.diagonal_center(fits[0].corners_px)
+    d0 = Q.width_depth_m(fits[0].corners_px, camera, window)
+    for f in fits[1:]:
+        c = Q.diagonal_center(f.corners_px)
+        if math.hypot(c[0] - c0[0], c[1] - c0[1]) > rival_px \
+                or abs(Q.width_depth_m(f.corners_px, camera, window) - d0) > rival_depth * d0:
+            return False
+    return True
+
+
+def _fit_sides(x0: np.ndarray, prior_sig: np.ndarray, sides: list[Side], camera: CameraModel, window: Window,
+               p3: np.ndarray | None, pp: np.ndarray | None, *, grayf: np.ndarray, max_prior_sigmas: float,
+               max_center_sigma_px: float, max_depth_sigma: float, max_rms_px: float,
+               min_matches: int, ran_past: list[int] | None = None, ends: bool = True) -> tuple[EdgeFit | None, str]:
+    """The pose fitted to ``sides`` (and the point matches the fit explains) and validated: (fit, '') or
+    (None, why not).  Fitted with no matches (which would pin the pose on the wall), a side whose edge runs
+    on past a corner of the fitted opening (:func:`runs_past`) fails it: an opening's side ends at its
+    corners, the wall beyond on both sides of its line, and a side that goes on belongs to a larger or
+    shifted opening (this one's sides, fitted with the horizon seen through it taken for its top or
+    bottom).  With four sides only the left and right sides are so checked, at their full strength: the
+    horizon and an edge on the wall as far beyond the top make a W x H rectangle shifted up, past whose
+    bottom corners the true sides go on.  ``ran_past`` gets that side's index; ``ends=False``: without the
+    check."""
     fit = _fit_pose(x0, prior_sig, sides, camera, p3, pp)
     if fit is None:
-        return None, "edges: pose fit failed", sides
+        return None, "edges: pose fit failed"
     x, info, res = fit
     n_edge = sum(len(s.edge_px) for s in sides)
     if p3 is not None and len(p3):  # matches the fit does not explain are dropped, and the fit redone
@@ -409,34 +426,42 @@ def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window:
             p3 = pp = None
         fit = _fit_pose(x0, prior_sig, sides, camera, p3, pp)
         if fit is None:
-            return None, "edges: pose fit failed", sides
+            return None, "edges: pose fit failed"
         x, info, res = fit
     res = res[:n_edge]
     rms = float(np.sqrt(np.mean(res ** 2)))
     if rms > max_rms_px:
-        return None, f"edges: residual {rms:.2f} px", sides
+        return None, f"edges: residual {rms:.2f} px"
     dev = float(np.max(np.abs((x - x0) / prior_sig)))
     if dev > max_prior_sigmas:
-        return None, f"edges: {dev:.1f} sigma from the prediction", sides
+        return None, f"edges: {dev:.1f} sigma from the prediction"
     try:
         cov = np.linalg.inv(info)
     except np.linalg.LinAlgError:
-        return None, "edges: pose not constrained", sides
+        return None, "edges: pose not constrained"
     # posterior sigma of the centre's pixel and of the depth
     jc = np.zeros((2, 6))
-    c0 = _project(x, np.zeros((1, 3)), camera)[0]
+    c0 = project(x, np.zeros((1, 3)), camera)[0]
     for k in range(6):
         dx = np.zeros(6)
         dx[k] = 1e-4
-        jc[:, k] = (_project(x + dx, np.zeros((1, 3)), camera)[0] - c0) / 1e-4
+        jc[:, k] = (project(x + dx, np.zeros((1, 3)), camera)[0] - c0) / 1e-4
     c_sig = float(np.sqrt(np.max(np.linalg.eigvalsh(jc @ cov @ jc.T))))
     # depth: z of the centre in the camera frame = tvec z
     d_sig = float(np.sqrt(cov[5, 5]) / max(0.1, x[5]))
     if c_sig > max_center_sigma_px:
-        return None, f"edges: centre not constrained (sigma {c_sig:.1f} px)", sides
+        return None, f"edges: centre not constrained (sigma {c_sig:.1f} px)"
     if d_sig > max_depth_sigma:
-        return None, f"edges: depth not constrained (sigma {100 * d_sig:.1f} %)", sides
-    corners = _project(x, _corners3(window), camera)
+        return None, f"edges: depth not constrained (sigma {100 * d_sig:.1f} %)"
+    corners = project(x, corners3(window), camera)
+    if ends and p3 is None:  # no matches on the wall pin which edges are the opening's corners
+        four = len(sides) == 4
+        for s in sides:
+            if (not four or (s.index in (1, 3) and s.gradient >= _FOUR_MIN_GRAD)) \
+                    and runs_past(grayf, corners, s, 1.0 if four else 0.5):
+                if ran_past is not None:
+                    ran_past.append(s.index)
+                return None, f"edges: the {('top', 'right', 'bottom', 'left')[s.index]} side runs on past a corner"
     if len(sides) == 4:  # the free lines must meet in the image of the W x H rectangle
         lines = [cv2.fitLine(s.edge_px.astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).reshape(4) for s in sides]
         free = []
@@ -445,17 +470,18 @@ def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window:
             qa, qb = np.array([la[2], la[3]]), np.array([lb[2], lb[3]])
             q = Q.line_intersection(qa, qa + la[:2], qb, qb + lb[:2])
             if q is None:
-                return None, "edges: parallel sides", sides
+                return None, "edges: parallel sides"
             free.append(q)
         free = np.array(free)
         err = Q.rectangle_error(free, camera, window)
         if err > 0.1 or float(np.max(np.hypot(*(free - corners).T))) > 4.0:
-            return None, f"edges: the four sides are not the W x H opening (rectangle error {err:.2f})", sides
+            return None, f"edges: the four sides are not the W x H opening (rectangle error {err:.2f})"
     found = tuple(any(s.index == i for s in sides) for i in range(4))
-    return EdgeFit(corners, found, rms, c_sig, d_sig, dev, int(len(res)), 0 if p3 is None else int(len(p3))), "", sides
+    return EdgeFit(corners, found, rms, c_sig, d_sig, dev, int(len(res)), 0 if p3 is None else int(len(p3)),
+                   tuple(float(v) for v in x)), ""
 
 
-def _fit_pose(x0: np.ndarray, prior_sig: np.ndarray, sides: list[_Side], camera: CameraModel,
+def _fit_pose(x0: np.ndarray, prior_sig: np.ndarray, sides: list[Side], camera: CameraModel,
               pts3: np.ndarray | None = None, pts_px: np.ndarray | None = None, iters: int = 8):
     """Gauss-Newton on the 6-DoF pose: Huber-weighted point-to-line distances (1 px) and point matches
     (1.5 px) + the prior; the Jacobian analytic (:func:`cv2.projectPoints`' own)."""
