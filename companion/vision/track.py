@@ -9,9 +9,10 @@ opening's place in the odometry frame (world NED) and the vehicle's pose.
 :func:`refine_on_edges` is model-based tracking (RAPiD-style): each side of the predicted opening is
 searched for along its normals (:mod:`companion.vision.edge_sides`; first as a whole: the offset at which
 the mean gradient across all of its profiles peaks, weighted by the prior; then profile by profile near
-that offset), a line is fitted to the edge points of each side found, and the opening's 6-DoF pose is fitted to those points (point-to-line
-distances, Huber-weighted) with the prior as a regulariser, so that sides out of view are held by the
-prediction and sides in view by the image.  An answer is given only when it is validated:
+that offset), a line is fitted to the edge points of each side found, and the opening's 6-DoF pose is
+fitted to those points (point-to-line distances, Huber-weighted) with the prior as a regulariser, so that
+sides out of view are held by the prediction and sides in view by the image.  An answer is given only
+when it is validated:
 
 * at least one near-horizontal and one near-vertical side found, each a straight edge along most of its
   visible length (RMS distance to its line <= ``max_side_rms_px``), all of one polarity;
