@@ -185,15 +185,15 @@ class ExitFinder:
         quad), held to where the prior puts the opening (:attr:`whole_opening_sigmas`), so that a dark print
         on the box's wall is not taken for it."""
         obs = self.bright.detect(image)
-        if obs is not None and prior is not None and not (
-                prior.depth_m / self.bright_depth_ratio <= obs.depth_m <= prior.depth_m * self.bright_depth_ratio):
-            # a bright quad at a range the box cannot hold (a light print on the wall, 4 m away by its size)
-            obs = None
-        elif obs is not None or prior is None:
-            # the bright opening, as the paper has it, stands without the prior's sigmas: a long search in
-            # place leaves the odometry's prediction further off than them (hard-11-40, a tuning world: held
-            # to the prediction, the bright opening was refused after 20 s and the flight retraced)
+        # the bright opening, as the paper has it, stands without the prior's sigmas: a long search in place
+        # leaves the odometry's prediction further off than them (hard-11-40, a tuning world: held to the
+        # prediction, the bright opening was refused after 20 s and the flight retraced); only a range the
+        # box cannot hold refuses it (a light print on the wall, 4 m away by its size)
+        if obs is not None and (prior is None or prior.depth_m / self.bright_depth_ratio <= obs.depth_m
+                                <= prior.depth_m * self.bright_depth_ratio):
             return obs
+        if prior is None:
+            return None
         obs = self.either.detect(image)
         if obs is None:
             return None

@@ -241,14 +241,12 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
     fit, why, sides = _refine(grayf, prior, camera, window, None, **settings)
     if fit is None:
         return fit, why
-    c0 = Q.diagonal_center(fit.corners_px)
-    d0 = Q.width_depth_m(fit.corners_px, camera, window)
     # a side found only where the others put it (a second look) confirms them; it does not pin them
     unpinned = fit.matches == 0 and sum(not s.second_look for s in sides) < 4
     for s in sides:
         if s.rival_out < rival_ratio:
             continue
-        name = ("top", "right", "bottom", "left")[s.index]
+        name = _SIDE_NAMES[s.index]
         if unpinned:
             # no match and no fourth side to tell which of the two edges is the opening's (the looser rule of
             # 599e1c0, which let a fit stand when beyond the rival looked less like the wall than between the
@@ -256,14 +254,13 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
             return None, (f"edges: the {name} side has a rival edge {s.rival_out_px:.0f} px out, and no match or "
                           f"fourth side decides")
         alt, _why, _sides = _refine(grayf, prior, camera, window, {s.index: s.rival_out_px}, **settings)
-        if alt is None:
+        if alt is None or _agree([fit, alt], camera, window, rival_px, rival_depth):
             continue
-        c1 = Q.diagonal_center(alt.corners_px)
-        d1 = Q.width_depth_m(alt.corners_px, camera, window)
-        moved = math.hypot(c1[0] - c0[0], c1[1] - c0[1])
-        if moved > rival_px or abs(d1 - d0) > rival_depth * d0:
-            return None, (f"edges: the {name} side has a rival edge {s.rival_out_px:.0f} px out that fits as well "
-                          f"(centre {moved:.1f} px, depth {100 * abs(d1 - d0) / d0:.1f} % apart)")
+        (u0, v0), (u1, v1) = Q.diagonal_center(fit.corners_px), Q.diagonal_center(alt.corners_px)
+        d0, d1 = Q.width_depth_m(fit.corners_px, camera, window), Q.width_depth_m(alt.corners_px, camera, window)
+        moved = math.hypot(u1 - u0, v1 - v0)
+        return None, (f"edges: the {name} side has a rival edge {s.rival_out_px:.0f} px out that fits as well "
+                      f"(centre {moved:.1f} px, depth {100 * abs(d1 - d0) / d0:.1f} % apart)")
     return fit, ""
 
 
@@ -285,7 +282,7 @@ def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window:
         s, reason = find_side(grayf, x0, i, window, camera, search, sigma_px, min_grad, max_side_rms_px,
                                min_fraction, None if forced is None else forced.get(i))
         if s is None:
-            why.append(f"{('top', 'right', 'bottom', 'left')[i]}: {reason}")
+            why.append(f"{_SIDE_NAMES[i]}: {reason}")
         else:
             sides.append(s)
     if len(sides) >= 3:
@@ -352,15 +349,15 @@ def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window:
     if fit is not None and len(sides) == 3:
         fit, sides = _with_fourth(grayf, x0, prior_sig, sides, fit, _left_out(sides), camera, window, p3, pp, relook,
                                   checks, rival_px, rival_depth)
-        if len(sides) == 3 and p3 is None and fit.matches == 0 \
-                and region_step(region, fit.params, _left_out(sides), window, camera) < min_region_step:
+        if len(sides) == 3 and p3 is None and region_step(region, fit.params, _left_out(sides), window, camera) < min_region_step:
             # the side not found lies where nothing changes: the same wall on both sides of it, where the
             # opening cannot end (its sides fitted with the horizon seen through it for its top or bottom)
-            return None, (f"edges: the {('top', 'right', 'bottom', 'left')[_left_out(sides)]} side, not found, "
+            return None, (f"edges: the {_SIDE_NAMES[_left_out(sides)]} side, not found, "
                           f"would lie where nothing changes"), sides
     return fit, why_not, sides
 
 
+_SIDE_NAMES = ("top", "right", "bottom", "left")
 #: How far (px) a side left out of a fit, or not found at first, is searched for where the other sides put it.
 _RELOOK_PX = 4.0
 #: With four sides, only a left or right side at least this strong (mean gradient, grey levels per px) is held
@@ -462,7 +459,7 @@ def _fit_sides(x0: np.ndarray, prior_sig: np.ndarray, sides: list[Side], camera:
                     and runs_past(grayf, corners, s, 1.0 if four else 0.5):
                 if ran_past is not None:
                     ran_past.append(s.index)
-                return None, f"edges: the {('top', 'right', 'bottom', 'left')[s.index]} side runs on past a corner"
+                return None, f"edges: the {_SIDE_NAMES[s.index]} side runs on past a corner"
     if len(sides) == 4:  # the free lines must meet in the image of the W x H rectangle
         lines = [cv2.fitLine(s.edge_px.astype(np.float32), cv2.DIST_L2, 0, 0.01, 0.01).reshape(4) for s in sides]
         free = []
