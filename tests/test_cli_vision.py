@@ -103,6 +103,8 @@ def test_bench_json_small(capsys):
     pc = res["part1_cluttered"]
     assert pc["median_ms"] > 0 and pc["empty_frames"] == 4 and pc["frames"] == 4
     assert pc["found"] >= 2 and pc["wrong"] == 0 and pc["false_positives"] <= 1
+    pn = res["part1_no_entrance"]  # timed apart from the frames with the entrance
+    assert pn["median_ms"] > 0 and pn["frames"] == 4 and pn["false_positives"] == pc["false_positives"]
     assert set(res["meets_targets"]) == {"part1_ms", "part1_cluttered_ms", "part2_ms", "part2_speedup"}
 
 

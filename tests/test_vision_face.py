@@ -219,3 +219,29 @@ def test_a_face_held_by_its_edges_where_the_hint_puts_the_entrance_and_not_at_fi
         far = truth + np.array([-150.0, 0.0])
         assert d.detect(img, hint_px=far) is None
         assert WindowDetector(face_min_step=0.0).detect(img) is not None  # as before the region test
+
+
+def test_the_colour_projection_is_the_whole_frames_around_the_face_and_nothing_beyond():
+    """colour_projection projects and blurs only the face's bounding box and a margin: there it is the
+    whole frame's projection (to float32 rounding), and zero farther out; a face cut by the image border
+    is projected up to the border."""
+    from companion.vision.face import _PROJECTED_MARGIN_PX, colour_projection, face_ring_step
+
+    rng = np.random.default_rng(4)
+    img = np.clip(rng.normal(128.0, 40.0, (360, 480, 3)), 0, 255).astype(np.uint8)
+    img = cv2.GaussianBlur(img, (5, 5), 0)
+    small = cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+    for face in (np.array([[150.0, 90.0], [330.0, 96.0], [326.0, 270.0], [146.0, 262.0]]),
+                 np.array([[-40.0, -30.0], [120.0, -28.0], [118.0, 130.0], [-42.0, 128.0]])):
+        out = colour_projection(img, small, face, Window(), Box(), scale=0.5, min_step=0.0, step_to=32.0)
+        step = face_ring_step(small, face, Window(), Box(), scale=0.5)
+        size = float(np.linalg.norm(step))
+        u = (max(1.0, 32.0 / size) * step / size).astype(np.float32).reshape(1, 3)
+        whole = cv2.GaussianBlur(cv2.transform(img.astype(np.float32), u), (7, 7), 0)
+        x0, y0 = np.maximum(np.floor(face.min(axis=0)).astype(int) - _PROJECTED_MARGIN_PX, 0)
+        x1, y1 = np.minimum(np.ceil(face.max(axis=0)).astype(int) + _PROJECTED_MARGIN_PX + 1, (480, 360))
+        np.testing.assert_allclose(out[y0:y1, x0:x1], whole[y0:y1, x0:x1], atol=1e-3)
+        assert out.shape == (360, 480) and np.abs(whole[y0:y1, x0:x1]).max() > 10.0
+        beyond = np.ones(out.shape, bool)
+        beyond[y0:y1, x0:x1] = False
+        assert beyond.any() and not out[beyond].any()

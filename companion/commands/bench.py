@@ -9,8 +9,10 @@ frame, and the centre error in pixels against the ground truth.
   (0.8-3 m, yaw +-20 deg, roll/pitch +-5 deg, lighting, noise, blur, JPEG, distractors), each frame
   ``--repeats`` times.
 * Part 1 on cluttered frames: ``--frames`` views of :mod:`sitl.broad` (entrance-aspect decoys around the
-  box face, dim or plain interiors, JPEG 50-70, noise up to 8, blur) and as many frames with decoys and no
-  entrance (timed together; false positives counted on the latter).
+  box face, dim or plain interiors, JPEG 50-70, noise up to 8, blur), and apart from them as many frames
+  with decoys and no entrance (false positives counted there).  Timed apart: a frame with no entrance runs
+  every stage to the last resort and costs several times one with it, so one median over both said little
+  of either.
 * Part 2: a ``--frames``-long flight inside the box toward the exit (some frames partial), through
   :class:`~companion.vision.homography.HomographyLocator` as configured by default (SIFT key frames and
   Lucas-Kanade tracking in between), through the same locator with SIFT on every frame
@@ -112,12 +114,12 @@ def measure(frames: int = 40, repeats: int = 3, seed: int = 0) -> dict:
 
         clutter = [B.part1_item(seed * 7919 + i).scene for i in range(frames)]
         empties = [B.empty_item(seed * 7919 + i).scene for i in range(frames)]
-        tc, errs_c, wrong_c, fp = [], [], 0, 0
+        tc, te, errs_c, wrong_c, fp = [], [], [], 0, 0
         for r in range(repeats):
             for sc in clutter + empties:
                 t0 = clock()
                 obs = det.detect(sc.image)
-                tc.append((clock() - t0) * 1e3)
+                (tc if sc.has_entrance else te).append((clock() - t0) * 1e3)
                 if r == 0 and obs is not None:
                     if not sc.has_entrance:
                         fp += 1
@@ -127,6 +129,7 @@ def measure(frames: int = 40, repeats: int = 3, seed: int = 0) -> dict:
                         errs_c.append(e)
         part1_cluttered = {**_stats(tc), **_err_stats(errs_c, frames), "wrong": wrong_c,
                            "false_positives": fp, "empty_frames": frames}
+        part1_no_entrance = {**_stats(te), "frames": frames, "false_positives": fp}
 
         # ---- Part 2
         world = S.inside_world(seed + 1000, window)
@@ -177,7 +180,7 @@ def measure(frames: int = 40, repeats: int = 3, seed: int = 0) -> dict:
              "part2_speedup": part2["speedup"] >= TARGETS["part2_speedup"]}
     return {"image_size": [camera.width, camera.height], "threads": 1, "frames": frames, "repeats": repeats,
             "seed": seed, "opencv": cv2.__version__, "part1": part1, "part1_cluttered": part1_cluttered,
-            "part2": part2,
+            "part1_no_entrance": part1_no_entrance, "part2": part2,
             "targets": TARGETS, "meets_targets": meets}
 
 
@@ -203,8 +206,10 @@ def run(args) -> int:
           f"{p1['p90_ms']:7.2f}   {acc(p1)}, wrong {p1['wrong']}   (target <= {TARGETS['part1_ms']} ms)")
     pc = res["part1_cluttered"]
     print(f"  Part 1 cluttered     median {pc['median_ms']:7.2f} ms  mean {pc['mean_ms']:7.2f}  p90 "
-          f"{pc['p90_ms']:7.2f}   {acc(pc)}, wrong {pc['wrong']}, false positives {pc['false_positives']}/"
-          f"{pc['empty_frames']} empty frames")
+          f"{pc['p90_ms']:7.2f}   {acc(pc)}, wrong {pc['wrong']}")
+    pn = res["part1_no_entrance"]
+    print(f"  Part 1 no entrance   median {pn['median_ms']:7.2f} ms  mean {pn['mean_ms']:7.2f}  p90 "
+          f"{pn['p90_ms']:7.2f}   false positives {pn['false_positives']}/{pn['frames']} (decoys, no entrance)")
     for name, label in (("tracked", "Part 2 (SIFT + LK)  "), ("sift_only", "Part 2 (SIFT only)  "),
                         ("dog_only", "Part 2 (DoG + SIFT) "), ("sift_prior", "Part 2 SIFT, prior  "),
                         ("auto_prior", "Part 2 auto, prior  "), ("plain", "Part 2 plain way    ")):

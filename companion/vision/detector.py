@@ -345,8 +345,8 @@ class WindowDetector(FaceFirst):
                 continue
             # up to three quads per outline (see segment.hull_quads), until one passes the coarse gate well
             for approx in hull_quads(hull, area):
-                pts = (approx.astype(np.float64) + 0.5) / s - 0.5
-                quad = Q.order_corners(pts)
+                # in plain floats: numpy's per-call cost on four points was most of this loop's time
+                quad = Q.order_corner_list([((x + 0.5) / s - 0.5, (y + 0.5) / s - 0.5) for x, y in approx.tolist()])
                 if not Q.plausible_size(quad, self.camera, self.window, 0.8 * self.min_range_m,
                                         1.25 * self.max_range_m):
                     continue
@@ -358,7 +358,7 @@ class WindowDetector(FaceFirst):
                 # refined corners are held to :meth:`rect_tolerance` in :meth:`_accept`)
                 if err > 2.0 * self.max_rect_error + self.coarse_slack_px / max(3.0, bh):
                     continue
-                quads.append((err, quad))
+                quads.append((err, np.array(quad)))
                 if err <= 2.0 * self.max_rect_error:
                     break  # good enough: no need for the second quad of this outline
         quads.sort(key=lambda q: q[0])

@@ -69,6 +69,7 @@ _CHUNKS = 2
 _T = np.linspace(0.12, 0.88, _SAMPLES)
 _NEXT = np.array([1, 2, 3, 0])
 _ALONG = np.array([-1.0, 0.0, 1.0])
+_FLIP = np.array([1.0, -1.0])
 
 
 def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: float = 3.0,
@@ -93,7 +94,7 @@ def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: 
     d = q4[_NEXT] - q4
     ln = np.hypot(d[:, 0], d[:, 1])
     d /= np.maximum(ln, 1e-9)[:, None]
-    n = np.stack([d[:, 1], -d[:, 0]], axis=1)  # outward for a clockwise quad (v down)
+    n = d[:, ::-1] * _FLIP  # (d_y, -d_x): outward for a clockwise quad (v down)
     p = q4[:, None, :] + (_T[None, :, None] * ln[:, None, None]) * d[:, None, :]  # 4 x S x 2
     lo_ok = np.array([1.0, 1.0])
     hi_ok = np.array([w - 2.0, h - 2.0])
@@ -116,8 +117,11 @@ def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: 
     cs = cnt[idx].astype(np.float64)
     if prof.ndim == 3:  # colour: each side's profiles projected on the colour step across it
         prof = prof.reshape(k, 3, _SAMPLES, offs.size, prof.shape[2]).sum(axis=1, dtype=np.float32) * (1.0 / 3.0)
-        step = prof[:, :, r + 1:].mean(axis=(1, 2)) - prof[:, :, :r].mean(axis=(1, 2))  # sides x C
-        size = np.linalg.norm(step, axis=1)
+        # the mean beyond the line minus the mean within, summed along the side first (a mean over two
+        # strided axes of so small an array cost three times as much)
+        along = prof.sum(axis=1)  # sides x O x C
+        step = along[:, r + 1:].sum(axis=1) / (_SAMPLES * r) - along[:, :r].sum(axis=1) / (_SAMPLES * r)
+        size = np.sqrt((step * step).sum(axis=1))  # np.linalg.norm's own sum, without its overhead
         step /= size[:, None] + 1e-6
         frac, edge = _agreement(np.einsum("ksoc,kc->kso", prof, step.astype(np.float32)), ins, cs, offs, band,
                                 min_grad, agree_px, min_agree, polarity)
@@ -155,12 +159,16 @@ def _agreement(prof: np.ndarray, ins: np.ndarray, cs: np.ndarray, offs: np.ndarr
     kk = np.argmax(-polarity * gm if polarity else np.abs(gm), axis=1)
     rows = np.arange(k)
     peak = gm[rows, kk]
-    a = int(agree_px)
-    cols = kk[:, None] + np.arange(-a, a + 1)[None, :]
-    valid = (cols >= 0) & (cols < gm.shape[1])
-    win = np.take_along_axis(gs, np.clip(cols, 0, gm.shape[1] - 1)[:, None, :].repeat(_SAMPLES, axis=1), axis=2)
-    win = np.where(valid[:, None, :], win * np.sign(peak)[:, None, None], -np.inf)
-    near = win.max(axis=2)
+    a, m = int(agree_px), gm.shape[1]
+    # each profile's strongest gradient of the peak's sign within ``a`` of the peak's offset (a slice per
+    # side: a gathered window cost four times as much)
+    near = np.zeros((k, gs.shape[1]), gs.dtype)
+    for j, (c, pk) in enumerate(zip(kk.tolist(), peak.tolist())):
+        win = gs[j, :, max(0, c - a):min(m, c + a + 1)]
+        if pk > 0:
+            near[j] = win.max(axis=1)
+        elif pk < 0:
+            near[j] = -win.min(axis=1)
     thr = np.maximum(0.4 * np.abs(peak), 0.5 * min_grad)
     frac = ((near >= thr[:, None]) & ins).sum(axis=1) / cs
     ok = (np.abs(peak) >= min_grad) & (frac >= min_agree) & (np.abs(offs[1:-1][kk]) <= band)
@@ -242,7 +250,8 @@ def colour_projection(bgr: np.ndarray, small_bgr: np.ndarray, face_quad_px: np.n
                       box: Box, *, scale: float, min_step: float, step_to: float) -> np.ndarray | None:
     """The frame ``bgr`` projected on the colour step from the face ring to the opening's middle
     (:func:`face_ring_step` on ``small_bgr``, the frame downscaled by ``scale``), scaled so that the
-    step is at least ``step_to`` grey levels with the opening the darker, and blurred 7 x 7 (float32);
+    step is at least ``step_to`` grey levels with the opening the darker, and blurred 7 x 7 (float32,
+    the frame's size, projected only within ``_PROJECTED_MARGIN_PX`` of the face's bounding box);
     None when the step is shorter than ``min_step``.
 
     An opening lit about as the face but of another colour (a tan face, a grey-green inside) has no grey
@@ -253,4 +262,25 @@ def colour_projection(bgr: np.ndarray, small_bgr: np.ndarray, face_quad_px: np.n
     if size < min_step:
         return None
     u = (max(1.0, step_to / size) * step / size).astype(np.float32).reshape(1, 3)
-    return cv2.GaussianBlur(cv2.transform(bgr.astype(np.float32), u), (7, 7), 0)
+    # only around the face (its bounding box and ``_PROJECTED_MARGIN_PX``; zeros elsewhere): the refinement
+    # reads nothing farther, and the whole frame cost 1.2 ms.  Blurred on 3 px more, so that the part kept
+    # is what the whole frame's blur gives
+    h, w = bgr.shape[:2]
+    fq = np.asarray(face_quad_px, np.float64).reshape(4, 2)
+    lo = np.floor(fq.min(axis=0)).astype(int) - _PROJECTED_MARGIN_PX
+    hi = np.ceil(fq.max(axis=0)).astype(int) + _PROJECTED_MARGIN_PX + 1
+    x0, y0 = max(0, int(lo[0])), max(0, int(lo[1]))
+    x1, y1 = min(w, int(hi[0])), min(h, int(hi[1]))
+    out = np.zeros((h, w), np.float32)
+    if x1 - x0 < 1 or y1 - y0 < 1:
+        return out
+    bx0, by0, bx1, by1 = max(0, x0 - 3), max(0, y0 - 3), min(w, x1 + 3), min(h, y1 + 3)
+    proj = cv2.GaussianBlur(cv2.transform(bgr[by0:by1, bx0:bx1].astype(np.float32), u), (7, 7), 0)
+    out[y0:y1, x0:x1] = proj[y0 - by0:y1 - by0, x0 - bx0:x1 - bx0]
+    return out
+
+
+#: How far beyond the face's bounding box (px) :func:`colour_projection` projects the frame: more than the
+#: face-first fit and refinement reach past the opening (its shift and scale, 7 % each, and the profiles'
+#: radius), which the face's margin round the opening (13.5 cm a side) already exceeds.
+_PROJECTED_MARGIN_PX = 16

@@ -34,18 +34,26 @@ MAX_RANGE_M = 4.0
 
 
 def _pts(corners) -> list[tuple[float, float]]:
+    """Corners as (x, y) pairs of plain floats; a list of pairs (e.g. from :func:`order_corner_list`) as it is."""
+    if isinstance(corners, list):
+        return corners
     c = corners.tolist() if isinstance(corners, np.ndarray) else corners
     return [(float(p[0]), float(p[1])) for p in c]
 
 
 def order_corners(points: np.ndarray) -> np.ndarray:
     """Order four points as TL, TR, BR, BL (clockwise on screen, starting at the top-left one)."""
-    p = np.asarray(points, dtype=np.float64).reshape(4, 2).tolist()
+    return np.array(order_corner_list(np.asarray(points, dtype=np.float64).reshape(4, 2).tolist()),
+                    dtype=np.float64)
+
+
+def order_corner_list(p: list) -> list:
+    """:func:`order_corners` on four ``(x, y)`` pairs, in plain floats (the coarse stage's many quads)."""
     cx, cy = sum([q[0] for q in p]) / 4.0, sum([q[1] for q in p]) / 4.0
-    p.sort(key=lambda q: math.atan2(q[1] - cy, q[0] - cx))  # increasing = clockwise on screen (v down)
+    p = sorted(p, key=lambda q: math.atan2(q[1] - cy, q[0] - cx))  # increasing = clockwise on screen (v down)
     s = [q[0] + q[1] for q in p]
     start = s.index(min(s))
-    return np.array(p[start:] + p[:start], dtype=np.float64)
+    return p[start:] + p[:start]
 
 
 def line_intersection(p1: np.ndarray, p2: np.ndarray, p3: np.ndarray, p4: np.ndarray) -> np.ndarray | None:
@@ -157,9 +165,8 @@ def plane_homography(corners: np.ndarray, window: Window) -> np.ndarray:
     """Homography from the window plane (metres, x right, y down, origin at the centre) to the pixels."""
     import cv2
 
-    src = window.corners_m().astype(np.float64)
-    dst = np.asarray(corners, dtype=np.float64).reshape(4, 2)
-    return cv2.getPerspectiveTransform(src.astype(np.float32), dst.astype(np.float32)).astype(np.float64)
+    dst = np.asarray(corners, dtype=np.float32).reshape(4, 2)
+    return cv2.getPerspectiveTransform(_corners_m32(window), dst).astype(np.float64)
 
 
 @functools.lru_cache(maxsize=16)
@@ -170,24 +177,27 @@ def _corners_m32(window: Window) -> np.ndarray:
     return m
 
 
-def rectangle_error(corners: np.ndarray, camera: CameraModel, window: Window) -> float:
+def rectangle_error(corners, camera: CameraModel, window: Window) -> float:
     """How far the quad is from the image of a W x H rectangle through this camera (0 = exact).
 
     ``K^-1 H = s [r1 r2 t]``: for the true rectangle the first two columns are orthogonal and of equal
     length.  The error is ``max(|log(|h1| / |h2|)|, |cos(h1, h2)|)``: a rectangle of another aspect
     ratio a' gives ``|log(a' / a)|`` whatever the viewpoint.
-    """
-    import cv2
 
+    ``corners``: TL, TR, BR, BL (4 x 2 array or four pairs).  ``H`` in closed form (the unit square to
+    the quad, Heckbert's; the rectangle's own scaling divides its columns by W and H): the coarse stage
+    asks this of a dozen quads a frame.
+    """
     cx, cy, fx, fy = camera.cx, camera.cy, camera.fx, camera.fy
-    norm = np.array([[(x - cx) / fx, (y - cy) / fy]  # K^-1 applied to the corners
-                     for x, y in np.asarray(corners, dtype=np.float64).reshape(4, 2).tolist()], np.float32)
-    try:
-        h = cv2.getPerspectiveTransform(_corners_m32(window), norm).tolist()
-    except cv2.error:
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = [((x - cx) / fx, (y - cy) / fy) for x, y in _pts(corners)]
+    sx, sy = x0 - x1 + x2 - x3, y0 - y1 + y2 - y3
+    dx1, dx2, dy1, dy2 = x1 - x2, x3 - x2, y1 - y2, y3 - y2
+    den = dx1 * dy2 - dx2 * dy1
+    if den == 0.0:
         return float("inf")
-    h1 = (h[0][0], h[1][0], h[2][0])
-    h2 = (h[0][1], h[1][1], h[2][1])
+    g, h = (sx * dy2 - dx2 * sy) / den, (dx1 * sy - sx * dy1) / den
+    h1 = ((x1 - x0 + g * x1) * window.height_m, (y1 - y0 + g * y1) * window.height_m, g * window.height_m)
+    h2 = ((x3 - x0 + h * x3) * window.width_m, (y3 - y0 + h * y3) * window.width_m, h * window.width_m)
     n1, n2 = math.sqrt(sum(v * v for v in h1)), math.sqrt(sum(v * v for v in h2))
     if not (n1 > 0 and n2 > 0 and math.isfinite(n1) and math.isfinite(n2)):
         return float("inf")

@@ -73,8 +73,9 @@ def refine_quad(grayf: np.ndarray, quad: np.ndarray, radius: int, *, camera: Cam
     my = (p[:, :, 1, None] + offs[None, None, :] * n[:, None, None, 1]).reshape(-1, offs.size)
     prof = cv2.remap(grayf, mx.astype(np.float32), my.astype(np.float32), cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)
-    inside_mean = prof[:, :radius].mean()
-    contrast = float(prof[:, -radius:].mean() - inside_mean)  # > 0: inside darker
+    band_size = prof.shape[0] * radius  # .sum() / size: the mean, without np.mean's own overhead
+    inside_mean = prof[:, :radius].sum() / band_size
+    contrast = float(prof[:, -radius:].sum() / band_size - inside_mean)  # > 0: inside darker
     if polarity == "dark":
         sign = 1.0
     elif polarity == "bright":
@@ -124,7 +125,8 @@ def refine_quad(grayf: np.ndarray, quad: np.ndarray, radius: int, *, camera: Cam
         else:
             inl = (wf > 0) & (dist <= thr)
     support = inl.sum(axis=1) / _K
-    res = float(np.sqrt((dist[inl] ** 2).mean())) if inl.any() else float("inf")
+    d_in = dist[inl]
+    res = math.sqrt(float(np.dot(d_in, d_in)) / d_in.size) if d_in.size else float("inf")
     m = np.empty((4, 2))
     m[:, 0], m[:, 1] = mx_, my_
     c = (ln * m).sum(axis=1)  # line i: ln_i . x = c_i
