@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import os
-import socket
 import time
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -12,12 +11,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-
-def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 nobody uses right now (not 14540, so tests never meet a real SITL)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.ports import free_udp_port  # noqa: E402,F401  (the MAVLink tests import it from here)
 
 
 class Client:

@@ -1,18 +1,14 @@
-"""Loopback helpers for the Tello tests: free UDP ports and an emulator with a backend connected to it."""
+"""Loopback helpers for the Tello tests: an emulator with a backend connected to it (and the free UDP ports,
+:mod:`tests.ports`)."""
 
 from __future__ import annotations
 
 import contextlib
 import errno
-import socket
+
+from tests.ports import free_udp_port  # noqa: F401  (the Tello tests import it from here)
 
 EMULATOR_HOST = "127.0.0.2"
-
-
-def free_udp_port(host: str = "127.0.0.1") -> int:
-    with contextlib.closing(socket.socket(socket.AF_INET, socket.SOCK_DGRAM)) as s:
-        s.bind((host, 0))
-        return s.getsockname()[1]
 
 
 #: Tries with new ports when one picked by :func:`free_udp_port` was taken before the backend bound it.
