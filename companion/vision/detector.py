@@ -416,14 +416,15 @@ class WindowDetector(FaceFirst):
                     seen.append(q)
                     radius = max(4, int(math.ceil(3.0 / self.scale)))
                     cand = self._refine_prior(grayf, q, radius) if prior else self._refine(grayf, q, radius)
-                    if cand is not None and not prior and (passes > 1 or not self._accept(cand, face=False)
+                    ok = None  # _accept(cand, face=False), once asked (it has no side effects)
+                    if cand is not None and not prior and (passes > 1 or not (ok := self._accept(cand, face=False))
                                                            and self._worth_again(cand, q)):
                         # a second, narrower pass from the refined corners (which may have moved by a few
                         # pixels from a coarse quad that a mark or a rounded corner pulled off)
                         again = self._refine(grayf, cand.corners, radius=3 if passes == 1 else 2)
                         if again is not None:
-                            cand = again
-                    if cand is None or not self._accept(cand, face=False):
+                            cand, ok = again, None
+                    if cand is None or not (self._accept(cand, face=False) if ok is None else ok):
                         continue
                     if cand.confidence >= self.good_confidence and self._face_ok(cand):
                         return [cand] if best_only else [*self._faced(pending), cand]
