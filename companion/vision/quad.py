@@ -33,7 +33,7 @@ MIN_RANGE_M = 0.35
 MAX_RANGE_M = 4.0
 
 
-def _pts(corners) -> list[tuple[float, float]]:
+def _pts(corners: np.ndarray | list) -> list[tuple[float, float]]:
     """Corners as (x, y) pairs of plain floats; a list of pairs (e.g. from :func:`order_corner_list`) as it is."""
     if isinstance(corners, list):
         return corners
@@ -177,7 +177,7 @@ def _corners_m32(window: Window) -> np.ndarray:
     return m
 
 
-def rectangle_error(corners, camera: CameraModel, window: Window) -> float:
+def rectangle_error(corners: np.ndarray | list, camera: CameraModel, window: Window) -> float:
     """How far the quad is from the image of a W x H rectangle through this camera (0 = exact).
 
     ``K^-1 H = s [r1 r2 t]``: for the true rectangle the first two columns are orthogonal and of equal

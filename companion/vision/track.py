@@ -347,13 +347,14 @@ def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window:
         if found and _agree([c[0] for c in found], camera, window, rival_px, rival_depth):
             (fit, sides), why_not = found[0], ""
     if fit is not None and len(sides) == 3:
-        fit, sides = _with_fourth(grayf, x0, prior_sig, sides, fit, _left_out(sides), camera, window, p3, pp, relook,
+        missing = _left_out(sides)
+        fit, sides = _with_fourth(grayf, x0, prior_sig, sides, fit, missing, camera, window, p3, pp, relook,
                                   checks, rival_px, rival_depth)
-        if len(sides) == 3 and p3 is None and region_step(region, fit.params, _left_out(sides), window, camera) < min_region_step:
+        if (len(sides) == 3 and p3 is None
+                and region_step(region, fit.params, missing, window, camera) < min_region_step):
             # the side not found lies where nothing changes: the same wall on both sides of it, where the
             # opening cannot end (its sides fitted with the horizon seen through it for its top or bottom)
-            return None, (f"edges: the {_SIDE_NAMES[_left_out(sides)]} side, not found, "
-                          f"would lie where nothing changes"), sides
+            return None, f"edges: the {_SIDE_NAMES[missing]} side, not found, would lie where nothing changes", sides
     return fit, why_not, sides
 
 
