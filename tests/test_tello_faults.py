@@ -45,6 +45,27 @@ async def test_lossy_reordered_link_flies_each_motion_once_and_lands():
     assert stats["state_good"] > 0 and stats["stale_replies"] + stats["reply_timeouts"] > 0  # faults were real
 
 
+async def test_land_is_sent_again_until_the_drone_starts_it():
+    """Three ``land`` sends lost in a row (what a 30 % loss link does now and then) used to leave the drone
+    hovering until its own 15 s auto-land; ``land`` has more tries than the other motions."""
+    async with emulated_tello("paper-1", video=False) as (emu, v):
+        await v.takeoff()
+        incoming, lost = emu._incoming, []
+
+        def lossy(data: bytes, addr) -> None:
+            if data.strip() == b"land" and len(lost) < 3:
+                lost.append(data)
+                return
+            incoming(data, addr)
+
+        emu._incoming = lossy
+        await v.land()
+        assert len(lost) == 3
+        assert emu.stats.motions == ["takeoff", "land"] and emu.stats.auto_lands == 0
+        assert v.stats()["resent_lost_commands"] == 3
+        assert not emu.runner.flying and not v.telemetry().flying
+
+
 async def test_deadman_and_cancellation_end_in_rc_zero_then_land():
     async with emulated_tello("paper-1", video=False) as (emu, v):
         await v.takeoff()

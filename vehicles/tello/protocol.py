@@ -31,7 +31,10 @@ _ERROR = re.compile(r"^(error\b.*|out of range.*|unknown command.*|.*\bnot\b.*jo
 
 @dataclass(frozen=True)
 class Kind:
-    """How a command kind is waited for: reply timeout, whether a resend is harmless, how many tries."""
+    """How a command kind is waited for: reply timeout, whether a resend is harmless, how many tries.
+
+    A harmless kind is sent up to ``tries`` times while its reply is lost; a motion up to ``tries`` times
+    while the state shows the drone never started it."""
 
     timeout_s: float
     harmless: bool
@@ -40,13 +43,15 @@ class Kind:
 
 #: Command kinds.  Motions (takeoff, land, moves, turns) reply when they end; they are never resent
 #: blindly (the backend checks the state first).  Settings and reads are fast and safe to repeat.
+#: ``land`` gets more tries than the other motions: it is how every flight and every failure ends, and
+#: with all its sends lost the drone hovers until its own 15 s auto-land.
 KINDS: dict[str, Kind] = {
     "setup": Kind(timeout_s=0.6, harmless=True, tries=6),      # command, streamon, streamoff, speed
     "read": Kind(timeout_s=0.5, harmless=True, tries=6),       # battery?, sdk?, ...
-    "takeoff": Kind(timeout_s=20.0, harmless=False),
-    "land": Kind(timeout_s=15.0, harmless=False),
-    "move": Kind(timeout_s=0.0, harmless=False),               # computed from distance and speed
-    "turn": Kind(timeout_s=0.0, harmless=False),               # computed from the angle
+    "takeoff": Kind(timeout_s=20.0, harmless=False, tries=3),
+    "land": Kind(timeout_s=15.0, harmless=False, tries=6),
+    "move": Kind(timeout_s=0.0, harmless=False, tries=3),      # timeout computed from distance and speed
+    "turn": Kind(timeout_s=0.0, harmless=False, tries=3),      # timeout computed from the angle
 }
 #: Tello yaw rate during cw/ccw (not settable in the SDK; used for the timeout only).
 TURN_RATE_DEG_S = 60.0

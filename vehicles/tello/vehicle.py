@@ -211,11 +211,13 @@ class TelloVehicle(Vehicle):
         self._check()
         return await self._setup(query, "read")
 
-    async def _motion(self, text: str, timeout_s: float, expected_s: float, what: str) -> None:
-        """A motion: sent once, resent only when the state shows the drone never started it."""
+    async def _motion(self, text: str, timeout_s: float, expected_s: float, what: str, kind: str) -> None:
+        """A motion: sent once, resent (up to ``KINDS[kind].tries`` sends) only when the state shows the
+        drone never started it."""
         if what != "takeoff":
             await self._settle(2.0)
-        for attempt in range(1, 4):
+        tries = P.KINDS[kind].tries
+        for attempt in range(1, tries + 1):
             snap = self._state.latest
             started = False
             verdict = ""
@@ -227,7 +229,7 @@ class TelloVehicle(Vehicle):
                     return False  # no fresh state: cannot tell, keep waiting for the reply
                 if not started and self._moved(snap):
                     started = True
-                if not started and elapsed > start_window and attempt < 3:
+                if not started and elapsed > start_window and attempt < tries:
                     verdict = "lost"
                     return True
                 if started and elapsed > expected_s * 0.5 + 1.0 and self._still_for(1.0):
@@ -249,7 +251,7 @@ class TelloVehicle(Vehicle):
             if P.classify_reply(reply) == "error":
                 raise CommandRejected(f"the Tello refused {text!r}: {reply}")
             return
-        raise VehicleTimeout(f"{what}: the Tello never started {text!r}; check the link")
+        raise VehicleTimeout(f"{what}: the Tello never started {text!r} in {tries} sends; check the link")
 
     async def _settle(self, max_s: float) -> None:
         """Hover until the state shows the drone still (so that motion after a send is the command's)."""
@@ -283,7 +285,7 @@ class TelloVehicle(Vehicle):
         if height_m is not None and not (math.isfinite(height_m) and 0.2 <= height_m <= 10.0):
             raise CommandRejected(f"takeoff: height {height_m!r} m is outside 0.2 .. 10 m")
         self._setpoint = (HOVER, self.clock())
-        await self._motion("takeoff", P.KINDS["takeoff"].timeout_s, 4.0, "takeoff")
+        await self._motion("takeoff", P.KINDS["takeoff"].timeout_s, 4.0, "takeoff", "takeoff")
         self._flying = True
         self._ground_since = None
         if height_m is not None and self._state.latest is not None:
@@ -297,7 +299,7 @@ class TelloVehicle(Vehicle):
             return
         self._setpoint = (HOVER, self.clock())
         h = self._state.latest.h_cm / 100.0 if self._state.latest else 1.0
-        await self._motion("land", P.KINDS["land"].timeout_s, 1.0 + max(h, 0.0) / 0.5, "land")
+        await self._motion("land", P.KINDS["land"].timeout_s, 1.0 + max(h, 0.0) / 0.5, "land", "land")
         self._flying = False
 
     async def hold(self) -> None:
@@ -348,7 +350,7 @@ class TelloVehicle(Vehicle):
             if c.startswith("speed"):
                 await self._setup(c)
             else:
-                await self._motion(c, timeout, expected, "move_relative")
+                await self._motion(c, timeout, expected, "move_relative", "move")
         self._setpoint = (HOVER, self.clock())
 
     async def _rc_move(self, forward_m: float, right_m: float, down_m: float, speed_m_s: float) -> None:
@@ -374,7 +376,7 @@ class TelloVehicle(Vehicle):
         self._setpoint = (HOVER, self.clock())
         for c in P.turn_commands(yaw_rad):
             deg = float(c.split()[1])
-            await self._motion(c, P.turn_timeout_s(deg), deg / P.TURN_RATE_DEG_S, "turn")
+            await self._motion(c, P.turn_timeout_s(deg), deg / P.TURN_RATE_DEG_S, "turn", "turn")
         self._setpoint = (HOVER, self.clock())
 
     async def emergency_stop(self) -> None:
