@@ -12,6 +12,13 @@ this order:
    (``WindowDetector(polarity="bright")``); when there is none and a prior is given, either polarity (a
    room beyond darker than the box's lit inside shows no bright quad), only where the prior puts it.
 
+With a prior, the answers that locate the exit with confidence (a validated homography of the locator's
+``min_inliers`` or more, or the opening on all four of its edges) re-anchor the prior for the frames that
+follow (:class:`~companion.vision.anchor.PriorAnchor`): the odometry's error they measured is taken off the
+later predictions, which are then declared tight, so that the edges' search around them no longer holds
+the rival edges (a print on the wall, the floor seen through the opening) that a loose prediction cannot
+tell from the opening's sides.
+
 The reference is captured in flight from the first frame in which the whole opening is in view and
 located: by its contour (:meth:`ExitFinder.whole_opening`), or, when the opening is no clean quad (the
 room's floor across it, a dim room beyond), by the predicted opening refined on all four of its edges.  A
@@ -38,6 +45,7 @@ from companion.errors import InvalidArgument, VisionInputError
 from companion.vision import quad as Q
 from companion.vision.observation import WindowObservation, WindowPose
 from companion.geometry import LEVEL_MOUNT, CameraMount
+from companion.vision.anchor import AnchorSettings, PriorAnchor
 from companion.vision.track import OpeningPrior, prior_from_odometry, refine_on_edges
 
 log = logging.getLogger(__name__)
@@ -105,7 +113,7 @@ class ExitFinder:
     capture_retry_s = 0.5
 
     def __init__(self, camera: CameraModel, window: Window, reference_image: np.ndarray | None = None,
-                 reference_corners_px: np.ndarray | None = None) -> None:
+                 reference_corners_px: np.ndarray | None = None, anchor: AnchorSettings | None = AnchorSettings()) -> None:
         from companion.vision.detector import WindowDetector
 
         self.camera, self.window = camera, window
@@ -115,6 +123,7 @@ class ExitFinder:
         self.reference_captured_at: float | None = None
         self.capture_failures = 0
         self._capture_failed_at: float | None = None
+        self.anchor = PriorAnchor(anchor) if anchor is not None else None  # None: the prior as it is given
         if reference_image is not None:
             self._make_locator(reference_image, reference_corners_px)
 
@@ -125,23 +134,44 @@ class ExitFinder:
 
     def observe(self, image: np.ndarray, time_s: float, prior: OpeningPrior | None = None) -> WindowObservation | None:
         """The exit in ``image`` at ``time_s``; with a prior, ``extra["prior_offset_px"]`` says how far the
-        prediction's centre was from the answer's (the odometry's error as the image sees it)."""
-        obs = self._observe(image, time_s, prior)
+        prediction's centre was from the answer's (the odometry's error as the image sees it) and
+        ``extra["prior_anchored"]`` whether the prediction was corrected by an earlier fix (1.0) or not."""
+        if prior is None or self.anchor is None:
+            used = prior
+        else:
+            used = self.anchor.apply(prior, time_s)
+        obs = self._observe(image, time_s, used, None if used is prior else prior)
         if obs is not None and prior is not None:
+            if self.anchor is not None and self._confident(obs):
+                self.anchor.update(obs.corners_px, prior, time_s, self.camera, self.window)
             u, v = Q.diagonal_center(prior.corners_px(self.camera, self.window))
             off = math.hypot(u - obs.center_px[0], v - obs.center_px[1])
-            obs = dataclasses.replace(obs, extra={**obs.extra, "prior_offset_px": off})
+            obs = dataclasses.replace(obs, extra={**obs.extra, "prior_offset_px": off,
+                                                  "prior_anchored": 0.0 if used is prior else 1.0})
         return obs
 
-    def _observe(self, image: np.ndarray, time_s: float, prior: OpeningPrior | None) -> WindowObservation | None:
+    def _confident(self, obs: WindowObservation) -> bool:
+        """A fix to anchor the prior on: a validated homography of the locator's ``min_inliers`` or more, or
+        the opening on all four of its edges (fewer sides, or a contour, left later frames wrong on the
+        tuning flights when anchored on)."""
+        if obs.source == "homography":
+            return self.locator is not None and (obs.inliers or 0) >= self.locator.min_inliers
+        return obs.source == "edges" and float(obs.extra.get("edge_sides", 0.0)) >= 4
+
+    def _observe(self, image: np.ndarray, time_s: float, prior: OpeningPrior | None,
+                 fallback: OpeningPrior | None = None) -> WindowObservation | None:
+        """``fallback``: the raw prediction behind a corrected ``prior``: the edges are refined from it when
+        they fail from ``prior``, and the contour is held to it."""
         if self.locator is not None:
-            obs = self.locator.locate(image, prior=prior)
+            obs = self.locator.locate(image, prior=prior, fallback_prior=fallback)
             if obs is not None:
                 return obs
         edges = None
         if self.locator is None and prior is not None:
             gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
             fit, why = refine_on_edges(gray, prior, self.camera, self.window, color=image)
+            if fit is None and fallback is not None:
+                fit, why = refine_on_edges(gray, fallback, self.camera, self.window, color=image)
             if fit is not None:
                 edges = Q.make_observation(fit.corners_px, self.camera, self.window, source="edges",
                                            confidence=math.exp(-0.5 * (fit.center_sigma_px / 2.5) ** 2),
@@ -150,7 +180,7 @@ class ExitFinder:
         if edges is not None and float(edges.extra["edge_sides"]) == 4:
             obs = edges  # all four sides: preferred to the contour, which is then not looked for
         else:  # the opening seen from inside as a contour, when all of it is in view
-            obs = self.whole_opening(image, prior)
+            obs = self.whole_opening(image, prior if fallback is None else fallback)
             obs = obs if obs is not None else edges
         if obs is None:
             return None

@@ -276,12 +276,15 @@ class HomographyLocator:
         self.last_check: HomographyCheck | None = None
 
     # ------------------------------------------------------------------------------------------
-    def locate(self, bgr: np.ndarray, prior: OpeningPrior | None = None) -> WindowObservation | None:
+    def locate(self, bgr: np.ndarray, prior: OpeningPrior | None = None,
+               fallback_prior: OpeningPrior | None = None) -> WindowObservation | None:
         """The exit in ``bgr`` (H x W x 3 uint8, the camera's size), or None when it cannot be trusted.
 
         ``prior``: where the opening should be (from the vehicle's motion, :mod:`companion.vision.track`);
         when the homography fails, the opening is refined on its edges from it (with the frame's few
-        matches) and answered only when that is validated (``source="edges"``)."""
+        matches) and answered only when that is validated (``source="edges"``).  ``fallback_prior``: a
+        second, looser prediction the edges are refined from when they fail from ``prior`` (the raw motion
+        prediction behind a tight, corrected one: :class:`~companion.vision.anchor.PriorAnchor`)."""
         img = check_bgr(bgr, self.camera)
         gray = _to_gray(img)
         self._gray = gray.astype(np.float32) if self.edge_check or self.min_inliers_strong < self.min_inliers else None
@@ -299,7 +302,10 @@ class HomographyLocator:
         if result is not None and result[1].inliers < self.verify_below and not self._edges_confirm(gray, result[0]):
             result = None
         if result is None and prior is not None:
-            return self._from_edges(gray, prior, img)
+            obs = self._from_edges(gray, prior, img)
+            if obs is None and fallback_prior is not None:
+                obs = self._from_edges(gray, fallback_prior, img)
+            return obs
         if result is None:
             self._last_quad, self._trk_cur, self._trk_ref, self._prev_gray = None, None, None, None
             return None
