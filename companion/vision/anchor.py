@@ -46,16 +46,20 @@ class PriorAnchor:
 
     def __init__(self, settings: AnchorSettings = AnchorSettings()) -> None:
         self.settings = settings
-        self._rot: np.ndarray | None = None    # 3 x 3: fix = (rot, shift) o prediction, camera frame
-        self._shift: np.ndarray | None = None
-        self.time_s: float | None = None       # of the fix
+        # (rot 3 x 3, shift 3, time of the fix): fix = (rot, shift) o prediction, camera frame
+        self._fix: tuple[np.ndarray, np.ndarray, float] | None = None
 
     @property
     def active(self) -> bool:
-        return self.time_s is not None
+        return self._fix is not None
+
+    @property
+    def time_s(self) -> float | None:
+        """When the fix anchored on was made; None without one."""
+        return None if self._fix is None else self._fix[2]
 
     def reset(self) -> None:
-        self._rot = self._shift = self.time_s = None
+        self._fix = None
 
     def update(self, fix_corners_px: np.ndarray, prior: OpeningPrior, time_s: float, camera: CameraModel,
                window: Window) -> None:
@@ -71,22 +75,23 @@ class PriorAnchor:
         shift = np.asarray(fix.tvec_m, np.float64) - rot @ np.asarray(prior.tvec_m, np.float64)
         if not (np.all(np.isfinite(rot)) and np.all(np.isfinite(shift))):
             return
-        self._rot, self._shift, self.time_s = rot, shift, float(time_s)
+        self._fix = (rot, shift, float(time_s))
 
     def apply(self, prior: OpeningPrior, time_s: float) -> OpeningPrior:
         """``prior`` corrected by the anchor, with its sigmas at the fix's grown by the time since (each no
         larger than ``prior``'s); ``prior`` itself when there is no anchor, when it has loosened to
         ``prior``'s sigmas (it is then dropped) or when time ran backwards (a new flight: dropped too)."""
-        if self.time_s is None or self._rot is None or self._shift is None:
+        if self._fix is None:
             return prior
-        dt = float(time_s) - self.time_s
+        rot_fix, shift, t_fix = self._fix
+        dt = float(time_s) - t_fix
         st = self.settings.sigma_t_m + self.settings.growth_m_s * dt
         sr = self.settings.sigma_r_rad + self.settings.growth_rad_s * dt
         if dt < 0 or (st >= prior.sigma_t_m and sr >= prior.sigma_r_rad):
             self.reset()
             return prior
-        rot = self._rot @ _rotation(prior.rvec)
-        t = self._rot @ np.asarray(prior.tvec_m, np.float64) + self._shift
+        rot = rot_fix @ _rotation(prior.rvec)
+        t = rot_fix @ np.asarray(prior.tvec_m, np.float64) + shift
         rvec, _ = cv2.Rodrigues(rot)
         try:
             return OpeningPrior(tuple(float(v) for v in rvec.reshape(3)), tuple(float(v) for v in t),

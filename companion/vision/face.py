@@ -67,9 +67,7 @@ class SideSupport(NamedTuple):
 _SAMPLES = 14
 _CHUNKS = 2
 _T = np.linspace(0.12, 0.88, _SAMPLES)
-_NEXT = np.array([1, 2, 3, 0])
 _ALONG = np.array([-1.0, 0.0, 1.0])
-_FLIP = np.array([1.0, -1.0])
 
 
 def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: float = 3.0,
@@ -90,11 +88,7 @@ def side_support(grayf: np.ndarray, quad: np.ndarray, *, band: float, min_grad: 
     r = int(np.ceil(band)) + 2
     offs = np.arange(-r, r + 1, dtype=np.float64)
     out: list[SideSupport | None] = [None] * 4
-    q4 = np.asarray(quad, np.float64).reshape(4, 2)
-    d = q4[_NEXT] - q4
-    ln = np.hypot(d[:, 0], d[:, 1])
-    d /= np.maximum(ln, 1e-9)[:, None]
-    n = d[:, ::-1] * _FLIP  # (d_y, -d_x): outward for a clockwise quad (v down)
+    q4, d, ln, n = Q.side_frames(quad)  # n outward for a clockwise quad (v down)
     p = q4[:, None, :] + (_T[None, :, None] * ln[:, None, None]) * d[:, None, :]  # 4 x S x 2
     lo_ok = np.array([1.0, 1.0])
     hi_ok = np.array([w - 2.0, h - 2.0])

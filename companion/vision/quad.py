@@ -97,6 +97,20 @@ def edge_lengths(corners: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.roll(c, -1, axis=0) - c, axis=1)
 
 
+_NEXT = np.array([1, 2, 3, 0])
+_FLIP = np.array([1.0, -1.0])
+
+
+def side_frames(quad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A quad's corners (4 x 2, TL, TR, BR, BL), each side's unit direction (corner i to corner i + 1),
+    length and outward normal ((d_y, -d_x): outward for clockwise order, v down)."""
+    a = np.asarray(quad, np.float64).reshape(4, 2)
+    d = a[_NEXT] - a
+    length = np.hypot(d[:, 0], d[:, 1])
+    d /= np.maximum(length, 1e-9)[:, None]
+    return a, d, length, d[:, ::-1] * _FLIP
+
+
 def yaw_error_px(corners: np.ndarray) -> float:
     """Eq. 8: right-edge height minus left-edge height (px); positive: yaw right (clockwise)."""
     c = np.asarray(corners, dtype=np.float64).reshape(4, 2)

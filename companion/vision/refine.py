@@ -167,9 +167,7 @@ def refine_quad(grayf: np.ndarray, quad: np.ndarray, radius: int, *, camera: Cam
 #: Profiles per side and where along the side they are taken (clear of the corners).
 _K = 20
 _T = np.linspace(0.1, 0.9, _K)
-_NEXT = np.array([1, 2, 3, 0])
 _PREV = np.array([3, 0, 1, 2])
-_FLIP = np.array([1.0, -1.0])
 #: Bilinear weights of the corners (TL, TR, BR, BL) for a 7 x 5 grid over the quad's central half.
 _GU, _GV = (a.reshape(-1, 1) for a in np.meshgrid(np.linspace(0.25, 0.75, 7), np.linspace(0.25, 0.75, 5)))
 _G00, _G10, _G11, _G01 = (1 - _GU) * (1 - _GV), _GU * (1 - _GV), _GU * _GV, (1 - _GU) * _GV
@@ -177,14 +175,10 @@ _G00, _G10, _G11, _G01 = (1 - _GU) * (1 - _GV), _GU * (1 - _GV), _GU * _GV, (1 -
 
 def _sides(quad: np.ndarray, min_length_px: float):
     """A quad's corners (4 x 2), its sides' unit directions, lengths and outward normals ((d_y, -d_x) for
-    clockwise order, v down); None when a side is shorter than ``min_length_px``."""
-    a = np.asarray(quad, np.float64).reshape(4, 2)
-    d = a[_NEXT] - a
-    length = np.hypot(d[:, 0], d[:, 1])
-    if length.min() < min_length_px:
-        return None
-    d /= length[:, None]
-    return a, d, length, d[:, ::-1] * _FLIP
+    clockwise order, v down: :func:`~companion.vision.quad.side_frames`); None when a side is shorter than
+    ``min_length_px``."""
+    frames = Q.side_frames(quad)
+    return None if frames[2].min() < min_length_px else frames
 
 
 def fit_shift_scale(grayf: np.ndarray, quad: np.ndarray, *, max_shift_px: float, max_scale: float,
