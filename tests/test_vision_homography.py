@@ -206,3 +206,33 @@ def test_options(worlds):
         HomographyLocator(ref.image, ref.corners_px, method="lmeds")
     with pytest.raises(ValueError):
         HomographyLocator(ref.image, ref.corners_px, matcher="exhaustive")
+
+
+def test_exact_matcher_gives_the_brute_force_ratio_test_pairs(worlds):
+    """The exact matcher (one matrix product) keeps the pairs ``cv2.BFMatcher(NORM_L2)``'s kNN and the ratio
+    test keep, in the same order, on real SIFT descriptors of live frames and on random ones; no reference
+    pair for an empty frame."""
+    w, ref = worlds[2]
+    loc = HomographyLocator(ref.image, ref.corners_px, track=False, matcher="bf")
+    feat = loc._ref
+    assert feat.matcher is None and loc.matcher_name == "bf"
+    bf = cv2.BFMatcher(cv2.NORM_L2)
+    sift = cv2.SIFT_create(nfeatures=400)
+    rng = np.random.default_rng(3)
+    descs = []
+    for i in range(4):
+        sc = w.render(S.ViewPose(0.6 + 0.1 * i, yaw_deg=8.0 * (i - 1.5), center_px=(200.0 + 30 * i, 180.0)))
+        descs.append(sift.detectAndCompute(cv2.cvtColor(sc.image, cv2.COLOR_BGR2GRAY), None)[1])
+    descs.append((rng.random((300, 128)) * 60).astype(np.float32))
+    total = 0
+    for d in descs:
+        d = d.astype(np.float32)
+        for ratio in (0.75, 0.9):
+            query, train = feat.ratio_pairs(d, ratio)
+            want = [p[0] for p in bf.knnMatch(d, feat.desc, k=2) if p[0].distance < ratio * p[1].distance]
+            assert query.tolist() == [m.queryIdx for m in want]
+            assert train.tolist() == [m.trainIdx for m in want]
+            total += len(want)
+    assert total > 100
+    q, t = feat.ratio_pairs(np.zeros((0, 128), np.float32), 0.75)
+    assert len(q) == len(t) == 0

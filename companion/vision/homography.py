@@ -219,10 +219,12 @@ class HomographyLocator:
                 f"the reference image has only {n_feat} usable SIFT features on the wall around the opening; "
                 f"at least {self.min_inliers_strong} are needed (more texture or light)")
         use_flann = matcher == "flann" or (matcher == "auto" and n_feat > flann_above)
-        m = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 32}) if use_flann else cv2.BFMatcher(cv2.NORM_L2)
         d = desc.astype(np.float32)
-        m.add([d])
-        m.train()
+        m = None  # exact: brute force by one matrix product (ratio_pairs)
+        if use_flann:
+            m = cv2.FlannBasedMatcher({"algorithm": 1, "trees": 4}, {"checks": 32})
+            m.add([d])
+            m.train()
         if kind == "dog":
             live = FeatureSettings(nfeatures=nfeatures, contrast_threshold=contrast, n_octave_layers=layers)
         else:
@@ -469,10 +471,8 @@ class HomographyLocator:
                                                            feat.same_place, *self._guide, self.guided_ratio,
                                                            self.guided_refine_px)
         else:
-            pairs = feat.matcher.knnMatch(desc.astype(np.float32), k=2)
-            good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < self.ratio * p[1].distance]
-            src = feat.points[[m.trainIdx for m in good]]
-            dst = pts[[m.queryIdx for m in good]]
+            query, train = feat.ratio_pairs(desc.astype(np.float32), self.ratio)
+            src, dst = feat.points[train], pts[query]
         if len(src):
             # the edges' fit gets the plain ratio test's matches: two guided ones agreeing by chance with a
             # wrong range would pin it there (a wrong answer on the tuning sets)
@@ -492,11 +492,42 @@ class _Features:
     scale: float
     points: np.ndarray
     desc: np.ndarray
-    matcher: cv2.DescriptorMatcher
+    matcher: cv2.DescriptorMatcher | None  # FLANN, or None: exact
     matcher_name: str
     live: object
 
-    # what only the guided matcher (off by default) needs, built on its first use
+    def ratio_pairs(self, desc: np.ndarray, ratio: float) -> tuple[np.ndarray, np.ndarray]:
+        """kNN (k=2) matching of the frame's descriptors ``desc`` (N x 128 float32) to the reference's and
+        Lowe's ratio test: (frame indices, reference indices) of the pairs whose nearest is closer than
+        ``ratio`` times the second nearest, frame indices ascending.  Exact (the squared distances by one
+        matrix product, as ``cv2.BFMatcher(NORM_L2)`` finds them, ten times faster at 400 x 600), or FLANN's
+        approximate neighbours when the reference is large."""
+        if self.matcher is not None:
+            pairs = self.matcher.knnMatch(desc, k=2)
+            good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < ratio * p[1].distance]
+            return (np.array([m.queryIdx for m in good], np.intp), np.array([m.trainIdx for m in good], np.intp))
+        if len(desc) == 0 or len(self.desc) < 2:
+            return np.zeros(0, np.intp), np.zeros(0, np.intp)
+        dd = desc @ self.desc_t
+        dd *= -2.0
+        dd += self.sq[None, :]
+        rows = np.arange(len(dd))
+        nearest = np.argmin(dd, axis=1)
+        first = dd[rows, nearest]
+        dd[rows, nearest] = np.inf
+        second = dd.min(axis=1)
+        q_sq = np.einsum("ij,ij->i", desc, desc)
+        d1 = np.sqrt(np.maximum(first + q_sq, 0.0))
+        d2 = np.sqrt(np.maximum(second + q_sq, 0.0))
+        query = np.nonzero(d1 < ratio * d2)[0]
+        return query, nearest[query]
+
+    @cached_property
+    def desc_t(self) -> np.ndarray:
+        """The descriptors transposed, contiguous (128 x M), for the exact matcher's product."""
+        return np.ascontiguousarray(self.desc.T)
+
+    # built on their first use
     @cached_property
     def sq(self) -> np.ndarray:
         """Squared norms of the descriptors (distances by one matrix product)."""
