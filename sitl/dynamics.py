@@ -287,12 +287,18 @@ class Autopilot:
     and the true vertical speed (for touchdown detection).
     """
 
-    #: Position loop gains and limits used by MOVE / HOLD / TAKEOFF / TURN.
+    #: Position loop gains and limits used by MOVE / HOLD / TAKEOFF / TURN, for a vehicle whose velocity
+    #: responds within ``REF_VELOCITY_TAU_S`` (the default airframe's) and its yaw rate within
+    #: ``REF_YAW_TAU_S``.  A slower vehicle gets them scaled down by the ratio, as its own autopilot's tuning
+    #: would have them (a 1.5 /s position loop on a 0.9 s velocity response overshot a 1.1 m move by 16 cm
+    #: in still air): :attr:`kp_move`, :attr:`decel`, :attr:`kp_yaw`.
     KP_MOVE = 1.5       # 1/s
     DECEL = 0.6         # m/s^2 used for the braking profile
     KP_HOLD = 1.2       # 1/s
     HOLD_SPEED = 0.3    # m/s
     KP_YAW = 2.5        # 1/s
+    REF_VELOCITY_TAU_S = 0.4
+    REF_YAW_TAU_S = 0.3
     MOVE_TOL_M = 0.03
     MOVE_TOL_SPEED = 0.1
     #: Under disturbances (turbulence inside the box) a move also ends once it has stayed within this
@@ -307,6 +313,10 @@ class Autopilot:
     def __init__(self, vehicle: VehicleConfig, odometry: Odometry) -> None:
         self.vehicle = vehicle
         self.odo = odometry
+        slow = max(vehicle.velocity_time_constant_s, vehicle.vertical_time_constant_s) / self.REF_VELOCITY_TAU_S
+        self.kp_move = self.KP_MOVE / max(1.0, slow)
+        self.decel = self.DECEL / max(1.0, slow)
+        self.kp_yaw = self.KP_YAW / max(1.0, vehicle.yaw_rate_time_constant_s / self.REF_YAW_TAU_S)
         self.mode = Mode.OFF
         self.motors_on = False
         self.command: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
@@ -383,13 +393,13 @@ class Autopilot:
         d = math.sqrt(ex * ex + ey * ey + ez * ez)
         if d < 1e-6:
             return (0.0, 0.0, 0.0)
-        v = min(speed, self.KP_MOVE * d, math.sqrt(2.0 * self.DECEL * d))
+        v = min(speed, self.kp_move * d, math.sqrt(2.0 * self.decel * d))
         vx, vy, vz = ex / d * v, ey / d * v, ez / d * v
         c, s = math.cos(self.odo.yaw), math.sin(self.odo.yaw)
         return (c * vx + s * vy, -s * vx + c * vy, vz)
 
     def _yaw_rate_to(self, yaw: float, limit: float) -> float:
-        return _clip(self.KP_YAW * wrap(yaw - self.odo.yaw), -limit, limit)
+        return _clip(self.kp_yaw * wrap(yaw - self.odo.yaw), -limit, limit)
 
     def setpoint(self, t: float, range_down_m: float, vz_true: float,
                  yaw_rate_true: float) -> tuple[float, float, float, float]:
@@ -433,7 +443,7 @@ class Autopilot:
             self._turn_left -= wrap(self.odo.yaw - self._turn_last)  # what is left of the turn
             self._turn_last = self.odo.yaw
             err = self._turn_left
-            rate = _clip(self.KP_YAW * err, -tgt.speed, tgt.speed)
+            rate = _clip(self.kp_yaw * err, -tgt.speed, tgt.speed)
             if abs(err) < self.TURN_TOL_RAD and abs(yaw_rate_true) < self.TURN_TOL_RATE:
                 self.done = True
                 self.mode = Mode.HOLD

@@ -51,6 +51,20 @@ def test_paper_1_flies_in_and_out_without_touching(tmp_path):
     assert json.loads((out / "summary.json").read_text())["success"] is True
 
 
+def test_a_slow_camera_400_ms_late_still_flies_in_and_out(tmp_path):
+    """10 fps, 400 ms of latency (+80 ms of jitter), 10 % of the frames dropped: beyond the hard family's
+    250 ms, about a Tello's video through a laptop.  Servoed on errors a latency old, the vehicle swung
+    +-10 cm in ALIGN_EXIT until the phase timed out (3 of 4 such flights, 5 collisions); carried to the pose
+    of now by the odometry, it aligns and leaves by the exit."""
+    base = resolve("laggy-video")[0]  # its 250 ms and 20 fps made worse
+    scenario = base.replace(camera=dataclasses.replace(base.camera, fps=10.0, latency_s=0.4, latency_jitter_s=0.08,
+                                                       drop_prob=0.1))
+    summary = asyncio.run(fly_scenario(scenario, tmp_path / "f", MissionConfig(), video=False))
+    assert summary["success"], summary["reason"]  # before: it retraced after the time-out and hit the box
+    assert summary["collisions"] == 0 and summary["exit_by"] == "exit"
+    assert 350.0 < summary["frame_latency_ms"] < 550.0
+
+
 class FailingMove(SimVehicle):
     """The real SITL vehicle whose odometry move fails: the autopilot refuses the waypoint."""
 

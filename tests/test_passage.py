@@ -552,6 +552,29 @@ def test_align_exit_centres_on_the_exit_axis_not_in_the_view_of_a_yawed_vehicle(
     assert c.phase is Phase.ALIGN_EXIT and abs(c.info.y_error_m) < 0.005
 
 
+def test_align_exit_acts_on_the_error_of_now_not_on_the_frame_of_a_latency_ago():
+    # a stress world of 400 ms video latency at 10 fps: servoing on the errors from the pose each frame was
+    # exposed at, the lateral loop swung +-10 cm with a 4 s period until ALIGN_EXIT timed out (3 of 4 flights,
+    # 5 collisions); what the vehicle flew since the exposure is in the odometry
+    c = walk_to_align_exit()
+    heading = c._exit_heading
+    then = inside_telemetry(14.1, c, 0.6, yaw=heading)
+    c.step(None, then, 14.1)                                   # the pose at the exposure, in the history
+    now = inside_telemetry(14.5, c, 0.5, off_m=0.06, yaw=heading)  # since then: 10 cm on, 6 cm aside
+    d = c.step(observation(0.8, source="homography"), now, 14.5, frame_time_s=14.1)  # centred, 0.8 m ahead
+    dx = now.position_ned_m[0] - then.position_ned_m[0]
+    dy = now.position_ned_m[1] - then.position_ned_m[1]
+    right = -math.sin(heading) * dx + math.cos(heading) * dy  # how far the vehicle moved to its right
+    assert abs(right) == pytest.approx(0.06, abs=1e-6)
+    assert c.info.y_error_m == pytest.approx(-right, abs=2e-3)  # the exit is now that far the other way
+    assert c.info.depth_m == pytest.approx(0.7, abs=5e-3)      # and 10 cm nearer
+    assert d.command.right_m_s * -right > 0 and abs(d.command.right_m_s) > 0.03  # toward it
+    # the same frame decided on at once (no motion since): centred, no lateral command
+    c2 = walk_to_align_exit()
+    d2 = c2.step(observation(0.8, source="homography"), then, 14.1, frame_time_s=14.1)
+    assert abs(c2.info.y_error_m) < 1e-6 and abs(d2.command.right_m_s) < 1e-6
+
+
 def test_exit_move_runs_along_the_exit_axis():
     c = walk_to_align_exit()
     dyaw = math.radians(4.0)                                  # within the 5 deg heading tolerance

@@ -268,3 +268,30 @@ def test_odometry_yaw_scale_error_makes_a_half_turn_on_odometry_short_or_long():
         o.update((0.0, 0.0, 0.0), yaw, 0.004)
     turned = wrap(yaw - 0.3) % (2 * math.pi)
     assert turned == pytest.approx(math.pi / 1.02, abs=0.003)
+
+
+def test_a_sluggish_vehicle_moves_and_turns_by_odometry_within_the_backends_time_limit():
+    """The autopilot's position and yaw loops are scaled to the airframe's response: a vehicle whose velocity
+    answers in 0.9 s (0.6 s vertically; the default 0.4 / 0.3 s) moves 1.1 m at 0.5 m/s with little
+    overshoot and settles within the time ``SimVehicle`` allows a move (3 x distance / speed + 10 s); with the
+    default airframe's gains it overshot by 16 cm.  The default airframe keeps its gains."""
+    slow = dataclasses.replace(FREE, vehicle=dataclasses.replace(FREE.vehicle, velocity_time_constant_s=0.9,
+                                                                 vertical_time_constant_s=0.6,
+                                                                 yaw_rate_time_constant_s=0.3))
+    w = hovering(slow, settle_s=3.0)
+    p0 = np.array(w.pose().position_ned_m)
+    t0 = w.time_s
+    w.move(1.1, 0.0, 0.0, 0.5)
+    furthest = 0.0
+    while not w.autopilot.done and w.time_s - t0 < 3.0 * 1.1 / 0.5 + 10.0:
+        w.step()
+        furthest = max(furthest, float(w.pose().position_ned_m[0] - p0[0]))
+    assert w.autopilot.done
+    assert furthest - 1.1 < 0.05
+    assert np.linalg.norm(np.array(w.pose().position_ned_m) - p0 - [1.1, 0.0, 0.0]) < 0.08
+    y0, t0 = w.pose().yaw_rad, w.time_s
+    w.turn(math.pi, math.radians(90))
+    assert w.run_until(lambda: w.autopilot.done, 3.0 * math.pi / math.radians(90) + 10.0)
+    assert abs(wrap(w.pose().yaw_rad - y0 - math.pi)) < math.radians(1.5)
+    assert w.autopilot.kp_move == pytest.approx(1.5 * 0.4 / 0.9)
+    assert (World(FREE, render=False).autopilot.kp_move, World(FREE, render=False).autopilot.kp_yaw) == (1.5, 2.5)

@@ -73,12 +73,12 @@ class LeavingPhases:
         seen = self._observe(obs, tel, t, axis_rad=axis)
         if seen is None:  # disagrees with the track: not the exit, the lost timer runs on
             return self._align_exit(None, tel, t)
-        e, f, sched = seen
+        e, now, d, f, sched = seen
         # The exit is the same opening: each sighting from inside refreshes its place in the odometry frame
         # (the retrace then starts from a fresh fix).
         self._sight(e, t)
-        along, y = to_axis(e.forward_m, e.right_m, self._seen_from[1], axis)  # across the exit axis
-        z, d = e.down_m, obs.depth_m
+        along, y = to_axis(now.forward_m, now.right_m, tel.yaw_rad, axis)  # across the exit axis, from now
+        z = now.down_m
         vx = approach_speed(f.depth_m, (th.d_t3_m, th.d_t4_m), abs(f.y_m), abs(f.z_m), sched.approach_gain_per_s,
                             self.config.limits.forward_speed_m_s, s)
         fwd, right = from_axis(vx, self.pid_y.update(y, t), tel.yaw_rad, axis)

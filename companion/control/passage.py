@@ -25,11 +25,15 @@ TAKEOFF -> SEARCH -> ALIGN -> ENTER -> TURN -> ALIGN_EXIT -> EXIT -> LAND | HOLD
   exit, the move out through it, or, exit not seen, out along the entry line by odometry.  Then LAND or
   HOLD (``config.end_action``).
 
-Gains, filter times, settling time and the approach gain are scheduled from the measured frame rate and
-latency (:func:`companion.control.estimate.schedule`).  Failsafes: target lost outside (the last lateral
-command without forward motion for a grace time, hover, then close in on it if it was lost far away, else
-back off (:mod:`.reacquire`), and search again), per-phase timeouts, ``timeouts.outside_s`` for SEARCH
-and ALIGN together, the mission's (inside the box: retrace), vehicle errors: every failure ends in LAND.
+Each observation is read from the pose its frame was exposed at, and its errors (Y_e, Z_e, D) are
+carried to the vehicle's pose of now by the odometry before the PIDs and the filter see them
+(:meth:`PassageController._errors_now`): the loops act on where the target is now, not where it was a
+latency ago.  Gains, filter times, settling time and the approach gain are scheduled from the measured
+frame rate and latency (:func:`companion.control.estimate.schedule`).  Failsafes: target lost outside
+(the last lateral command without forward motion for a grace time, hover, then close in on it if it was
+lost far away, else back off (:mod:`.reacquire`), and search again), per-phase timeouts,
+``timeouts.outside_s`` for SEARCH and ALIGN together, the mission's (inside the box: retrace), vehicle
+errors: every failure ends in LAND.
 
 The controller is pure: :meth:`PassageController.step` takes (observation, telemetry, time, the frame's
 exposure time) and returns what to do; the caller executes actions (take-off, moves, turns, landing) and
@@ -46,7 +50,7 @@ from companion.config import MissionConfig, PidGains
 from companion.control.approach import approach_speed, coast
 from companion.control.decisions import (INSIDE, Action, ControllerSettings, Decision, Hold, Land, Move,  # noqa: F401
                                         Outcome, Phase, Takeoff, TickInfo, Turn, Velocity)
-from companion.control.entry import EntryPath, level_delta
+from companion.control.entry import EntryPath, level_delta, rot_z2
 from companion.control.inside import FloorHeightFix, to_axis
 from companion.control.leaving import LeavingPhases
 from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, Schedule, relaxed, schedule
@@ -54,7 +58,7 @@ from companion.control.pid import Pid
 from companion.control.reacquire import back_off, close_in, how_lost
 from companion.control.search import HEIGHTS, HeightWindow, SearchPattern, StartLine, search_plan
 from companion.errors import StateError
-from companion.geometry import target_errors
+from companion.geometry import LevelErrors, target_errors
 from companion.vision.observation import WindowObservation
 from vehicles.base import HOVER, BodyVelocity, Telemetry
 
@@ -300,17 +304,34 @@ class PassageController(LeavingPhases):
         reached while the phase time counted alone)."""
         return self._aligning_before_s + t - self.phase_started_s
 
+    def _errors_now(self, e: LevelErrors, tel: Telemetry) -> LevelErrors:
+        """The errors ``e`` (level frame, from the pose the frame was exposed at: ``_seen_from``) as seen from
+        the vehicle's pose of now (``tel``): the target placed in the odometry frame from the exposure pose,
+        then measured from where the vehicle is.  The frame is a latency old (100-450 ms); what the vehicle
+        flew meanwhile is in the odometry to the centimetre, so the loops act on the error of now and the
+        video's latency stays out of them (a loop on the stale error swung +-10 cm with a 4 s period at
+        400 ms of latency until ALIGN_EXIT timed out)."""
+        position, yaw = self._seen_from
+        dx, dy = rot_z2(yaw, e.forward_m, e.right_m)
+        target = (position[0] + dx, position[1] + dy, position[2] + e.down_m)
+        f, r, d = level_delta(target, tel.position_ned_m, tel.yaw_rad)
+        return LevelErrors(forward_m=f, right_m=r, down_m=d)
+
     def _observe(self, obs: WindowObservation, tel: Telemetry, t: float, axis_rad: float | None = None):
-        """Errors of one observation through the filter, the scheduled PIDs and the entrance estimate;
-        None when the observation disagrees with the track (a lone false detection: treated as unseen).
-        With ``axis_rad`` the filtered lateral error is measured across that heading, not the vehicle's."""
+        """Errors of one observation through the filter, the scheduled PIDs and the entrance estimate:
+        (errors from the exposure pose, the same errors from now (:meth:`_errors_now`), depth from now, the
+        filtered errors, the schedule); None when the observation disagrees with the track (a lone false
+        detection: treated as unseen).  The filter gets the errors from now.  With ``axis_rad`` the filtered
+        lateral error is measured across that heading, not the vehicle's."""
         sched = self.schedule
         e = self._level_errors(obs, tel)  # from the pose the frame was exposed at
-        y = e.right_m if axis_rad is None else to_axis(e.forward_m, e.right_m, self._seen_from[1], axis_rad)[1]
-        if not self.filter.plausible(y, e.down_m, obs.depth_m, t) or not self._where_it_was(e):
+        now = self._errors_now(e, tel)
+        depth = obs.depth_m + (now.forward_m - e.forward_m)  # the range closed (or opened) since the exposure
+        y = now.right_m if axis_rad is None else to_axis(now.forward_m, now.right_m, tel.yaw_rad, axis_rad)[1]
+        if not self.filter.plausible(y, now.down_m, depth, t) or not self._where_it_was(e):
             self.outliers += 1
             return None
-        f = self.filter.update(y, e.down_m, obs.yaw_error_px, obs.depth_m, t, sched.filter_tau_s)
+        f = self.filter.update(y, now.down_m, obs.yaw_error_px, depth, t, sched.filter_tau_s)
         g, ki_min = self.config.gains, self.settings.min_integral_ratio_per_s
         for pid, base, k in ((self.pid_y, g.y, sched.gain_scale_y), (self.pid_z, g.z, sched.gain_scale_z)):
             pid.gains = PidGains(base.kp * k, max(base.ki * k, ki_min * base.kp * k), base.kd * k)
@@ -322,7 +343,7 @@ class PassageController(LeavingPhases):
         self._last_seen_px = obs.center_px
         self._last_side = 1 if obs.center_px[0] > self.config.camera.cx else -1
         self._lost_since = None
-        return e, f, sched
+        return e, now, depth, f, sched
 
     def _note_verdict(self, obs: WindowObservation) -> None:
         """The confirmer's verdict (``extra["confirmed"]``, ``["contradicted"]``): confirmed once latches (the
@@ -363,9 +384,9 @@ class PassageController(LeavingPhases):
         seen = self._observe(obs, tel, t)
         if seen is None:  # disagrees with the track: not the entrance, the lost timer runs on (as ALIGN_EXIT)
             return self._align(None, tel, t)
-        e, f, sched = seen
+        e, now, d, f, sched = seen
         self._sight(e, t)
-        y, z, psi, d = e.right_m, e.down_m, obs.yaw_error_px, obs.depth_m
+        y, z, psi = now.right_m, now.down_m, obs.yaw_error_px
         vx = approach_speed(f.depth_m, (th.d_t1_m, th.d_t2_m), abs(f.y_m), abs(f.z_m), sched.approach_gain_per_s,
                             self.config.limits.forward_speed_m_s, s)
         if th.d_t1_m < f.depth_m and self.filter.lined_up((th.y_t_m, th.z_t_m, th.psi_t_px), sched, 1.5):
@@ -438,16 +459,16 @@ class PassageController(LeavingPhases):
             seen = self._observe(obs, tel, t)
             if seen is None:
                 return Velocity(self._coast(0.0, tel))
-            e, f, _ = seen
+            e, now, d, f, _ = seen
             self._sight(e, t)
             off = max(abs(f.y_m), abs(f.z_m))  # pushed off the line: slow down, stop, correct
             vx = s.enter_speed_m_s * min(1.0, max(0.0, 2.0 - 2.0 * off / s.enter_stop_off_m))
-            self.info = TickInfo(Phase.ENTER, e.right_m, e.down_m, obs.yaw_error_px, obs.depth_m)
+            self.info = TickInfo(Phase.ENTER, now.right_m, now.down_m, obs.yaw_error_px, d)
             # Keep squaring up while closing in (the trapezoid grows more sensitive as D shrinks), orbiting
             # the entrance centre so that the line of sight stays put: the vehicle arrives on the box's axis.
             wz = self.pid_yaw.update(obs.yaw_error_px, t)
-            vy = self.pid_y.update(e.right_m, t) - s.orbit_feedforward * wz * obs.depth_m
-            cmd = BodyVelocity(vx, vy, self._floor_guard(self.pid_z.update(e.down_m, t), tel), wz)
+            vy = self.pid_y.update(now.right_m, t) - s.orbit_feedforward * wz * d
+            cmd = BodyVelocity(vx, vy, self._floor_guard(self.pid_z.update(now.down_m, t), tel), wz)
             return Velocity(self._limit(cmd))
         if not self._blind and obs is None and self._lost(t) < self.schedule.lost_grace_s:
             # a frame or two without the entrance: straight on at the servo's pace, no correction replayed
