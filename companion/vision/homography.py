@@ -500,7 +500,7 @@ class _Features:
         """kNN (k=2) matching of the frame's descriptors ``desc`` (N x 128 float32) to the reference's and
         Lowe's ratio test: (frame indices, reference indices) of the pairs whose nearest is closer than
         ``ratio`` times the second nearest, frame indices ascending.  Exact (the squared distances by one
-        matrix product, as ``cv2.BFMatcher(NORM_L2)`` finds them, ten times faster at 400 x 600), or FLANN's
+        matrix product: ``cv2.BFMatcher(NORM_L2)``'s pairs, 4.8 -> 1.3 ms on frames of 350+ descriptors), or FLANN's
         approximate neighbours when the reference is large."""
         if self.matcher is not None:
             pairs = self.matcher.knnMatch(desc, k=2)
