@@ -113,11 +113,13 @@ def test_a_wrong_fix_costs_no_frame_the_raw_prediction_finds(flight_300001):
 
 
 def test_a_dark_room_flight_is_followed_from_its_first_four_sided_fix(flight_300001):
-    """Tuning flight 300001, the room beyond darker: the odometry's prediction 63-75 px off all flight.  From
-    it, the edges find the opening on frames 3, 5 and 6 (four sides), then lose it to a rival edge 36-59 px
-    beside a side, which the prediction's wide search holds, until frame 27: 6 of 30.  Anchored on the first
-    fix, the prediction is within a few pixels and the search narrow: 27 of 30 when written, none wrong."""
+    """Tuning flight 300001, the room beyond darker: the odometry's prediction 63-75 px off all flight, and
+    a rival edge 36-59 px beside a side, which the prediction's wide search holds.  Without the anchor the
+    edges found the opening on 6 of 30 frames when the anchor was written; since the fourth side found on
+    the second look decides against such a rival, on 21.  Anchored on the first fix, the prediction is
+    within a few pixels and the search narrow: 27 of 30, none wrong either way."""
     frames = flight_300001
     plain, anchored = _judged(ExitFinder(PAPER_CAMERA, W, anchor=None), frames), _judged(ExitFinder(PAPER_CAMERA, W), frames)
-    assert plain.count("found") <= 8 and "wrong" not in plain, plain
-    assert anchored.count("found") >= 25 and "wrong" not in anchored, anchored
+    assert plain.count("found") >= 20 and "wrong" not in plain, plain
+    assert anchored.count("found") >= 27 and "wrong" not in anchored, anchored
+    assert anchored.count("found") > plain.count("found")

@@ -127,3 +127,34 @@ def test_a_bright_quad_at_a_range_the_box_cannot_hold_is_not_the_exit():
         prior = T.OpeningPrior((0.0, 0.0, 0.0), (0.0, 0.0, 0.7))
         with_prior = finder.whole_opening(im, prior)
         assert (with_prior is None) == (depth > 2.0)
+
+
+def _wrong_frames(seed: int, beyond: str = "darker") -> tuple[list[int], int]:
+    """The frames of the 30-frame development flight ``seed`` (:func:`tests.vision_sets.flight_part2_set`)
+    that the mission's finder answers outside the acceptance tolerance, and how many it answers within it."""
+    from tests import vision_eval as E
+    from tests import vision_sets as V
+
+    frames = V.flight_part2_set(1, 30, seed, beyond)
+    finder = ExitFinder(CAM, WIN)
+    wrong, found = [], 0
+    for k, f in enumerate(frames):
+        prior = T.simulated_prior(f.corners_px, CAM, WIN, np.random.default_rng([0, f.group]))
+        obs = finder.observe(f.image, k / 10.0, prior=prior)
+        j = E._judge("part2", f, None if obs is None else obs.center_px, None if obs is None else obs.depth_m)
+        wrong += [k] if j == "wrong" else []
+        found += j == "found"
+    return wrong, found
+
+
+def test_no_reference_from_a_contour_closed_by_a_print_or_from_a_fit_a_second_look_completed():
+    """Development flights where a wrong reference was once captured, and then followed by the homography
+    for the rest of the flight: 7900013 (the room beyond darker, a band of dark wall above the opening and a
+    print's edge above that, a contour of the opening's shape with its top on that edge along part of it
+    only: 10 of 30 frames wrong before ``either_min_support``), 8900017 and 8900002 (the horizon taken for
+    the bottom and a top found on the wall's grain on the second look: 20 and 19 frames wrong with a
+    reference captured from such a fit, before a second look was kept from captures).  None wrong now: no
+    answer rather than a wrong one on these three."""
+    for seed in (7_900_013, 8_900_017, 8_900_002):
+        wrong, found = _wrong_frames(seed)
+        assert not wrong, (seed, wrong, found)

@@ -214,16 +214,59 @@ def test_a_horizon_taken_for_the_bottom_is_found_out_by_leaving_each_side_out():
     on the horizon, 5.6 cm inside the opening, and the four sides do not fit one opening.  Left out in turn:
     without the top, the sides and the horizon fit an opening 5.6 cm higher, whose top would lie on plain wall
     (no colour step across it: refused); without the bottom, the true opening, whose bottom separates the
-    floor from the wall in colour.  The answer is the true opening, within 1 px and 1 %."""
+    floor from the wall in colour, and is found there on the second look in colour.  The answer is the true
+    opening on all four sides, within 1 px and 1 %."""
     img, corners = _dark_room()
     fit, why = _refine_off(img, corners, [0.01, 0.015, 0.02])
     assert fit is not None, why
-    assert fit.sides == (True, True, False, True)
+    assert fit.sides == (True, True, True, True)
     assert _centre_error(fit, corners) < 1.0
     assert abs(Q.width_depth_m(fit.corners_px, CAM, WIN) / 0.75 - 1.0) < 0.01
     # in grey alone the region steps cannot tell the two fits apart: no answer rather than a wrong one
     fit, why = _refine_off(img, corners, [0.01, 0.015, 0.02], color=False)
     assert fit is None, why
+
+
+def _print_beyond_right(img, corners, gap_px: float = 30.0, width_px: float = 25.0, grey: int = 95) -> None:
+    """A grey bar on the wall ``gap_px`` beyond the opening's right side, taller than the opening: its far
+    edge is a rival of the right side's, of its polarity and a quarter of its strength."""
+    x = corners[1:3, 0].max()
+    bar = np.array([[x + gap_px, corners[1, 1] - 30], [x + gap_px + width_px, corners[1, 1] - 30],
+                    [x + gap_px + width_px, corners[2, 1] + 30], [x + gap_px, corners[2, 1] + 30]])
+    cv2.fillPoly(img, [np.round(bar).astype(np.int32)], (grey,) * 3)
+
+
+def test_the_fourth_side_found_where_the_fit_puts_it_decides_against_a_rival_whose_is_not():
+    """The dark-room opening (its floor's edge against the wall visible in colour only) with a bar on the
+    wall beyond its right side, whose far edge, 53 px out, rivals the right side.  No match pins the fit;
+    the fit of the top, the sides and the bottom found on the second look in colour stands against the
+    rival's fit (the bar's edge for the right side), whose bottom would lie on plain wall: the true opening
+    within 1 px.  Where the rival's bottom finds an edge too (a light panel below), no answer."""
+    img, corners = _dark_room()
+    _print_beyond_right(img, corners)
+    fit, why = _refine_off(img, corners, [0.01, 0.015, 0.02])
+    assert fit is not None, why
+    assert fit.sides == (True, True, True, True)
+    assert _centre_error(fit, corners) < 1.0
+    rival_bottom = corners[1, 1] + (corners[2, 1] - corners[1, 1]) * (corners[1, 0] - corners[0, 0] + 55.0) / (
+        corners[1, 0] - corners[0, 0])  # the rival's opening, 55 px wider, of the same aspect
+    cv2.rectangle(img, (60, int(round(rival_bottom))), (479, int(round(rival_bottom)) + 46), (200, 200, 200), -1)
+    fit, why = _refine_off(img, corners, [0.01, 0.015, 0.02])
+    assert fit is None and "rival edge" in why, why
+
+
+def test_a_second_look_on_a_print_where_the_horizon_puts_the_top_does_not_confirm_it():
+    """The dark-room opening, and a dark print on the wall just where the sides and the horizon (taken for
+    the bottom) put the top of an opening 5.6 cm higher: the print's lower edge steps from the wall to
+    something darker going out, where an opening's sides step from what is seen through it to the wall.
+    That top does not confirm the wrong fit; the answer is the true opening, within 1 px."""
+    img, corners = _dark_room()
+    top = corners[0, 1] - 0.2 * (corners[3, 1] - corners[0, 1])  # the top of the fit on the horizon
+    cv2.rectangle(img, (int(corners[0, 0]) - 40, int(round(top)) - 25), (int(corners[1, 0]) + 40, int(round(top))),
+                  (50, 50, 50), -1)
+    fit, why = _refine_off(img, corners, [0.01, 0.015, 0.02])
+    assert fit is not None, why
+    assert _centre_error(fit, corners) < 1.0
 
 
 def test_a_fit_whose_sides_run_on_past_its_corners_is_refused_and_the_next_edge_out_tried():
@@ -255,3 +298,39 @@ def test_a_side_runs_on_past_a_corner_only_where_its_edge_goes_on():
     shorter = corners.copy()
     shorter[2:, 1] = corners[0, 1] + 0.7 * (corners[3, 1] - corners[0, 1])
     assert edge_sides.runs_past(grayf, shorter, left)
+
+
+def test_a_side_between_two_colours_of_one_grey_is_found_in_colour_and_only_along_one_edge():
+    """The bottom side of an opening at 0.8 m, a flat lit floor (BGR 90, 128, 150) within it and a flat
+    wall of the same grey level (BGR 160, 134, 112) beyond: no edge in grey, an edge in colour where the grey
+    search puts the same side of a dark floor (within 0.05 px).  Beyond the left half of the side another colour (the same grey again): the
+    halves step between other colours, no one edge, so the colour search does not take it."""
+    corners = T.OpeningPrior((0.0, 0.0, 0.0), (0.0, 0.0, 0.8)).corners_px(CAM, WIN)
+    floor, wall, other = (90, 128, 150), (160, 134, 112), (60, 140, 140)
+    grey = [float(cv2.cvtColor(np.uint8([[c]]), cv2.COLOR_BGR2GRAY)[0, 0]) for c in (floor, wall, other)]
+    assert max(grey) - min(grey) <= 2.0
+
+    def render(inside):
+        out = np.empty((CAM.height, CAM.width, 3), np.uint8)
+        out[:] = wall
+        cv2.fillPoly(out, [np.round(corners * 16).astype(np.int32)], inside, lineType=cv2.LINE_AA, shift=4)
+        return out
+
+    img = render(floor)
+    truth = Q.solve_pose(corners, CAM, WIN)
+    x = np.array([*truth.rvec, *truth.center_cam_m])
+    grayf = cv2.GaussianBlur(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY).astype(np.float32), (0, 0), 1.0)
+    side, why = edge_sides.find_side(grayf, x, 2, WIN, CAM, 4.0, 4.0, 2.5, 1.2, 0.5)
+    assert side is None, "no edge in grey"
+    side, why = edge_sides.find_side(grayf, x, 2, WIN, CAM, 4.0, 4.0, 2.5, 1.2, 0.5, color=img)
+    assert side is not None, why
+    dark = render((40, 40, 40))
+    dark_grayf = cv2.GaussianBlur(cv2.cvtColor(dark, cv2.COLOR_BGR2GRAY).astype(np.float32), (0, 0), 1.0)
+    in_grey, why = edge_sides.find_side(dark_grayf, x, 2, WIN, CAM, 4.0, 4.0, 2.5, 1.2, 0.5)
+    assert in_grey is not None, why
+    assert abs(float(np.median(side.edge_px[:, 1])) - float(np.median(in_grey.edge_px[:, 1]))) < 0.05
+    bottom_y = 0.5 * (corners[2, 1] + corners[3, 1])
+    mid_x = 0.5 * (corners[2, 0] + corners[3, 0])
+    img[int(bottom_y) + 1:, :int(mid_x)] = other
+    side, why = edge_sides.find_side(grayf, x, 2, WIN, CAM, 4.0, 4.0, 2.5, 1.2, 0.5, color=img)
+    assert side is None, "halves stepping between other colours"

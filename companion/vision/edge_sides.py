@@ -4,7 +4,8 @@
 gradient across its profiles peaks, weighted by the prediction, then profile by profile near it) and fits
 a line to its edge points; :func:`runs_past` says whether a side's edge goes on past the corners of a
 fitted opening (an opening's side ends at its corners); :func:`region_step` and :func:`step_across` how
-much a line separates two regions (the mean colour either side of it).  Pure functions of the image.
+much a line separates two regions (the mean colour either side of it), :func:`side_means` and
+:func:`means_across` the two means.  Pure functions of the image.
 """
 
 from __future__ import annotations
@@ -55,10 +56,13 @@ BORDER_PX = 5.0  # edge points this close to the frame's border are not used
 
 def find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera: CameraModel, search_px: float,
                sigma_px: float, min_grad: float, max_side_rms_px: float, min_fraction: float,
-               at_px: float | None = None) -> tuple[Side | None, str]:
+               at_px: float | None = None, color: np.ndarray | None = None) -> tuple[Side | None, str]:
     """Side ``i`` of the opening predicted at ``x0``, searched along its normals within ``search_px``; with
     ``at_px``, the edge at that offset from the prediction (the rival of a first search) instead of the
-    one the prior's weight prefers."""
+    one the prior's weight prefers.  ``color``: the frame in BGR (uint8, unblurred): the profiles are then
+    its colour projected on the colour step across the predicted line (:func:`_colour_profiles`), which
+    shows an edge between two surfaces of about one grey level (the lit floor seen through the opening and
+    a brown wall) that the grey profiles of ``grayf`` do not."""
     c3 = corners3(window)
     a3, b3 = c3[i], c3[(i + 1) % 4]
     pts3 = a3[None, :] + SAMPLES_T[:, None] * (b3 - a3)[None, :]
@@ -83,7 +87,9 @@ def find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera:
     p, pts3 = p[inside], pts3[inside]
     mx = (p[:, 0, None] + offs[None, :] * n[0]).astype(np.float32)
     my = (p[:, 1, None] + offs[None, :] * n[1]).astype(np.float32)
-    prof = cv2.remap(grayf, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    prof = None if color is None else _colour_profiles(color, mx, my, r)
+    if prof is None:
+        prof = cv2.remap(grayf, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     g = (prof[:, 2:] - prof[:, :-2]) * 0.5                     # signed gradient along the outward normal
     o = offs[1:-1]
     gm = g.mean(axis=0)
@@ -153,6 +159,37 @@ def find_side(grayf: np.ndarray, x0: np.ndarray, i: int, window: Window, camera:
     return Side(i, pts3, e, rms, sign, frac, peak, purity, rival_out, rival_out_px, alt_px), ""
 
 
+#: BGR weights of OpenCV's grey conversion: a colour step is signed as its grey step is.
+_GREY_BGR = np.array([0.114, 0.587, 0.299], np.float32)
+
+
+def _colour_profiles(color: np.ndarray, mx: np.ndarray, my: np.ndarray, r: int, min_step: float = 5.0,
+                     min_cos: float = 0.7) -> np.ndarray | None:
+    """Profiles (rows of ``mx`` / ``my``, offset 0 at column ``r``) of the BGR frame ``color``, blurred
+    along the normal as the grey frame is (sigma 1 px) and projected on the colour step across the middle
+    (the mean 2..8 px beyond minus the mean 2..8 px within, over all the profiles), signed as the grey step
+    is; None when the profiles are too short, when either half of the side steps by less than ``min_step``
+    (no two surfaces meet there: the grain of a wall has colour gradients too), or when the two halves' steps
+    are further apart in direction than ``min_cos`` (the same two surfaces meet all along an edge; across a
+    line through a coloured wall's grain the step changes from place to place)."""
+    far = min(8, r)
+    if far < 3 or len(mx) < 4:
+        return None
+    pc = cv2.remap(color, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
+    pc = cv2.GaussianBlur(pc, (5, 1), sigmaX=1.0, sigmaY=0.1)
+    steps = pc[:, r + 2:r + far + 1].mean(axis=1) - pc[:, r - far:r - 1].mean(axis=1)  # per profile, P x 3
+    half = len(steps) // 2
+    a, b = steps[:half].mean(axis=0), steps[half:].mean(axis=0)
+    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+    if min(na, nb) < min_step or float(a @ b) < min_cos * na * nb:
+        return None  # no step along part of it, or halves that step between other colours: no one edge
+    step = a + b
+    u = step / float(np.sqrt(step @ step))
+    if float(step @ _GREY_BGR) < 0:
+        u = -u
+    return pc @ u
+
+
 def runs_past(grayf: np.ndarray, corners: np.ndarray, side: Side, strength: float = 0.5, min_px: float = 8.0,
                fraction: float = 0.1, min_agree: float = 0.7) -> bool:
     """Whether the edge of ``side`` goes on past either of its corners (``corners``: the fitted opening's,
@@ -192,22 +229,38 @@ def runs_past(grayf: np.ndarray, corners: np.ndarray, side: Side, strength: floa
 def region_step(image: np.ndarray, x: np.ndarray, i: int, window: Window, camera: CameraModel) -> float:
     """How much side ``i`` of the opening at pose ``x`` separates (:func:`step_across`, over its samples);
     infinite when too little of it is in view to tell."""
+    m = side_means(image, x, i, window, camera)
+    return math.inf if m is None else float(np.linalg.norm(m[0] - m[1]))
+
+
+def side_means(image: np.ndarray, x: np.ndarray, i: int, window: Window, camera: CameraModel,
+               part: tuple[float, float] = (0.0, 1.0), far_px: float = 8.0) -> tuple[np.ndarray, np.ndarray] | None:
+    """The mean colour (or grey) of ``image`` just beyond side ``i`` of the opening at pose ``x`` and just
+    within it (:func:`means_across`, to ``far_px``), over the ``part`` of its samples (fractions of its
+    length from its first corner); None when too little of it is in view, or too short, to tell."""
     c3 = corners3(window)
     a3, b3 = c3[i], c3[(i + 1) % 4]
-    p = project(x, a3[None, :] + SAMPLES_T[:, None] * (b3 - a3)[None, :], camera)
-    d = p[-1] - p[0]
+    t = SAMPLES_T[(SAMPLES_T >= part[0]) & (SAMPLES_T <= part[1])]
+    p = project(x, np.vstack([a3, b3, a3[None, :] + t[:, None] * (b3 - a3)[None, :]]), camera)
+    d = p[1] - p[0]
     ln = float(np.hypot(*d))
     if ln < 12 or not np.all(np.isfinite(p)):
-        return math.inf
-    step = step_across(image, p, np.array([d[1], -d[0]]) / ln)
-    return math.inf if step is None else step
+        return None
+    return means_across(image, p[2:], np.array([d[1], -d[0]]) / ln, far_px=far_px)
 
 
 def step_across(image: np.ndarray, p: np.ndarray, n: np.ndarray, near_px: float = 2.0,
                  far_px: float = 8.0) -> float | None:
-    """The norm of the difference of the mean colour (or grey) of ``image`` ``near_px``..``far_px`` beyond
-    the points ``p`` (along the unit normal ``n``) and within them, over the points in view; None when
-    fewer than a third of them (or than 4) are."""
+    """The norm of the difference of the means of :func:`means_across`; None when they are None."""
+    m = means_across(image, p, n, near_px, far_px)
+    return None if m is None else float(np.linalg.norm(m[0] - m[1]))
+
+
+def means_across(image: np.ndarray, p: np.ndarray, n: np.ndarray, near_px: float = 2.0,
+                 far_px: float = 8.0) -> tuple[np.ndarray, np.ndarray] | None:
+    """The mean colour (or grey) of ``image`` ``near_px``..``far_px`` beyond the points ``p`` (along the
+    unit normal ``n``) and within them, over the points in view; None when fewer than a third of them (or
+    than 4) are."""
     h, w = image.shape[:2]
     inside = np.ones(len(p), bool)
     for e in (p + far_px * n, p - far_px * n):
@@ -222,4 +275,4 @@ def step_across(image: np.ndarray, p: np.ndarray, n: np.ndarray, near_px: float 
         my = (pv[:, 1, None] + sgn * offs[None, :] * n[1]).astype(np.float32)
         prof = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         means.append(np.asarray(prof, np.float64).reshape(-1, 1 if prof.ndim == 2 else prof.shape[2]).mean(axis=0))
-    return float(np.linalg.norm(means[0] - means[1]))
+    return means[0], means[1]

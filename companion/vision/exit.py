@@ -21,7 +21,8 @@ tell from the opening's sides.
 
 The reference is captured in flight from the first frame in which the whole opening is in view and
 located: by its contour (:meth:`ExitFinder.whole_opening`), or, when the opening is no clean quad (the
-room's floor across it, a dim room beyond), by the predicted opening refined on all four of its edges.  A
+room's floor across it, a dim room beyond), by the predicted opening refined on all four of its edges, each
+found by the prediction's search (not only on a second look where the other three put it).  A
 wall too plain for a reference (too few features) is retried every ``capture_retry_s``; the edges and the
 contour go on guiding meanwhile.
 
@@ -176,7 +177,8 @@ class ExitFinder:
                 edges = Q.make_observation(fit.corners_px, self.camera, self.window, source="edges",
                                            confidence=math.exp(-0.5 * (fit.center_sigma_px / 2.5) ** 2),
                                            extra={"edge_sides": float(sum(fit.sides)), "edge_rms_px": fit.rms_px,
-                                                  "center_sigma_px": fit.center_sigma_px})
+                                                  "center_sigma_px": fit.center_sigma_px,
+                                                  "edge_second_looks": float(fit.second_looks)})
         if edges is not None and float(edges.extra["edge_sides"]) == 4:
             obs = edges  # all four sides: preferred to the contour, which is then not looked for
         else:  # the opening seen from inside as a contour, when all of it is in view
@@ -206,6 +208,11 @@ class ExitFinder:
     #: With a prior, the bright opening's range must lie within this factor of the predicted range (only a
     #: gross error is refused: the prediction may have drifted beyond its sigmas, see :meth:`whole_opening`).
     bright_depth_ratio = 1.6
+    #: A contour of either polarity must have this fraction of the profiles across each of its sides on its
+    #: edge (the detector's own floor is 0.55): a dark room and a band of dark wall above it, closed by a
+    #: print's edge, make a quad of the opening's shape whose top is on an edge along part of it only, and a
+    #: reference captured from it was followed the rest of the flight (a development flight, 7900013).
+    either_min_support = 0.8
 
     def whole_opening(self, image: np.ndarray, prior: OpeningPrior | None = None) -> WindowObservation | None:
         """The whole opening in view found as a contour: the bright opening (the room beyond brighter than
@@ -213,7 +220,7 @@ class ExitFinder:
         the predicted one); when there is none and a prior is given, either polarity (a
         room beyond darker than the box's lit inside, its lit floor across the opening, shows no bright
         quad), held to where the prior puts the opening (:attr:`whole_opening_sigmas`), so that a dark print
-        on the box's wall is not taken for it."""
+        on the box's wall is not taken for it, and with every side on its edge (:attr:`either_min_support`)."""
         obs = self.bright.detect(image)
         # the bright opening, as the paper has it, stands without the prior's sigmas: a long search in place
         # leaves the odometry's prediction further off than them (hard-11-40, a tuning world: held to the
@@ -232,10 +239,16 @@ class ExitFinder:
         if math.hypot(obs.center_px[0] - u, obs.center_px[1] - v) > k_c * prior.sigma_px(self.camera) \
                 or abs(obs.depth_m - prior.depth_m) > k_d * prior.sigma_t_m:
             return None
+        if float(obs.extra.get("support_min", 1.0)) < self.either_min_support:
+            return None
         return obs
 
     def _capturable(self, obs: WindowObservation) -> bool:
-        if obs.source == "edges" and float(obs.extra.get("edge_sides", 0)) < 4:
+        """Whether ``obs`` may become the reference: the whole opening in view, confident, and, from the
+        edges, all four sides found by the prediction's search (a side found only where the others put it
+        confirms an answer, but a reference captured from a wrong one is followed the rest of the flight)."""
+        if obs.source == "edges" and (float(obs.extra.get("edge_sides", 0)) < 4
+                                      or float(obs.extra.get("edge_second_looks", 0)) > 0):
             return False
         m = self.capture_margin_px
         return bool(Q.corners_inside(np.asarray(obs.corners_px), self.camera, m).all() and not obs.partial

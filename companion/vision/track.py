@@ -40,7 +40,7 @@ from companion.config import CameraModel, Window
 from companion.errors import InvalidArgument
 from companion.geometry import LEVEL_MOUNT, CameraMount
 from companion.vision import quad as Q
-from companion.vision.edge_sides import (Side, corners3, find_side, project, region_step,
+from companion.vision.edge_sides import (Side, corners3, find_side, project, region_step, side_means,
                                            runs_past)
 
 
@@ -129,6 +129,7 @@ class EdgeFit:
     points: int
     matches: int = 0
     pose: tuple[float, ...] = ()  # the fitted (rvec, tvec_m)
+    second_looks: int = 0  # sides found only where the others put them (see refine_on_edges)
 
     @property
     def params(self) -> np.ndarray:
@@ -217,7 +218,8 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
     Three sides and no matches: a fit a side of which runs on past its corners (:func:`runs_past`) is
     refused, and the top or the bottom taken at its next edge out instead (the horizon taken for it puts a
     smaller opening farther away, past whose corners the true sides go on).  Three sides that fit have their
-    fourth searched again where they put it, and kept when the four agree.
+    fourth searched again where they put it (in ``color``'s colour, when given: the lit floor seen through
+    the opening meets a brown wall at about its grey level), and kept when the four agree.
 
     ``points3`` / ``points_px``: optional point matches (wall points in the opening's frame, see
     :func:`wall_points`, and where they were matched in ``gray``), e.g. the few SIFT matches of a frame
@@ -229,7 +231,9 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
     (a horizon seen through the opening near a side makes one, inside it, of the same polarity), is tried
     there as well: when the opening fitted on the rival is validated too and puts the centre more than
     ``rival_px`` or the depth more than ``rival_depth`` elsewhere, the image does not decide which is the
-    opening and no answer is given."""
+    opening and no answer is given.  With no matches, a fit whose fourth side was found only on the second
+    look stands against a rival only when the rival's fit validates and its own fourth side is not where it
+    puts it (no fit, or two fits each with its fourth side: no answer)."""
     grayf = gray.astype(np.float32) if gray.dtype != np.float32 else gray
     grayf = cv2.GaussianBlur(grayf, (0, 0), 1.0)
     settings = dict(search_sigmas=search_sigmas, max_search_px=max_search_px, min_grad=min_grad,
@@ -243,25 +247,39 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
         return fit, why
     # a side found only where the others put it (a second look) confirms them; it does not pin them
     unpinned = fit.matches == 0 and sum(not s.second_look for s in sides) < 4
+    # ... but of a fit of three so confirmed and a rival's fit of three, the one whose fourth side is not
+    # found where it puts it is not the opening
+    looked = next((s.index for s in sides if s.second_look), None) if (
+        unpinned and len(sides) == 4 and sum(s.second_look for s in sides) == 1) else None
     for s in sides:
         if s.rival_out < rival_ratio:
             continue
         name = _SIDE_NAMES[s.index]
-        if unpinned:
+        if unpinned and (looked is None or s.index == looked):
             # no match and no fourth side to tell which of the two edges is the opening's (the looser rule of
             # 599e1c0, which let a fit stand when beyond the rival looked less like the wall than between the
             # two edges, steered hard-7-5 along a wrong exit into the box's front wall)
             return None, (f"edges: the {name} side has a rival edge {s.rival_out_px:.0f} px out, and no match or "
                           f"fourth side decides")
-        alt, _why, _sides = _refine(grayf, prior, camera, window, {s.index: s.rival_out_px}, **settings)
-        if alt is None or _agree([fit, alt], camera, window, rival_px, rival_depth):
+        alt, _why, alt_sides = _refine(grayf, prior, camera, window, {s.index: s.rival_out_px}, fourth=looked,
+                                       **settings)
+        if alt is not None and _agree([fit, alt], camera, window, rival_px, rival_depth):
+            continue
+        if looked is not None:
+            if all(o.index != s.index for o in alt_sides):
+                continue  # the rival's edge is no side (weak, short or not straight where the search put it)
+            if alt is not None and len(alt_sides) == 3:
+                continue  # the rival fits as well, but its fourth side is not where it puts it, the fit's is
+            return None, (f"edges: the {name} side has a rival edge {s.rival_out_px:.0f} px out, and no match or "
+                          f"fourth side decides")
+        if alt is None:
             continue
         (u0, v0), (u1, v1) = Q.diagonal_center(fit.corners_px), Q.diagonal_center(alt.corners_px)
         d0, d1 = Q.width_depth_m(fit.corners_px, camera, window), Q.width_depth_m(alt.corners_px, camera, window)
         moved = math.hypot(u1 - u0, v1 - v0)
         return None, (f"edges: the {name} side has a rival edge {s.rival_out_px:.0f} px out that fits as well "
                       f"(centre {moved:.1f} px, depth {100 * abs(d1 - d0) / d0:.1f} % apart)")
-    return fit, ""
+    return dataclasses.replace(fit, second_looks=sum(s.second_look for s in sides)), ""
 
 
 def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window: Window,
@@ -269,11 +287,12 @@ def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window:
             max_side_rms_px: float, min_fraction: float, max_prior_sigmas: float, max_center_sigma_px: float,
             max_depth_sigma: float, max_rms_px: float, points3: np.ndarray | None, points_px: np.ndarray | None,
             min_matches: int, rival_px: float, rival_depth: float, min_region_step: float,
-            region: np.ndarray) -> tuple[EdgeFit | None, str, list[Side]]:
+            region: np.ndarray, fourth: int | None = None) -> tuple[EdgeFit | None, str, list[Side]]:
     """:func:`refine_on_edges` on the blurred image, without the rivals' check; ``forced``: side index ->
     the offset (px from the prediction) at which its edge is taken.  (fit, why, the sides used).  Without
     ``forced``, the second looks at the sides that :func:`refine_on_edges` describes (``region``: the image
-    whose colour steps judge a left-out side)."""
+    whose colour steps judge a left-out side, and in which the second looks search in colour); with
+    ``forced``, only side ``fourth``, when it is the one not found, gets its second look."""
     x0 = prior.params
     sigma_px = prior.sigma_px(camera)
     search = min(max_search_px, search_sigmas * sigma_px)
@@ -302,12 +321,20 @@ def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window:
         p3, pp = p3[gate], pp[gate]
     checks = dict(grayf=grayf, max_prior_sigmas=max_prior_sigmas, max_center_sigma_px=max_center_sigma_px,
                   max_depth_sigma=max_depth_sigma, max_rms_px=max_rms_px, min_matches=min_matches)
+    # the second looks: in colour where there is one (the lit floor seen through the opening against a brown
+    # wall: one grey level, two colours)
+    relook = dict(min_grad=min_grad, max_side_rms_px=max_side_rms_px, min_fraction=min_fraction,
+                  color=region if region.ndim == 3 else None)
     if forced is not None:  # a rival's fit, held to the checks the first fit was held to before the second looks
+        if fourth is not None:  # side ``fourth`` only where the other three put it, as in the fit it rivals
+            sides = [s for s in sides if s.index != fourth]
         fit, why_not = _fit_sides(x0, prior_sig, sides, camera, window, p3, pp, ends=False, **checks)
+        if fit is not None and fourth is not None and len(sides) == 3:
+            fit, sides = _with_fourth(grayf, x0, prior_sig, sides, fit, fourth, camera, window, p3, pp, relook,
+                                      checks, rival_px, rival_depth)
         return fit, why_not, sides
     ran_past: list[int] = []
     fit, why_not = _fit_sides(x0, prior_sig, sides, camera, window, p3, pp, ran_past=ran_past, **checks)
-    relook = dict(min_grad=min_grad, max_side_rms_px=max_side_rms_px, min_fraction=min_fraction)
     if fit is None and len(sides) == 4 and why_not.startswith("edges: residual"):
         found: list[tuple[EdgeFit, list[Side]]] = []
         for left_out in range(4):
@@ -361,6 +388,10 @@ def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window:
 _SIDE_NAMES = ("top", "right", "bottom", "left")
 #: How far (px) a side left out of a fit, or not found at first, is searched for where the other sides put it.
 _RELOOK_PX = 4.0
+#: Of the edge points of a side so found, at least this fraction must be of its polarity: an edge between two
+#: surfaces steps one way all along (the 444 such sides of right answers on 120 dark-room development flights:
+#: 0.96 or more in 95 %), a line through a wall's grain both ways (4 of the 5 such sides of wrong ones: 0.52-0.68).
+_RELOOK_PURITY = 0.9
 #: With four sides, only a left or right side at least this strong (mean gradient, grey levels per px) is held
 #: to end at its corners: a faint side (the opening about the wall's grey) is matched in strength by any
 #: print's edge near a corner (SITL hard-7-64: a barcode's bars above the top-left corner, side gradient 6).
@@ -377,7 +408,8 @@ def _with_fourth(grayf: np.ndarray, x0: np.ndarray, prior_sig: np.ndarray, three
     """The fit of three sides with side ``missing`` searched for where they put it: the four sides' fit when
     that side is found and the four validate and agree with the three, else the three's."""
     s, _ = find_side(grayf, fit3.params, missing, window, camera, _RELOOK_PX, _RELOOK_PX, **relook)
-    if s is None:
+    if s is None or s.purity < _RELOOK_PURITY or not _steps_alike(relook.get("color"), grayf, fit3.params, missing,
+                                                                   camera, window):
         return fit3, three
     s = dataclasses.replace(s, second_look=True)
     four = sorted([*three, s], key=lambda o: o.index)
@@ -385,6 +417,26 @@ def _with_fourth(grayf: np.ndarray, x0: np.ndarray, prior_sig: np.ndarray, three
     if fit4 is None or not _agree([fit3, fit4], camera, window, rival_px, rival_depth):
         return fit3, three
     return fit4, four
+
+
+def _steps_alike(color: np.ndarray | None, grayf: np.ndarray, x: np.ndarray, i: int, camera: CameraModel,
+                 window: Window) -> bool:
+    """Whether the step across side ``i`` of the opening at ``x`` (the mean colour beyond it minus within)
+    goes the way of the steps across the ends of its two neighbours nearest it (their fifths there: the lit
+    floor seen through the opening may take no more of a side): from the wall to what is seen through the
+    opening on both.  A print's edge on the wall, where a fit of three
+    sides with the horizon for the bottom puts the top, steps from wall to wall, often the other way.
+    True when the side or both neighbours are too little in view to tell."""
+    image = grayf if color is None else color
+    m = side_means(image, x, i, window, camera)
+    if m is None:  # near the frame's border: the 5 px either side of it
+        m = side_means(image, x, i, window, camera, far_px=5.0)
+    near = [side_means(image, x, (i + 1) % 4, window, camera, (0.0, 0.2)),
+            side_means(image, x, (i - 1) % 4, window, camera, (0.8, 1.0))]
+    steps = [u[0] - u[1] for u in near if u is not None]
+    if m is None or not steps:
+        return True
+    return float(np.dot(m[0] - m[1], np.mean(steps, axis=0))) > 0.0
 
 
 def _agree(fits: list[EdgeFit], camera: CameraModel, window: Window, rival_px: float, rival_depth: float) -> bool:
