@@ -171,7 +171,10 @@ def _colour_profiles(color: np.ndarray, mx: np.ndarray, my: np.ndarray, r: int, 
     is; None when the profiles are too short, when either half of the side steps by less than ``min_step``
     (no two surfaces meet there: the grain of a wall has colour gradients too), or when the two halves' steps
     are further apart in direction than ``min_cos`` (the same two surfaces meet all along an edge; across a
-    line through a coloured wall's grain the step changes from place to place)."""
+    line through a coloured wall's grain the step changes from place to place).  The projection is on the
+    unit colour direction, so an achromatic step projects to sqrt(3) times its grey step: scaled down to grey
+    units, fewer true sides were found on the development flights and more wrong fits won (1612 -> 1512
+    found of 2400, 2 -> 7 wrong of 1200 elsewhere)."""
     far = min(8, r)
     if far < 3 or len(mx) < 4:
         return None
