@@ -303,8 +303,9 @@ def test_a_side_runs_on_past_a_corner_only_where_its_edge_goes_on():
 def test_a_side_between_two_colours_of_one_grey_is_found_in_colour_and_only_along_one_edge():
     """The bottom side of an opening at 0.8 m, a flat lit floor (BGR 90, 128, 150) within it and a flat
     wall of the same grey level (BGR 160, 134, 112) beyond: no edge in grey, an edge in colour where the grey
-    search puts the same side of a dark floor (within 0.05 px).  Beyond the left half of the side another colour (the same grey again): the
-    halves step between other colours, no one edge, so the colour search does not take it."""
+    search puts the same side of a dark floor (within 0.05 px).  Beyond the left half of the side another
+    colour (the same grey again): the halves step between other colours, no one edge, so the colour search
+    does not take it."""
     corners = T.OpeningPrior((0.0, 0.0, 0.0), (0.0, 0.0, 0.8)).corners_px(CAM, WIN)
     floor, wall, other = (90, 128, 150), (160, 134, 112), (60, 140, 140)
     grey = [float(cv2.cvtColor(np.uint8([[c]]), cv2.COLOR_BGR2GRAY)[0, 0]) for c in (floor, wall, other)]

@@ -3,9 +3,9 @@
 :func:`find_side` searches one side of a predicted opening along its normals (the offset at which the mean
 gradient across its profiles peaks, weighted by the prediction, then profile by profile near it) and fits
 a line to its edge points; :func:`runs_past` says whether a side's edge goes on past the corners of a
-fitted opening (an opening's side ends at its corners); :func:`region_step` and :func:`step_across` how
-much a line separates two regions (the mean colour either side of it), :func:`side_means` and
-:func:`means_across` the two means.  Pure functions of the image.
+fitted opening (an opening's side ends at its corners); :func:`region_step` how much a side separates two
+regions (the mean colours either side of it, :func:`side_means` and :func:`means_across`).  Pure functions
+of the image.
 """
 
 from __future__ import annotations
@@ -230,8 +230,8 @@ def runs_past(grayf: np.ndarray, corners: np.ndarray, side: Side, strength: floa
 
 
 def region_step(image: np.ndarray, x: np.ndarray, i: int, window: Window, camera: CameraModel) -> float:
-    """How much side ``i`` of the opening at pose ``x`` separates (:func:`step_across`, over its samples);
-    infinite when too little of it is in view to tell."""
+    """How much side ``i`` of the opening at pose ``x`` separates: the norm of the difference of
+    :func:`side_means`' two means; infinite when too little of it is in view to tell."""
     m = side_means(image, x, i, window, camera)
     return math.inf if m is None else float(np.linalg.norm(m[0] - m[1]))
 
@@ -250,13 +250,6 @@ def side_means(image: np.ndarray, x: np.ndarray, i: int, window: Window, camera:
     if ln < 12 or not np.all(np.isfinite(p)):
         return None
     return means_across(image, p[2:], np.array([d[1], -d[0]]) / ln, far_px=far_px)
-
-
-def step_across(image: np.ndarray, p: np.ndarray, n: np.ndarray, near_px: float = 2.0,
-                 far_px: float = 8.0) -> float | None:
-    """The norm of the difference of the means of :func:`means_across`; None when they are None."""
-    m = means_across(image, p, n, near_px, far_px)
-    return None if m is None else float(np.linalg.norm(m[0] - m[1]))
 
 
 def means_across(image: np.ndarray, p: np.ndarray, n: np.ndarray, near_px: float = 2.0,

@@ -255,12 +255,13 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
         if s.rival_out < rival_ratio:
             continue
         name = _SIDE_NAMES[s.index]
+        undecided = (f"edges: the {name} side has a rival edge {s.rival_out_px:.0f} px out, and no match or "
+                     f"fourth side decides")
         if unpinned and (looked is None or s.index == looked):
             # no match and no fourth side to tell which of the two edges is the opening's (the looser rule of
             # 599e1c0, which let a fit stand when beyond the rival looked less like the wall than between the
             # two edges, steered hard-7-5 along a wrong exit into the box's front wall)
-            return None, (f"edges: the {name} side has a rival edge {s.rival_out_px:.0f} px out, and no match or "
-                          f"fourth side decides")
+            return None, undecided
         alt, _why, alt_sides = _refine(grayf, prior, camera, window, {s.index: s.rival_out_px}, fourth=looked,
                                        **settings)
         if alt is not None and _agree([fit, alt], camera, window, rival_px, rival_depth):
@@ -270,8 +271,7 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
                 continue  # the rival's edge is no side (weak, short or not straight where the search put it)
             if alt is not None and len(alt_sides) == 3:
                 continue  # the rival fits as well, but its fourth side is not where it puts it, the fit's is
-            return None, (f"edges: the {name} side has a rival edge {s.rival_out_px:.0f} px out, and no match or "
-                          f"fourth side decides")
+            return None, undecided
         if alt is None:
             continue
         (u0, v0), (u1, v1) = Q.diagonal_center(fit.corners_px), Q.diagonal_center(alt.corners_px)
@@ -424,8 +424,8 @@ def _steps_alike(color: np.ndarray | None, grayf: np.ndarray, x: np.ndarray, i: 
     """Whether the step across side ``i`` of the opening at ``x`` (the mean colour beyond it minus within)
     goes the way of the steps across the ends of its two neighbours nearest it (their fifths there: the lit
     floor seen through the opening may take no more of a side): from the wall to what is seen through the
-    opening on both.  A print's edge on the wall, where a fit of three
-    sides with the horizon for the bottom puts the top, steps from wall to wall, often the other way.
+    opening on both.  A print's edge on the wall, where a fit of three sides with the horizon for the bottom
+    puts the top, steps from wall to wall, often the other way.
     True when the side or both neighbours are too little in view to tell."""
     image = grayf if color is None else color
     m = side_means(image, x, i, window, camera)
