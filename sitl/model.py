@@ -29,6 +29,9 @@ __all__ = ["CAMERA_NAME", "HULL_GEOM", "INTERIOR_DIFFUSE", "INTERIOR_EMISSION", 
 #: Interior materials: diffuse scale and emission (see build_mjcf): lit mostly "from the entrance".
 INTERIOR_DIFFUSE = 0.33
 INTERIOR_EMISSION = 1.2
+#: The room's own surfaces (their textures' names; and the posters, ``poster_*``), which
+#: ``lighting.room_albedo`` darkens; the box, its rim and its stand are not the room's.
+ROOM_SURFACES = frozenset({"floor", "ceiling", "wall_front", "wall_back", "wall_side"})
 CAMERA_NAME = "fpv"
 VEHICLE_BODY = "vehicle"
 HULL_GEOM = "vehicle/hull"
@@ -92,6 +95,9 @@ def build_mjcf(scenario: Scenario, layout: WorldLayout, textures: dict[str, np.n
         if name in dim or name == "box_rim":
             k = (k_in if name in dim else min(1.0, 0.8 * k_in + 0.1)) * INTERIOR_DIFFUSE * min(1.0, sc.lighting.brightness)
             emission = INTERIOR_EMISSION
+        elif name in ROOM_SURFACES or name.startswith("poster_"):
+            # a dark room around a lit box (lighting.room_albedo < 1): its walls, floor, ceiling and prints
+            k, emission = sc.lighting.room_albedo, 0.0
         else:
             k, emission = 1.0, 0.0
         assets.append(f'<material name="{name}" texture="tex_{name}" texrepeat="1 1" rgba="{k:.4g} {k:.4g} '

@@ -247,3 +247,42 @@ def test_lens_distortion_is_rendered_and_projected_consistently():
         pin = CameraModel().project((corners - c) @ Rwc)
         dist = w.project_entrance("outside").corners_px
         assert np.abs(pin - dist).max() > 3.0
+
+
+def _inside_and_out(lighting: LightingConfig) -> dict[str, float]:
+    """Mean grey levels: from inside, 0.8 m from the exit, through the opening and on the inner face around
+    it; from outside, 1.8 m out, on the box face around the entrance and on the room wall beside it."""
+    sc = dataclasses.replace(BASE, lighting=lighting)
+    out = {}
+    with World(sc) as w:
+        lay = w.layout
+        normal = np.asarray(lay.entrance_normal, float)
+        yaw_in = math.atan2(-normal[1], -normal[0])
+        inner = lay.to_world(np.array([lay.t, 0.0, 0.0]))
+        for side, pos, yaw in (("in", inner - normal * 0.8, yaw_in + math.pi),
+                               ("out", np.asarray(lay.entrance_center, float) + normal * 1.8, yaw_in)):
+            w.set_pose(pos, yaw)
+            gray = w.render_clean().astype(np.float64).mean(axis=2)
+            q = w.project_entrance().corners_px
+            x0, y0 = q.min(axis=0)
+            x1, y1 = q.max(axis=0)
+            wd, ht = x1 - x0, y1 - y0
+            hole = gray[int(y0 + 0.2 * ht):int(y1 - 0.2 * ht), int(x0 + 0.2 * wd):int(x1 - 0.2 * wd)]
+            # a band of the face just above the opening (the box face's margin is 23.5 cm tall there)
+            face = gray[max(0, int(y0 - 0.35 * ht)):int(y0 - 0.1 * ht), int(x0):int(x1)]
+            out[f"{side}_hole"], out[f"{side}_face"] = float(hole.mean()), float(face.mean())
+            if side == "out":  # the room wall well beside the box face (the face is 1.56 x the opening wide)
+                xr = int(x1 + 0.6 * wd)
+                out["out_wall"] = float(gray[int(y0):int(y1), xr:xr + int(0.3 * wd)].mean())
+    return out
+
+
+def test_a_dark_room_is_seen_darker_than_the_box_inside_through_the_exit():
+    lit = _inside_and_out(LightingConfig(seed=3, box_interior=0.35))
+    dark = _inside_and_out(LightingConfig(seed=3, box_interior=0.35, room_albedo=0.1))
+    # a lit room: the exit brighter than the box's inside around it; a dark room: darker
+    assert lit["in_hole"] > 1.5 * lit["in_face"]
+    assert dark["in_hole"] < 0.8 * dark["in_face"]
+    # the box keeps its own light (its face and inside unchanged); only the room's surfaces darken
+    assert abs(dark["in_face"] - lit["in_face"]) < 2.0 and abs(dark["out_face"] - lit["out_face"]) < 2.0
+    assert dark["out_wall"] < 0.2 * lit["out_wall"] + 2.0

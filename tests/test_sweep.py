@@ -3,11 +3,13 @@
 import asyncio
 import json
 import math
+from dataclasses import replace
 
 import pytest
 
 from companion.commands.sweep import conditions, fly_on_ray, summarise, write_report
-from sitl.scenarios import HARD_RANGES, dumps, entrance_in_view, loads, resolve
+from companion.errors import ConfigError
+from sitl.scenarios import DARK_ROOM_ALBEDO, HARD_RANGES, LightingConfig, dumps, entrance_in_view, loads, resolve
 
 
 def test_hard_family_spans_its_ranges_reproducibly():
@@ -29,6 +31,20 @@ def test_hard_family_spans_its_ranges_reproducibly():
     assert max(x["start_side_m"] for x in c) > 1.5
     # Some starts have the entrance at the edge of the view or out of it: the search has work to do.
     assert 0 < sum(not entrance_in_view(s) for s in a) < len(a) / 2
+
+
+def test_dark_family_is_the_hard_family_in_a_dark_room():
+    hard, dark = resolve("hard", trials=20, seed=11), resolve("dark", trials=20, seed=11)
+    assert [s.name for s in dark[:2]] == ["dark-11-0", "dark-11-1"]
+    for h, d in zip(hard, dark):
+        lo, hi = DARK_ROOM_ALBEDO
+        assert lo * h.lighting.box_interior - 1e-3 <= d.lighting.room_albedo <= hi * h.lighting.box_interior + 1e-3
+        # draw for draw the same world, only the room darkened
+        assert replace(d, name=h.name, lighting=replace(d.lighting, room_albedo=1.0)) == h
+    assert h.lighting.room_albedo == 1.0 and conditions(d)["room"] == d.lighting.room_albedo
+    assert loads(dumps(dark[3])) == dark[3]
+    with pytest.raises(ConfigError, match="room_albedo"):
+        LightingConfig(room_albedo=1.5)
 
 
 def _flight(name, ok, phase="LAND", reason="passed", fps=30.0, exit_by="exit"):

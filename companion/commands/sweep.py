@@ -30,6 +30,7 @@ BINS: dict[str, tuple[float, ...]] = {
     "gust_m_s": (0, 0.05, 0.1, 0.2, 0.4),
     "light": (0, 0.8, 1.0, 1.2, 3.0),
     "interior": (0, 0.4, 0.5, 0.6, 1.0),
+    "room": (0, 0.1, 0.2, 0.3, 0.5),
     "start_distance_m": (0, 2.0, 2.5, 3.0, 4.0),
     "start_side_m": (0, 0.5, 1.0, 1.5, 2.5),
 }
@@ -48,6 +49,7 @@ def conditions(scenario) -> dict[str, float]:
         "gust_m_s": scenario.wind.gust_std_m_s,
         "light": scenario.lighting.brightness,
         "interior": scenario.lighting.box_interior,
+        "room": scenario.lighting.room_albedo,
         "start_distance_m": round(along, 3),
         "start_side_m": round(abs(across), 3),
         "box_yaw_deg": round(math.degrees(b.yaw_rad), 1),

@@ -6,7 +6,7 @@ numpy, the standard library and companion's shared leaves (config, geometry, tom
 """
 
 from sitl.scenarios.catalogue import PAPER_STARTS, builtin, builtin_names, resolve
-from sitl.scenarios.hard import HARD_RANGES, hard_scenarios
+from sitl.scenarios.hard import DARK_ROOM_ALBEDO, HARD_RANGES, dark_room_scenarios, hard_scenarios
 from sitl.scenarios.randomise import RANDOM_START_REGION, entrance_in_view, random_scenarios
 from sitl.scenarios.schema import (
     AeroConfig,
@@ -33,6 +33,7 @@ __all__ = [
     "BoxPlacement",
     "HARD_RANGES",
     "CameraConfig",
+    "DARK_ROOM_ALBEDO",
     "LightingConfig",
     "OdometryConfig",
     "PAPER_STARTS",
@@ -46,6 +47,7 @@ __all__ = [
     "WindConfig",
     "builtin",
     "builtin_names",
+    "dark_room_scenarios",
     "dumps",
     "hard_scenarios",
     "entrance_in_view",

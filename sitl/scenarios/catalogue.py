@@ -6,7 +6,8 @@
 * ``paper``: all six; ``default``: ``paper-1``;
 * every packaged ``sitl/scenarios/NAME.toml`` by its stem;
 * :func:`resolve` also takes ``random`` (:func:`sitl.scenarios.randomise.random_scenarios`), ``hard``
-  (:func:`sitl.scenarios.hard.hard_scenarios`) and TOML paths.
+  (:func:`sitl.scenarios.hard.hard_scenarios`), ``dark`` (the hard family in a dark room,
+  :func:`sitl.scenarios.hard.dark_room_scenarios`) and TOML paths.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import math
 from pathlib import Path
 
 from companion.errors import ConfigError
-from sitl.scenarios.hard import hard_scenarios
+from sitl.scenarios.hard import dark_room_scenarios, hard_scenarios
 from sitl.scenarios.randomise import random_scenarios
 from sitl.scenarios.schema import LightingConfig, Scenario, StartPose, TextureConfig, load
 
@@ -68,8 +69,8 @@ def builtin(name: str) -> list[Scenario]:
 
 
 def resolve(name_or_path: str | Path, trials: int = 1, seed: int = 0) -> list[Scenario]:
-    """Scenarios for the CLI: ``random`` or ``hard`` (``trials`` draws from ``seed``), a built-in name, a packaged
-    name or a TOML path.  For a fixed scenario with ``trials > 1`` the copies differ only in ``seed`` (gusts,
+    """Scenarios for the CLI: ``random``, ``hard`` or ``dark`` (``trials`` draws from ``seed``), a built-in name,
+    a packaged name or a TOML path.  For a fixed scenario with ``trials > 1`` the copies differ only in ``seed`` (gusts,
     noise, odometry drift, turbulence, frame drops), set to ``seed + k`` ... and named ``NAME#k``.
     """
     if not isinstance(trials, int) or trials < 1:
@@ -79,6 +80,8 @@ def resolve(name_or_path: str | Path, trials: int = 1, seed: int = 0) -> list[Sc
         return random_scenarios(trials, seed)
     if text == "hard":
         return hard_scenarios(trials, seed)
+    if text == "dark":
+        return dark_room_scenarios(trials, seed)
     path = Path(text)
     if text.endswith(".toml") or path.is_file():
         base = [load(path)]

@@ -14,10 +14,17 @@ Each draw (reproducible from ``seed``) varies, beyond :func:`sitl.scenarios.rand
   along the start line +-20 deg: the entrance may start at the edge of the view or outside it.
 
 Draws follow one fixed order: new ranges must come after the existing ones, never between them.
+
+The ``dark`` family (:func:`dark_room_scenarios`) is the hard family, draw for draw, in a dark room: the
+room's own surfaces take ``lighting.room_albedo`` = 0.2-0.7 x the box's ``box_interior`` (from a stream of
+their own, so ``dark-S-i`` is ``hard-S-i`` with only the room darkened).  From inside, the exit then shows
+a room darker than the box's inside, its lit floor a horizon across the opening: the view in which the
+reference capture and the edges from the motion prior must work without a bright opening.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -35,7 +42,7 @@ from sitl.scenarios.schema import (
     WindConfig,
 )
 
-__all__ = ["HARD_RANGES", "hard_scenarios"]
+__all__ = ["DARK_ROOM_ALBEDO", "HARD_RANGES", "dark_room_scenarios", "hard_scenarios"]
 
 #: The ranges of the family (SI units; angles in radians).
 HARD_RANGES = {
@@ -113,4 +120,20 @@ def hard_scenarios(n: int, seed: int = 0) -> list[Scenario]:
                       start=StartPose(position_ned_m=(round(x, 3), round(y, 3), -h), yaw_rad=yaw),
                       box=box, camera=camera, lighting=lighting, textures=textures, wind=wind, aero=aero,
                       odometry=odometry))
+    return out
+
+
+#: The ``dark`` family's room albedo, as a fraction of each scenario's ``lighting.box_interior``.
+DARK_ROOM_ALBEDO = (0.2, 0.7)
+
+
+def dark_room_scenarios(n: int, seed: int = 0) -> list[Scenario]:
+    """``n`` scenarios of the ``dark`` family: :func:`hard_scenarios` ``(n, seed)`` each in a dark room
+    (see the module docstring), named ``dark-SEED-i``."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xDA4C]))
+    out = []
+    for sc in hard_scenarios(n, seed):
+        albedo = round(sc.lighting.box_interior * float(rng.uniform(*DARK_ROOM_ALBEDO)), 3)
+        out.append(dataclasses.replace(sc, name=sc.name.replace("hard-", "dark-", 1),
+                                       lighting=dataclasses.replace(sc.lighting, room_albedo=albedo)))
     return out

@@ -254,7 +254,10 @@ class LightingConfig:
     ``seed`` jitters the light directions, intensities and colour temperature; ``brightness`` scales all
     lights; ``ambient`` is the global ambient level; ``box_interior`` scales the brightness of the box's
     inside surfaces (the inside of a closed box is dim: with shadows off, this is how it stays dim; see
-    ``sitl.world``).
+    ``sitl.world``); ``room_albedo`` scales the brightness of the room's own surfaces (walls, floor,
+    ceiling and the posters on them; the box and its stand keep theirs): below about ``box_interior``
+    x 0.6, a dark room around a lit box, whose exit, seen from inside, shows a room darker than the box's
+    inside (its lit floor a horizon across the opening).
     """
 
     seed: int = 1
@@ -262,6 +265,7 @@ class LightingConfig:
     ambient: float = 0.3
     box_interior: float = 0.6
     lights: int = 4
+    room_albedo: float = 1.0
 
     def __post_init__(self) -> None:
         check_seed("lighting.seed", self.seed)
@@ -271,6 +275,8 @@ class LightingConfig:
         require(self.ambient <= 1.0, "lighting.ambient must be <= 1")
         check_positive("lighting.box_interior", self.box_interior)
         require(self.box_interior <= 1.0, "lighting.box_interior must be <= 1")
+        check_positive("lighting.room_albedo", self.room_albedo)
+        require(self.room_albedo <= 1.0, "lighting.room_albedo must be <= 1")
         require(isinstance(self.lights, int) and 1 <= self.lights <= 7, "lighting.lights must be 1..7")
 
 
