@@ -272,3 +272,31 @@ def means_across(image: np.ndarray, p: np.ndarray, n: np.ndarray, near_px: float
         prof = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         means.append(np.asarray(prof, np.float64).reshape(-1, 1 if prof.ndim == 2 else prof.shape[2]).mean(axis=0))
     return means[0], means[1]
+
+
+def beyond_face_ratio(image: np.ndarray, corners_px: np.ndarray) -> float:
+    """How little the band beyond some side of the opening ``corners_px`` (TL, TR, BR, BL, px) looks like
+    the face around the opening: per side, the distance of its beyond-mean (:func:`means_across`) from the
+    median of the other sides' beyond-means (the face, one surface) over the distance of its within-mean
+    from it (+1 grey level); the largest over the sides with two others to compare with (0.0 when none).
+
+    The band beyond each side of the opening is the box's face; within, what is seen through the opening.
+    A side taken at another edge out (the edge of a print above the opening, in a dark room whose lit
+    floor's horizon was taken for the bottom) has the face within it and the print beyond: a ratio of
+    10-20, where the opening's own sides stay below 4 in 99 % of the development flights' fits."""
+    c = np.asarray(corners_px, np.float64).reshape(4, 2)
+    means: list[tuple[np.ndarray, np.ndarray] | None] = []
+    for i in range(4):
+        a, b = c[i], c[(i + 1) % 4]
+        d = b - a
+        ln = float(np.hypot(*d))
+        means.append(None if ln < 12 else means_across(image, a[None, :] + SAMPLES_T[:, None] * d[None, :],
+                                                       np.array([d[1], -d[0]]) / ln))
+    worst = 0.0
+    for i, m in enumerate(means):
+        others = [o[0] for j, o in enumerate(means) if j != i and o is not None]
+        if m is None or len(others) < 2:
+            continue
+        face = np.median(np.array(others), axis=0)
+        worst = max(worst, float(np.linalg.norm(m[0] - face) / (np.linalg.norm(m[1] - face) + 1.0)))
+    return worst

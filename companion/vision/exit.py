@@ -47,6 +47,7 @@ from companion.vision import quad as Q
 from companion.vision.observation import WindowObservation, WindowPose
 from companion.geometry import LEVEL_MOUNT, CameraMount
 from companion.vision.anchor import AnchorSettings, PriorAnchor
+from companion.vision.exposure import ExposureFloor, brightened, exposure_gain
 from companion.vision.track import OpeningPrior, prior_from_odometry, refine_on_edges
 
 log = logging.getLogger(__name__)
@@ -110,6 +111,14 @@ class ExitFinder:
     #: A captured reference needs the whole opening at least this far inside the frame (pixels).
     capture_margin_px = 6.0
     capture_min_confidence = 0.5
+    #: A reference from the edges needs the face beyond every side (:func:`~companion.vision.edge_sides.
+    #: beyond_face_ratio` at most this; an answer may have up to ``refine_on_edges``' 8): a development
+    #: flight, 8900014, captured one whose top was a print's edge above the opening, its bottom the horizon,
+    #: a ratio of 13, and followed it for 17 frames.
+    capture_max_face_ratio = 2.0
+    #: ... and its four sides on one opening to this RMS (px): of the capturable fits on 60 development
+    #: flights, 99 % fitted to 0.92 px, the one wrong (7900003, 14 px off, a dark frame brightened) to 1.11.
+    capture_max_rms_px = 1.0
     #: After a frame that could not become a reference (a plain wall: too few features), wait this long.
     capture_retry_s = 0.5
 
@@ -178,7 +187,8 @@ class ExitFinder:
                                            confidence=math.exp(-0.5 * (fit.center_sigma_px / 2.5) ** 2),
                                            extra={"edge_sides": float(sum(fit.sides)), "edge_rms_px": fit.rms_px,
                                                   "center_sigma_px": fit.center_sigma_px,
-                                                  "edge_second_looks": float(fit.second_looks)})
+                                                  "edge_second_looks": float(fit.second_looks),
+                                                  "edge_face_ratio": fit.face_ratio})
         if edges is not None and float(edges.extra["edge_sides"]) == 4:
             obs = edges  # all four sides: preferred to the contour, which is then not looked for
         else:  # the opening seen from inside as a contour, when all of it is in view
@@ -213,6 +223,8 @@ class ExitFinder:
     #: print's edge, make a quad of the opening's shape whose top is on an edge along part of it only, and a
     #: reference captured from it was followed the rest of the flight (a development flight, 7900013).
     either_min_support = 0.8
+    #: The exposure floor of the contour search (the edges have ``refine_on_edges``' own, the same).
+    exposure = ExposureFloor()
 
     def whole_opening(self, image: np.ndarray, prior: OpeningPrior | None = None) -> WindowObservation | None:
         """The whole opening in view found as a contour: the bright opening (the room beyond brighter than
@@ -220,7 +232,9 @@ class ExitFinder:
         the predicted one); when there is none and a prior is given, either polarity (a
         room beyond darker than the box's lit inside, its lit floor across the opening, shows no bright
         quad), held to where the prior puts the opening (:attr:`whole_opening_sigmas`), so that a dark print
-        on the box's wall is not taken for it, and with every side on its edge (:attr:`either_min_support`)."""
+        on the box's wall is not taken for it, and with every side on its edge (:attr:`either_min_support`).
+        A dark frame is searched brightened, as the edges are (:mod:`companion.vision.exposure`)."""
+        image = brightened(image, exposure_gain(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), self.exposure))
         obs = self.bright.detect(image)
         # the bright opening, as the paper has it, stands without the prior's sigmas: a long search in place
         # leaves the odometry's prediction further off than them (hard-11-40, a tuning world: held to the
@@ -246,9 +260,13 @@ class ExitFinder:
     def _capturable(self, obs: WindowObservation) -> bool:
         """Whether ``obs`` may become the reference: the whole opening in view, confident, and, from the
         edges, all four sides found by the prediction's search (a side found only where the others put it
-        confirms an answer, but a reference captured from a wrong one is followed the rest of the flight)."""
+        confirms an answer, but a reference captured from a wrong one is followed the rest of the flight),
+        the face beyond every side (``edge_face_ratio`` at most :attr:`capture_max_face_ratio`) and the four
+        sides on one opening to :attr:`capture_max_rms_px`."""
         if obs.source == "edges" and (float(obs.extra.get("edge_sides", 0)) < 4
-                                      or float(obs.extra.get("edge_second_looks", 0)) > 0):
+                                      or float(obs.extra.get("edge_second_looks", 0)) > 0
+                                      or float(obs.extra.get("edge_face_ratio", 0)) > self.capture_max_face_ratio
+                                      or float(obs.extra.get("edge_rms_px", 0)) > self.capture_max_rms_px):
             return False
         m = self.capture_margin_px
         return bool(Q.corners_inside(np.asarray(obs.corners_px), self.camera, m).all() and not obs.partial

@@ -40,8 +40,9 @@ from companion.config import CameraModel, Window
 from companion.errors import InvalidArgument
 from companion.geometry import LEVEL_MOUNT, CameraMount
 from companion.vision import quad as Q
-from companion.vision.edge_sides import (Side, corners3, find_side, project, region_step, side_means,
-                                           runs_past)
+from companion.vision.edge_sides import (Side, beyond_face_ratio, corners3, find_side, project, region_step,
+                                         runs_past, side_means)
+from companion.vision.exposure import ExposureFloor, brightened, exposure_gain
 
 
 @dataclass(frozen=True)
@@ -130,6 +131,7 @@ class EdgeFit:
     matches: int = 0
     pose: tuple[float, ...] = ()  # the fitted (rvec, tvec_m)
     second_looks: int = 0  # sides found only where the others put them (see refine_on_edges)
+    face_ratio: float = 0.0  # how little beyond its sides looks like the face (see refine_on_edges)
 
     @property
     def params(self) -> np.ndarray:
@@ -205,7 +207,8 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
                     max_rms_px: float = 1.2, points3: np.ndarray | None = None,
                     points_px: np.ndarray | None = None, min_matches: int = 2, rival_ratio: float = 0.2,
                     rival_px: float = 3.0, rival_depth: float = 0.03, color: np.ndarray | None = None,
-                    min_region_step: float = 5.0) -> tuple[EdgeFit | None, str]:
+                    min_region_step: float = 5.0, exposure: ExposureFloor | None = ExposureFloor(),
+                    max_face_ratio: float = 8.0) -> tuple[EdgeFit | None, str]:
     """The opening refined on the edges of ``gray`` (H x W, uint8 or float32) from ``prior``; (fit, '') or
     (None, why not).  ``color``: the same frame in BGR (optional), for the region step below.
 
@@ -233,7 +236,17 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
     ``rival_px`` or the depth more than ``rival_depth`` elsewhere, the image does not decide which is the
     opening and no answer is given.  With no matches, a fit whose fourth side was found only on the second
     look stands against a rival only when the rival's fit validates and its own fourth side is not where it
-    puts it (no fit, or two fits each with its fourth side: no answer)."""
+    puts it (no fit, or two fits each with its fourth side: no answer).
+
+    ``exposure``: a dark frame is searched brightened (:mod:`companion.vision.exposure`: a median under 50
+    grey levels brought to 100, at most 4 x, its noise kept under 5 levels), so that the thresholds above, in
+    grey levels, mean what they mean on a frame exposed about mid-grey; None: as given.  Last, the band
+    beyond every side must look like the face around the opening: a fit whose
+    :func:`~companion.vision.edge_sides.beyond_face_ratio` exceeds ``max_face_ratio`` has a side at another
+    edge out, the face within it (``EdgeFit.face_ratio``)."""
+    gain = 1.0 if exposure is None else exposure_gain(gray, exposure)
+    gray = brightened(gray, gain)
+    color = None if color is None else brightened(color, gain)
     grayf = gray.astype(np.float32) if gray.dtype != np.float32 else gray
     grayf = cv2.GaussianBlur(grayf, (0, 0), 1.0)
     settings = dict(search_sigmas=search_sigmas, max_search_px=max_search_px, min_grad=min_grad,
@@ -279,7 +292,11 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
         moved = math.hypot(u1 - u0, v1 - v0)
         return None, (f"edges: the {name} side has a rival edge {s.rival_out_px:.0f} px out that fits as well "
                       f"(centre {moved:.1f} px, depth {100 * abs(d1 - d0) / d0:.1f} % apart)")
-    return dataclasses.replace(fit, second_looks=sum(s.second_look for s in sides)), ""
+    ratio = beyond_face_ratio(settings["region"], fit.corners_px)
+    if ratio > max_face_ratio:
+        return None, (f"edges: beyond a side is not the face around the opening (ratio {ratio:.1f} > "
+                      f"{max_face_ratio:g}): a side at another edge out")
+    return dataclasses.replace(fit, second_looks=sum(s.second_look for s in sides), face_ratio=ratio), ""
 
 
 def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window: Window,
