@@ -70,8 +70,8 @@ def builtin(name: str) -> list[Scenario]:
 
 def resolve(name_or_path: str | Path, trials: int = 1, seed: int = 0) -> list[Scenario]:
     """Scenarios for the CLI: ``random``, ``hard`` or ``dark`` (``trials`` draws from ``seed``), a built-in name,
-    a packaged name or a TOML path.  For a fixed scenario with ``trials > 1`` the copies differ only in ``seed`` (gusts,
-    noise, odometry drift, turbulence, frame drops), set to ``seed + k`` ... and named ``NAME#k``.
+    a packaged name or a TOML path.  For a fixed scenario with ``trials > 1`` the copies differ only in ``seed``
+    (gusts, noise, odometry drift, turbulence, frame drops), set to ``seed + k`` ... and named ``NAME#k``.
     """
     if not isinstance(trials, int) or trials < 1:
         raise ConfigError(f"trials must be a whole number >= 1, got {trials!r}")
