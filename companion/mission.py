@@ -357,11 +357,13 @@ class _Mission:
             else:
                 self._stale_since = None
                 mode = ctl.vision
+                pose = ctl.exposure_pose(frame.time_s, self.vehicle.telemetry())
+                if mode == "exit":  # the exit predicted at the height the box's floor gives (FloorHeightFix)
+                    pose = ctl.corrected(pose)
                 t0 = time.perf_counter()
                 try:
                     obs = await asyncio.get_running_loop().run_in_executor(
-                        self.executor, self.perception.observe, mode, frame.image, frame.time_s,
-                        ctl.exposure_pose(frame.time_s, self.vehicle.telemetry()))
+                        self.executor, self.perception.observe, mode, frame.image, frame.time_s, pose)
                 except VisionInputError as exc:  # a corrupt frame is a frame without an observation
                     self.bad_frames += 1
                     log.warning("frame %d unusable: %s", frame.seq, exc)

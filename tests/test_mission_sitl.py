@@ -65,6 +65,21 @@ def test_a_slow_camera_400_ms_late_still_flies_in_and_out(tmp_path):
     assert 350.0 < summary["frame_latency_ms"] < 550.0
 
 
+def test_the_exit_is_predicted_at_the_height_the_box_floor_gives(tmp_path):
+    """paper-1 with an odometry whose height drifts (its vertical bias drawn with a std of 2.5 cm/s): 6.6 cm
+    off as the vehicle enters, more by the half turn.  Predicted from the odometry alone, the exit was never
+    found (no answer for 5 s, then a retrace into the box's wall, 2 contacts).  Inside the box the range
+    sensor reads the box's floor, a known height below the opening: predicted at that height, the exit is
+    within 21 px of the answer in the first four frames, and the flight leaves by the exit."""
+    base = resolve("paper-1")[0]
+    scenario = base.replace(odometry=dataclasses.replace(base.odometry, vertical_bias_std_m_s=0.025))
+    summary = asyncio.run(fly_scenario(scenario, tmp_path / "f", MissionConfig(), video=False, mcap=False))
+    assert summary["success"], summary["reason"]
+    assert summary["exit_by"] == "exit" and summary["collisions"] == 0
+    rows = [r for r in read_log(tmp_path / "f" / "log.jsonl") if r["phase"] == "ALIGN_EXIT" and r.get("obs")]
+    assert max(r["obs"]["prior_offset_px"] for r in rows[:4]) < 21.0
+
+
 class FailingMove(SimVehicle):
     """The real SITL vehicle whose odometry move fails: the autopilot refuses the waypoint."""
 

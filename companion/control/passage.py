@@ -189,8 +189,10 @@ class PassageController(LeavingPhases):
 
     def corrected(self, telemetry: Telemetry) -> Telemetry:
         """``telemetry`` with the odometry's height corrected by the box's floor
-        (:class:`companion.control.inside.FloorHeightFix`): what the retrace is planned and flown on (only
-        there: the hold and the approach to the exit keep the odometry the exit's prediction is made in)."""
+        (:class:`companion.control.inside.FloorHeightFix`): what the retrace is planned and flown on, and
+        what the exit is predicted from (the odometry's vertical drift since the entrance was last seen put
+        the prediction 25-54 px above the opening after the half turn on SITL flights).  The hold and the
+        approach to the exit keep the odometry: they move on the exit's observations."""
         return self.height_fix.corrected(telemetry)
 
     def action_done(self, time_s: float) -> None:
