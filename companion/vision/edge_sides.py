@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from companion.config import CameraModel, Window
+from companion.vision import quad as Q
 
 
 def corners3(window: Window) -> np.ndarray:
@@ -284,14 +285,9 @@ def beyond_face_ratio(image: np.ndarray, corners_px: np.ndarray) -> float:
     A side taken at another edge out (the edge of a print above the opening, in a dark room whose lit
     floor's horizon was taken for the bottom) has the face within it and the print beyond: a ratio of
     10-20, where the opening's own sides stay below 4 in 99 % of the development flights' fits."""
-    c = np.asarray(corners_px, np.float64).reshape(4, 2)
-    means: list[tuple[np.ndarray, np.ndarray] | None] = []
-    for i in range(4):
-        a, b = c[i], c[(i + 1) % 4]
-        d = b - a
-        ln = float(np.hypot(*d))
-        means.append(None if ln < 12 else means_across(image, a[None, :] + SAMPLES_T[:, None] * d[None, :],
-                                                       np.array([d[1], -d[0]]) / ln))
+    c, d, ln, n = Q.side_frames(corners_px)
+    means = [None if ln[i] < 12 else means_across(image, c[i] + (SAMPLES_T * ln[i])[:, None] * d[i], n[i])
+             for i in range(4)]
     worst = 0.0
     for i, m in enumerate(means):
         others = [o[0] for j, o in enumerate(means) if j != i and o is not None]
