@@ -11,7 +11,7 @@ from companion.vision import quad as Q
 from companion.vision import track as T
 from companion.vision.edge_sides import beyond_face_ratio
 from companion.vision.exit import ExitFinder
-from companion.vision.exposure import ExposureFloor, brightened, exposure_gain, noise_sigma
+from companion.vision.exposure import EDGE_FLOOR, ExposureFloor, brightened, exposure_gain, noise_sigma
 from tests.test_vision_track import CAM, WIN, _centre_error, _dark_room
 
 
@@ -56,8 +56,9 @@ def test_a_dark_frame_is_brightened_to_the_target_within_its_limits():
 
 def test_a_dark_frame_of_the_dark_room_is_refined_brightened_and_not_as_it_is():
     """The dark-room opening exposed at 0.15 (median 17 grey levels, noise sigma 1 per channel): its edges
-    step by 3-12 levels, below the searches' thresholds; brightened (4 x) all four sides are found, within
-    0.5 px, where the frame as it is gives no answer."""
+    step by 3-12 levels, below the searches' thresholds; brightened (4 x by the contours' floor, 5.9 x by
+    the edge search's own) all four sides are found, within 0.5 px, where the frame as it is gives no
+    answer."""
     img, corners = _dark_room()
     rng = np.random.default_rng(1)
     dark = np.clip(np.round(img * 0.15 + rng.normal(0.0, 1.0, img.shape)), 0, 255).astype(np.uint8)
@@ -65,6 +66,7 @@ def test_a_dark_frame_of_the_dark_room_is_refined_brightened_and_not_as_it_is():
     prior = T.OpeningPrior(tuple(truth.rvec), tuple(np.asarray(truth.center_cam_m) + [0.01, 0.015, 0.02]))
     gray = cv2.cvtColor(dark, cv2.COLOR_BGR2GRAY)
     assert exposure_gain(gray) == 4.0
+    assert exposure_gain(gray, EDGE_FLOOR) == pytest.approx(100.0 / np.median(gray[::4, ::4]))
     fit, why = T.refine_on_edges(gray, prior, CAM, WIN, color=dark)
     assert fit is not None, why
     assert fit.sides == (True, True, True, True) and _centre_error(fit, corners) < 0.5
@@ -89,3 +91,26 @@ def test_a_side_at_a_print_above_the_opening_has_the_face_within_it():
     assert finder._capturable(obs)
     assert not finder._capturable(Q.make_observation(corners, CAM, WIN, source="edges", confidence=1.0,
                                                      extra={**obs.extra, "edge_face_ratio": 3.0}))
+
+
+def test_a_dark_noisy_frame_is_brightened_more_for_the_edge_search_than_for_contours():
+    """The dark-room opening exposed at 0.1 (median 10) with noise sigma 6 per channel (3.4 in grey): the
+    contours' floor, noise kept under 5 levels, brightens it 1.5 x, and its sides step by under the edge
+    threshold; the edge search's own floor (``EDGE_FLOOR``: noise under 15 levels, which the mean over a
+    side's profiles averages down) brightens it 4.4 x and finds the opening within 1 px in 7 of 8 draws."""
+    img, corners = _dark_room()
+    truth = Q.solve_pose(corners, CAM, WIN)
+    prior = T.OpeningPrior(tuple(truth.rvec), tuple(np.asarray(truth.center_cam_m) + [0.01, 0.015, 0.02]))
+    found = []
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        dark = np.clip(np.round(img * 0.1 + rng.normal(0.0, 6.0, img.shape)), 0, 255).astype(np.uint8)
+        gray = cv2.cvtColor(dark, cv2.COLOR_BGR2GRAY)
+        assert exposure_gain(gray) == pytest.approx(1.5, abs=0.05)
+        assert exposure_gain(gray, EDGE_FLOOR) == pytest.approx(4.45, abs=0.1)
+        fit, why = T.refine_on_edges(gray, prior, CAM, WIN, color=dark, exposure=ExposureFloor())
+        assert fit is None and "need a horizontal and a vertical side" in why
+        fit, why = T.refine_on_edges(gray, prior, CAM, WIN, color=dark)  # EDGE_FLOOR, the default
+        if fit is not None:
+            found.append(_centre_error(fit, corners))
+    assert len(found) >= 7 and max(found) < 1.0

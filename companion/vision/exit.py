@@ -223,7 +223,8 @@ class ExitFinder:
     #: print's edge, make a quad of the opening's shape whose top is on an edge along part of it only, and a
     #: reference captured from it was followed the rest of the flight (a development flight, 7900013).
     either_min_support = 0.8
-    #: The exposure floor of the contour search (the edges have ``refine_on_edges``' own, the same).
+    #: The exposure floor of the contour search: a contour's edges are taken pixel by pixel, so it brightens
+    #: less and to less noise than ``refine_on_edges``' own (``exposure.EDGE_FLOOR``).
     exposure = ExposureFloor()
 
     def whole_opening(self, image: np.ndarray, prior: OpeningPrior | None = None) -> WindowObservation | None:

@@ -10,10 +10,15 @@ opening's edges, real and straight, step by 3-8: below every threshold.
 brings its median to ``target_dn``, at most ``max_gain``, no more than keeps its brightest percent under
 ``max_bright_dn`` (a frame with a lit region is not underexposed: saturating the region would flatten what
 is seen in it), and no more than keeps the sensor noise it amplifies (:func:`noise_sigma`) under
-``max_noise_dn``: a noisy dark frame brightened 4 x has noise of 20 levels, whose chance edges the
-searches would take (a SITL flight of noise sigma 5.6, brightened without the bound, flew into the box on
-them).  The homography's features do not use it: SIFT sees contrast-normalised (CLAHE) frames already,
-and a saturating gain only clips their lit regions.
+``max_noise_dn``: a noisy dark frame brightened 4 x has noise of 20 levels, whose chance edges a search
+would take.  The contour search (:class:`~companion.vision.exit.ExitFinder`) takes edges pixel by pixel,
+and keeps the default floor (at most 4 x, noise under 5 levels).  The prediction's edge search takes a side
+as the mean gradient of its 28 profiles, which averages the noise down: :data:`EDGE_FLOOR` lets it brighten
+up to 8 x and to noise of 15 levels.  From inside SITL boxes in dark rooms with no auto-exposure (frames at
+medians of 16-40, noise sigma 3-4.5, the opening's sides stepping by 2-4 grey levels) the default floor
+brightened them 1.1-1.7 x, and the exit was never found there.  The homography's features do not use the
+floor: SIFT sees contrast-normalised (CLAHE) frames already, and a saturating gain only clips their lit
+regions.
 
 Pure functions of the frame.
 """
@@ -52,6 +57,13 @@ class ExposureFloor:
                 and self.max_noise_dn > 0 and self.min_gain >= 1):
             raise InvalidArgument(f"bad exposure floor {self}: need 0 < dark_below_dn <= target_dn <= max_bright_dn "
                                   "<= 255, max_gain >= 1, max_noise_dn > 0, min_gain >= 1")
+
+
+#: The edge search's floor (:func:`companion.vision.track.refine_on_edges`): a side is the mean of its
+#: profiles, so it stands more gain and more noise than a contour.  The dark room exposed at 0.1 with noise
+#: sigma 6 per channel (``tests/test_vision_exposure.py``): the default floor brightens it 1.5 x and finds
+#: none of 8 draws; this one 4.4 x, 7 of 8 within 1 px; with no noise bound (8 x) 5 of 8.
+EDGE_FLOOR = ExposureFloor(max_gain=8.0, max_noise_dn=15.0)
 
 
 def noise_sigma(gray: np.ndarray) -> float:

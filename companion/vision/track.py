@@ -42,7 +42,7 @@ from companion.geometry import LEVEL_MOUNT, CameraMount
 from companion.vision import quad as Q
 from companion.vision.edge_sides import (Side, beyond_face_ratio, corners3, find_side, project, region_step,
                                          runs_past, side_means)
-from companion.vision.exposure import ExposureFloor, brightened, exposure_gain
+from companion.vision.exposure import EDGE_FLOOR, ExposureFloor, brightened, exposure_gain
 
 
 @dataclass(frozen=True)
@@ -207,7 +207,7 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
                     max_rms_px: float = 1.2, points3: np.ndarray | None = None,
                     points_px: np.ndarray | None = None, min_matches: int = 2, rival_ratio: float = 0.2,
                     rival_px: float = 3.0, rival_depth: float = 0.03, color: np.ndarray | None = None,
-                    min_region_step: float = 5.0, exposure: ExposureFloor | None = ExposureFloor(),
+                    min_region_step: float = 5.0, exposure: ExposureFloor | None = EDGE_FLOOR,
                     max_face_ratio: float = 8.0) -> tuple[EdgeFit | None, str]:
     """The opening refined on the edges of ``gray`` (H x W, uint8 or float32) from ``prior``; (fit, '') or
     (None, why not).  ``color``: the same frame in BGR (optional), for the region step below.
@@ -238,12 +238,12 @@ def refine_on_edges(gray: np.ndarray, prior: OpeningPrior, camera: CameraModel, 
     look stands against a rival only when the rival's fit validates and its own fourth side is not where it
     puts it (no fit, or two fits each with its fourth side: no answer).
 
-    ``exposure``: a dark frame is searched brightened (:mod:`companion.vision.exposure`: a median under 50
-    grey levels brought to 100, at most 4 x, its noise kept under 5 levels), so that the thresholds above, in
-    grey levels, mean what they mean on a frame exposed about mid-grey; None: as given.  Last, the band
-    beyond every side must look like the face around the opening: a fit whose
-    :func:`~companion.vision.edge_sides.beyond_face_ratio` exceeds ``max_face_ratio`` has a side at another
-    edge out, the face within it (``EdgeFit.face_ratio``)."""
+    ``exposure``: a dark frame is searched brightened (:mod:`companion.vision.exposure`, ``EDGE_FLOOR``: a
+    median under 50 grey levels brought to 100, at most 8 x, its noise kept under 15 levels, which the mean
+    over a side's profiles averages down), so that the thresholds above, in grey levels, mean what they mean
+    on a frame exposed about mid-grey; None: as given.  Last, the band beyond every side must look like the
+    face around the opening: a fit whose :func:`~companion.vision.edge_sides.beyond_face_ratio` exceeds
+    ``max_face_ratio`` has a side at another edge out, the face within it (``EdgeFit.face_ratio``)."""
     gain = 1.0 if exposure is None else exposure_gain(gray, exposure)
     gray = brightened(gray, gain)
     color = None if color is None else brightened(color, gain)
