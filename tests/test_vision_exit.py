@@ -86,6 +86,25 @@ def test_a_reference_is_captured_from_the_edges_when_the_opening_is_no_bright_qu
     assert nxt is not None and nxt.source == "homography"
 
 
+def test_the_prior_is_not_anchored_on_a_homography_looser_than_the_anchor_declares():
+    """A homography's own spread, in metres at its range, must be within the anchor's declared 1 cm: at
+    0.85 m a range sigma of 2 % (1.7 cm) or a centre sigma of 8 px (1.5 cm) is looser, and would make the
+    prediction tighter than it is."""
+    import dataclasses
+
+    sc = _horizon_frame()
+    finder = ExitFinder(CAM, WIN)
+    prior = T.simulated_prior(sc.corners_px, CAM, WIN, np.random.default_rng(1))
+    assert finder.observe(sc.image, 5.1, prior) is not None and finder.locator is not None
+    obs = finder.observe(sc.image, 5.2, prior)
+    assert obs is not None and obs.source == "homography" and finder.anchor.active
+    assert obs.depth_m * max(obs.extra["depth_sigma"], obs.extra["center_sigma_px"] / CAM.fx) < 0.005
+    assert finder._confident(obs)
+    for loose in ({"depth_sigma": 0.02}, {"center_sigma_px": 8.0}):
+        assert not finder._confident(dataclasses.replace(obs, extra={**obs.extra, **loose}))
+    assert finder.anchor.settings.sigma_t_m == 0.01
+
+
 def test_whole_opening_through_a_darker_room_only_where_the_prior_puts_it():
     """The room beyond darker than the box's lit inside (its lit floor across the opening's bottom, the
     broadened inside world 300004 of the tuning flights): no bright quad; with the odometry's prediction the

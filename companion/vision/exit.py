@@ -163,9 +163,16 @@ class ExitFinder:
     def _confident(self, obs: WindowObservation) -> bool:
         """A fix to anchor the prior on: a validated homography of the locator's ``min_inliers`` or more, or
         the opening on all four of its edges (fewer sides, or a contour, left later frames wrong on the
-        tuning flights when anchored on)."""
+        tuning flights when anchored on).  A homography whose own spread (the 1-sigma of its range and of
+        its centre, from the fit's covariance, in metres at its range) is wider than the anchor declares its
+        fixes (``AnchorSettings.sigma_t_m``) is not anchored on: a 10-inlier homography at 2 % (4.5 % long,
+        a development flight, 5800014) made the prediction tighter than it was, and the three-sided fits
+        that followed it were 10 px off."""
         if obs.source == "homography":
-            return self.locator is not None and (obs.inliers or 0) >= self.locator.min_inliers
+            spread_m = obs.depth_m * max(float(obs.extra.get("depth_sigma", 0.0)),
+                                         float(obs.extra.get("center_sigma_px", 0.0)) / self.camera.fx)
+            return self.locator is not None and (obs.inliers or 0) >= self.locator.min_inliers and (
+                self.anchor is None or spread_m <= self.anchor.settings.sigma_t_m)
         return obs.source == "edges" and float(obs.extra.get("edge_sides", 0.0)) >= 4
 
     def _observe(self, image: np.ndarray, time_s: float, prior: OpeningPrior | None,
