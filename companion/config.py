@@ -211,7 +211,8 @@ class Timeouts:
     """Per-phase time limits and the failsafe timings, in seconds."""
 
     takeoff_s: float = 10.0
-    search_s: float = 30.0
+    #: the search's plan reaches its last height step, 0.6 m below the start, at about 37 s (30 s cut it off)
+    search_s: float = 45.0
     align_s: float = 60.0
     enter_s: float = 20.0
     turn_s: float = 15.0

@@ -396,6 +396,7 @@ def test_back_off_and_search_never_trade_height_for_the_entrance():
     c.heights = None
     c.step(None, telemetry(2.05, height_m=1.0), 2.05)  # the start height is taken on the first search tick
     assert c.heights.low_m == pytest.approx(0.7) and c.heights.floor_margin_m == pytest.approx(0.3)
+    assert c.search_heights.low_m == pytest.approx(0.4)  # the search plan's own steps go 0.6 m down, moves 0.3
     c.step(observation(1.8, right_m=0.65, down_m=0.3), telemetry(2.2, height_m=1.0), 2.2)  # seen low, aside, lost
     assert c.phase is Phase.ALIGN
     coast = c.step(None, low, 2.3)

@@ -80,3 +80,30 @@ def test_start_line_bounds_backing_off_behind_the_start():
     # sideways from the start (yaw 90 deg) or facing back toward it: backing off loses nothing
     assert line.back_off_m(at(0.5, 2.0, math.radians(90)), 0.4) == pytest.approx(0.4)
     assert line.back_off_m(at(0.5, 2.0, math.pi), 0.4) == pytest.approx(0.4)
+
+
+def test_the_default_search_looks_0_6_m_below_a_high_start_within_the_search_time():
+    """hard-7-81: a start 1.73 m up, 1.9 m from an entrance at 0.61 m, 31 deg below the view's centre (the
+    camera sees 21 deg below it).  The plan's -0.6 m step is inside the plan's own window
+    (``search_plan_below_start_m``; it was clamped onto -0.3 m when the plan had the moves' window, which
+    ends 0.3 m below the start), and a vehicle that follows the
+    pattern reaches it after the +-0.3 m and +0.6 m swings, at 37 s: within the search's 45 s (30 s
+    before)."""
+    from companion.config import Timeouts
+    from companion.control.decisions import ControllerSettings
+
+    s, to = ControllerSettings(), Timeouts()
+    hw = HeightWindow.around(1.73, s.floor_margin_m, s.search_plan_below_start_m, s.search_above_start_m)
+    plan = search_plan(0.0, 1.73, hw, None)
+    levels = [round(p.height_m, 2) for p in plan if p.height_m is not None and p.stage == 1]
+    assert sorted(set(levels)) == [1.13, 1.43, 2.03, 2.33]
+    p = SearchPattern(plan, hw, s.search_yaw_rate_rad_s, s.search_vertical_m_s, s.search_dwell_s)
+    yaw, h, t, reached = 0.0, 1.73, s.search_hold_s, None
+    while not p.done and t < to.search_s:
+        c = p.command(telemetry(t, yaw_rad=yaw, height_m=h), t)
+        if reached is None and abs(h - 1.13) < 0.05:
+            reached = t
+        yaw += c.yaw_rate_rad_s * 0.05
+        h -= c.down_m_s * 0.05
+        t += 0.05
+    assert reached is not None and reached < to.search_s - 5.0, reached

@@ -88,6 +88,11 @@ class ControllerSettings:
     search_dwell_s: float = 0.3
     floor_margin_m: float = 0.3
     search_below_start_m: float = 0.3
+    #: the search plan's own lowest height below the start (its height steps and the pattern that flies
+    #: them; the moves outside keep ``search_below_start_m``): 0.6 m, so that the plan's -0.6 m step is
+    #: flown (within 0.3 m it was clamped onto -0.3 m, and hard-7-81, 1.12 m above its entrance and 1.9 m
+    #: from it, has the entrance below the view at any yaw until 0.6 m lower)
+    search_plan_below_start_m: float = 0.6
     search_above_start_m: float = 0.8
     lost_back_off_after_s: float = 1.5
     back_off_m: float = 0.4

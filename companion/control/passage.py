@@ -90,6 +90,7 @@ class PassageController(LeavingPhases):
         self.filter = AlignmentFilter()
         self.entry = EntryPath()
         self.heights: HeightWindow | None = None
+        self.search_heights: HeightWindow | None = None  # the search plan's (lower) window
         self.start_line: StartLine | None = None
         self.search: SearchPattern | None = None
         self.reacquired = 0
@@ -252,6 +253,8 @@ class PassageController(LeavingPhases):
             start_h = tel.height_m if tel.height_m is not None else -tel.position_ned_m[2]
             self.heights = HeightWindow.around(start_h, s.floor_margin_m, s.search_below_start_m,
                                                s.search_above_start_m)
+            self.search_heights = HeightWindow.around(start_h, s.floor_margin_m, s.search_plan_below_start_m,
+                                                      s.search_above_start_m)
             self.start_line = StartLine.at(tel, s.back_off_behind_start_m)
         if obs is not None:
             if not self._same_entrance(obs, tel):
@@ -266,9 +269,10 @@ class PassageController(LeavingPhases):
             if self.entry.centre is not None:
                 c, p = self.entry.centre, tel.position_ned_m
                 bearing = math.atan2(c[1] - p[1], c[0] - p[0])
-            plan = search_plan(tel.yaw_rad, tel.height_m, self.heights, bearing, self._last_side)
+            plan = search_plan(tel.yaw_rad, tel.height_m, self.search_heights, bearing, self._last_side)
             dwell = max(s.search_dwell_s, 3.0 * self.rates.period_s + self.rates.latency_s)
-            self.search = SearchPattern(plan, self.heights, s.search_yaw_rate_rad_s, s.search_vertical_m_s, dwell)
+            self.search = SearchPattern(plan, self.search_heights, s.search_yaw_rate_rad_s, s.search_vertical_m_s,
+                                        dwell)
             log.info("searching: %d targets from bearing %.0f deg, last seen side %+d",
                      len(plan), math.degrees(bearing), self._last_side)
         if self.search.done:

@@ -5,10 +5,11 @@ bearing at which it was last estimated, else the start's prior: the box is ahead
 first to the side of the image it was last seen leaving by, by the first amplitude only; then the same
 narrow swing at other heights (an entrance ahead but above or below the view is likelier than one far
 to the side: a start 1.7 m up and 2.5 m from an entrance 0.7 m up has it below the view, and the wide
-yaw sweeps took the whole search time there), and only then the wider yaw sweeps, back at the present
-height.  Every height target lies inside
-the height window of :class:`HeightWindow`: never closer to the floor than the range sensor's margin
-and never far below the start height (re-acquiring an entrance never trades height for it).
+yaw sweeps took the whole search time there; one 1.7 m up and 1.9 m from an entrance 0.6 m up has it
+below the view until 0.6 m lower), and only then the wider yaw sweeps, back at the present height.  Every
+height target lies inside the height window of :class:`HeightWindow`: never closer to the floor than the
+range sensor's margin and never more than ``ControllerSettings.search_plan_below_start_m`` (0.6 m) below the
+start height (re-acquiring an entrance never trades more height for it).
 
 :class:`SearchPattern` flies a plan: yaw and height targets tracked on odometry yaw and the measured
 height, a short dwell at each so that a frame or two of the camera (at the measured rate) sees it.
