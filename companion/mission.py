@@ -357,9 +357,7 @@ class _Mission:
             else:
                 self._stale_since = None
                 mode = ctl.vision
-                pose = ctl.exposure_pose(frame.time_s, self.vehicle.telemetry())
-                if mode == "exit":  # the exit predicted at the height the box's floor gives (FloorHeightFix)
-                    pose = ctl.corrected(pose)
+                pose = ctl.seen_from(ctl.exposure_pose(frame.time_s, self.vehicle.telemetry()), mode)
                 t0 = time.perf_counter()
                 try:
                     obs = await asyncio.get_running_loop().run_in_executor(

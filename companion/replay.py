@@ -211,7 +211,7 @@ def replay(source: ReplaySource, config: MissionConfig | None = None, *, referen
                 # with the recorded pose, as in flight: the entrance's last detection hints the next frames
                 # and the exit is predicted from the entrance (a plain video has no pose, and neither)
                 tel = _telemetry(row, tick.t_s) if (row or {}).get("tel") else None
-                seen_from = controller.corrected(tel) if tel is not None and vision == "exit" else tel
+                seen_from = None if tel is None else controller.seen_from(tel, vision)
                 obs = perception.observe(vision, tick.image, tick.t_s, seen_from)
                 if obs is not None and tel is not None and vision == "entrance":
                     obs = perception.confirm(obs, tick.t_s, tel)

@@ -196,6 +196,11 @@ class PassageController(LeavingPhases):
         approach to the exit keep the odometry: they move on the exit's observations."""
         return self.height_fix.corrected(telemetry)
 
+    def seen_from(self, telemetry: Telemetry, vision: str) -> Telemetry:
+        """The pose a frame of the ``vision`` mode is looked at from: :meth:`corrected` for the exit (its
+        prediction), ``telemetry`` itself for the entrance."""
+        return self.corrected(telemetry) if vision == "exit" else telemetry
+
     def action_done(self, time_s: float) -> None:
         """The pending action finished."""
         action, self.pending = self.pending, None
