@@ -43,9 +43,11 @@ async def test_offboard_velocity_body_example(autopilot):
                 for name in ("position", "position_velocity_ned", "home", "health", "landed_state", "attitude_euler"):
                     await getattr(telemetry, f"set_rate_{name}")(10.0)
             # "Waiting for drone to have a global position estimate..."
+            # and for a first attitude: until one arrives MAVSDK hands out NaN angles
             async def healthy():
                 h = await telemetry.health()
-                return h.is_global_position_ok and h.is_home_position_ok
+                attitude = await telemetry.attitude_euler()
+                return h.is_global_position_ok and h.is_home_position_ok and math.isfinite(attitude.yaw_deg)
             assert await _until(healthy, 8.0)
             await action.arm()
             if autopilot == "ardupilot":  # ArduCopter lifts off only on NAV_TAKEOFF (in GUIDED)
