@@ -37,7 +37,7 @@ from typing import Any, Callable
 import numpy as np
 
 from companion import signals
-from companion.config import CameraModel, CameraMount, MissionConfig, Window
+from companion.config import Box, CameraModel, CameraMount, MissionConfig, Window
 from companion.geometry import LEVEL_MOUNT
 from companion.control.passage import (
     Decision,
@@ -91,14 +91,14 @@ class Perception:
     hint_max_age_s = 8.0
 
     def __init__(self, camera: CameraModel, window: Window, reference: ExitReference | None = None,
-                 mount: CameraMount = LEVEL_MOUNT):
+                 mount: CameraMount = LEVEL_MOUNT, box: Box = Box()):
         from companion.vision.confirm import EntranceConfirmer
         from companion.vision.detector import WindowDetector
         from companion.vision.exit import ExitFinder, OpeningMemory
 
         self.camera = camera
         self.window = window
-        self.entrance = WindowDetector(camera, window)
+        self.entrance = WindowDetector(camera, window, box=box)  # the face around the opening: this box's
         self.exit = ExitFinder(camera, window, *((reference.image, reference.corners_px) if reference else ()))
         self.opening = OpeningMemory(mount=mount)
         self.confirmer = EntranceConfirmer(mount=mount)
@@ -257,7 +257,7 @@ class _Mission:
         self.vehicle = vehicle
         self.config = config
         self.controller = PassageController(config)
-        self.perception = Perception(camera, config.window, reference, config.camera_mount)
+        self.perception = Perception(camera, config.window, reference, config.camera_mount, config.box)
         self.recorder = FlightRecorder(out_dir, camera, video=video) if out_dir is not None else None
         self.foxglove = _foxglove_sink(out_dir, camera, mcap, live_port, live_host)
         self.max_frame_age_s = max_frame_age_s

@@ -206,7 +206,7 @@ def replay(source: ReplaySource, config: MissionConfig | None = None, *, referen
                 cam = camera if camera.size == (w, h) else camera.scaled(w, h)
                 if cam is not camera:
                     controller = PassageController(replace(config, camera=cam))
-                perception = Perception(cam, config.window, reference, config.camera_mount)
+                perception = Perception(cam, config.window, reference, config.camera_mount, config.box)
             if vision != "none":
                 # with the recorded pose, as in flight: the entrance's last detection hints the next frames
                 # and the exit is predicted from the entrance (a plain video has no pose, and neither)

@@ -59,14 +59,14 @@ def run(seconds: float = 20.0, scenario_name: str = "paper-1", frames: int = 150
     # rendering
     w = World(sc)
     w.set_pose((0.0, 0.0, -0.4), 0.0)
-    w._sensor.apply(w.render_clean(), 0.0)  # GL context, texture upload and the noise bank: once, untimed
+    w.camera.sensor.apply(w.render_pinhole(), 0.0)  # GL context, textures and the noise bank: once, untimed
     clean, sensor = [], []
     for k in range(frames):
         w.set_pose((0.5 + 0.01 * k, 0.002 * k, -0.6 - 0.002 * k), 0.002 * k)
         t1 = time.perf_counter()
-        rgb = w.render_clean()
+        rgb = w.render_pinhole()
         t2 = time.perf_counter()
-        w._sensor.apply(rgb, k / 30.0, (20.0, 5.0))
+        w.camera.sensor.apply(rgb, k / 30.0, (20.0, 5.0))
         t3 = time.perf_counter()
         clean.append(t2 - t1)
         sensor.append(t3 - t2)

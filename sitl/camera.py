@@ -101,12 +101,25 @@ class Camera:
         mdl = cam.model
         return (mdl.fx * (-w_c[1] - v_c[0] / depth), mdl.fy * (w_c[0] - v_c[1] / depth))
 
+    @property
+    def sensor(self) -> _render.SensorModel:
+        """The sensor model the renders pass through (:meth:`render_frame`)."""
+        return self._sensor
+
     def render_clean(self) -> np.ndarray:
-        """Render the camera now, RGB, without the sensor model (for tests and ground truth)."""
+        """Render the camera now, RGB, without the sensor model (for tests and ground truth): the pinhole
+        image of the camera's intrinsics, its distortion not applied."""
+        img = self.render_pinhole()
+        p = self._sensor.pad
+        return img[p:img.shape[0] - p, p:img.shape[1] - p] if p else img
+
+    def render_pinhole(self) -> np.ndarray:
+        """Render the camera now, RGB: the pinhole image the sensor model takes, padded for the lens's
+        distortion by ``sensor.pad`` px on every side (:func:`sitl.render.pinhole_render_camera`)."""
         if not self.render_enabled:
             raise StateError("this world was built with render=False")
         if self.renderer is None:
-            cm = self.config.model
+            cm, _ = _render.pinhole_render_camera(self.config.model)
             self.renderer = _render.CameraRenderer(self.model, self.name, cm.width, cm.height)
         m, d = self.model, self.data
         mujoco.mj_kinematics(m, d)
@@ -119,7 +132,7 @@ class Camera:
 
     def render_frame(self, t: float | None = None) -> np.ndarray:
         """Render the camera now and apply the sensor model: the BGR image the camera would deliver."""
-        rgb = self.render_clean()
+        rgb = self.render_pinhole()
         return self._sensor.apply(rgb, float(self.data.time) if t is None else t, self._flow_px_s())
 
     def pop_delivered(self, now: float | None = None) -> list[RenderedFrame]:

@@ -20,7 +20,7 @@ import numpy as np
 
 from companion.geometry import body_from_camera
 from sitl.layout import WorldLayout
-from sitl.render import mujoco_camera_attributes
+from sitl.render import mujoco_camera_attributes, pinhole_render_camera
 from sitl.scenarios import Scenario
 from sitl.truth import CLEARANCE_MARGIN_M
 
@@ -133,7 +133,8 @@ def build_mjcf(scenario: Scenario, layout: WorldLayout, textures: dict[str, np.n
     qw, qz = math.cos(sc.start.yaw_rad / 2), math.sin(sc.start.yaw_rad / 2)
     rbc = body_from_camera(cam.tilt_rad)  # columns: camera x (right), y (down), z (forward) in body
     xy = np.concatenate([rbc[:, 0], -rbc[:, 1]])
-    camattr = " ".join(f'{k}="{val}"' for k, val in mujoco_camera_attributes(cam.model).items())
+    pinhole, _ = pinhole_render_camera(cam.model)  # wider than the camera's image with lens distortion
+    camattr = " ".join(f'{k}="{val}"' for k, val in mujoco_camera_attributes(pinhole).items())
     extent = max(r.x_max_m - r.x_min_m, 2 * r.half_width_m, r.height_m)
     ctr = ((r.x_min_m + r.x_max_m) / 2, 0.0, -r.height_m / 2)
     lights = _lights(sc)
@@ -145,7 +146,7 @@ def build_mjcf(scenario: Scenario, layout: WorldLayout, textures: dict[str, np.n
   <option timestep="{sc.physics.timestep_s!r}" gravity="0 0 9.81" integrator="Euler"/>
   <statistic extent="{extent:.6g}" center="{_fmt(ctr)}"/>
   <visual>
-    <global offwidth="{max(cam.model.width, 64)}" offheight="{max(cam.model.height, 64)}"/>
+    <global offwidth="{max(pinhole.width, 64)}" offheight="{max(pinhole.height, 64)}"/>
     <quality shadowsize="0" offsamples="0"/>
     <headlight ambient="{amb:.4g} {amb:.4g} {amb:.4g}" diffuse="0 0 0" specular="0 0 0" active="1"/>
     <map znear="{0.01 / extent:.6g}" zfar="{40.0 / extent:.6g}"/>

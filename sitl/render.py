@@ -18,7 +18,9 @@ pixel centres are at integer coordinates and OpenGL's at +0.5, so for a :class:`
 
 (:func:`mujoco_camera_attributes`).  ``tests/test_sitl_render.py`` checks rendered entrance edges
 against ``CameraModel.project`` within 1 px.  Lens distortion (``CameraModel.dist``) is applied after
-rendering by remapping the pinhole image (pixels whose source falls outside the render stay black).
+rendering by remapping a pinhole image rendered wider than the camera's own (:func:`pinhole_render_camera`:
+padded on every side so that every distorted pixel's source lies in it, as a real lens's image has no
+black corners).
 
 **Sensor model** (:class:`SensorModel`): exposure gain (random jitter and/or a slow auto-exposure),
 optional linear motion blur from the image motion during the exposure, Gaussian noise (from a bank of
@@ -44,6 +46,7 @@ __all__ = [
     "gl_backend",
     "gl_context_class",
     "mujoco_camera_attributes",
+    "pinhole_render_camera",
 ]
 
 #: Pixel pitch used for MuJoCo's ``sensorsize`` (any value works: only focal / pitch matters).
@@ -92,6 +95,32 @@ def gl_backend() -> str:
     """The name of the backend in use ('egl' or 'osmesa'), creating it if needed."""
     gl_context_class()
     return _GL_NAME
+
+
+def _distorted(camera: CameraModel) -> bool:
+    return bool(camera.dist) and any(abs(d) > 0 for d in camera.dist)
+
+
+def _undistort_map(camera: CameraModel) -> np.ndarray:
+    """H x W x 2: for each pixel of the distorted image, where it lies in the pinhole image of ``camera``."""
+    w, h = camera.width, camera.height
+    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    pts = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
+    return cv2.undistortPoints(pts, camera.K, camera.dist_coeffs, P=camera.K).reshape(h, w, 2)
+
+
+def pinhole_render_camera(camera: CameraModel) -> tuple[CameraModel, int]:
+    """The pinhole camera to render for ``camera`` and its padding (px on every side): ``camera`` itself
+    (pad 0) without distortion; with it, the same intrinsics on an image wider and taller by twice the
+    padding, which holds the source of every distorted pixel (2 px to spare)."""
+    if not _distorted(camera):
+        return camera, 0
+    und = _undistort_map(camera)
+    over = max(float(-und[..., 0].min()), float(und[..., 0].max() - (camera.width - 1)),
+               float(-und[..., 1].min()), float(und[..., 1].max() - (camera.height - 1)), 0.0)
+    pad = int(math.ceil(over)) + 2
+    return CameraModel(camera.fx, camera.fy, camera.cx + pad, camera.cy + pad, camera.width + 2 * pad,
+                       camera.height + 2 * pad), pad
 
 
 def mujoco_camera_attributes(camera: CameraModel) -> dict[str, str]:
@@ -225,15 +254,16 @@ class SensorModel:
         self._bank = bank
         self._noise: list[np.ndarray] | None = None  # drawn on first use (worlds without a camera skip it)
         self._maps = None
-        if m.dist and any(abs(d) > 0 for d in m.dist):
-            # for each distorted output pixel, where it comes from in the pinhole render
-            u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-            pts = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
-            und = cv2.undistortPoints(pts, m.K, m.dist_coeffs, P=m.K).reshape(h, w, 2)
+        self.pad = 0  # px on every side of the renders apply() takes (pinhole_render_camera)
+        if _distorted(m):
+            # for each distorted output pixel, where it comes from in the (padded) pinhole render
+            _, self.pad = pinhole_render_camera(m)
+            und = _undistort_map(m) + self.pad
             self._maps = (und[..., 0].astype(np.float32), und[..., 1].astype(np.float32))
 
     def apply(self, rgb: np.ndarray, t_s: float, flow_px_s: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
-        """The delivered BGR image for the clean render ``rgb`` exposed at ``t_s``.
+        """The delivered BGR image for the clean render ``rgb`` exposed at ``t_s`` (the pinhole render of
+        :func:`pinhole_render_camera`'s camera: padded by :attr:`pad` when the lens distorts).
 
         ``flow_px_s`` is the image motion (u, v) in pixels per second near the image centre, used for the
         motion blur over ``exposure_time_s``.

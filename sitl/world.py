@@ -437,6 +437,10 @@ class World:
         """Render the camera now, RGB, without the sensor model (for tests and ground truth)."""
         return self.camera.render_clean()
 
+    def render_pinhole(self) -> np.ndarray:
+        """Render the camera now, RGB: what the sensor model takes (padded for a distorting lens)."""
+        return self.camera.render_pinhole()
+
     def render_frame(self, t: float | None = None) -> np.ndarray:
         """Render the camera now with the sensor model: the BGR image the camera would deliver."""
         return self.camera.render_frame(t)

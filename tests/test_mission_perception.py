@@ -124,3 +124,37 @@ def _seen_from(prev, tel, truth, sc, mount):
     rvec, _ = cv2.Rodrigues(r_prev.T @ r_now @ rot)
     return dataclasses.replace(pose, center_cam_m=tuple(r_prev.T @ (centre_ned - c_prev)),
                                rvec=tuple(rvec.reshape(3)))
+
+
+def test_part1_checks_the_face_of_the_box_the_config_names_not_the_papers():
+    """A box larger than the paper's (89 x 89 x 142 cm around a 57 x 37 cm entrance, as a user's config
+    says): the face check looks for that box's face around the opening.  Before the mission passed its
+    ``config.box`` on, Part 1 looked for the paper's 75 cm face, found none, and hard-21-0 flown with
+    rig-21-0's entrance and box searched until its time-out with the entrance in view (it passes now).  From 1.2-2.4 m on the box's axis and
+    0.3 m to either side: every frame found (centre within 5 px, depth within 5 %) with the box, none
+    with the paper's; the mission hands its config's box to Part 1."""
+    from companion.config import Box, MissionConfig
+    from companion.mission import _Mission
+    from sitl.scenarios.schema import BoxPlacement, Scenario
+    from sitl.world import World
+    from vehicles.sim import SimVehicle
+
+    sc = Scenario(name="big-box", window=Window(0.57, 0.37),
+                  box=BoxPlacement(width_m=0.89, height_m=0.89, depth_m=1.42, entrance_height_m=1.0))
+    b = sc.box
+    found = {"box": 0, "paper": 0}
+    with World(sc) as w:
+        for d in (1.2, 1.6, 2.0, 2.4):
+            for side in (-0.3, 0.0, 0.3):
+                w.set_pose((b.front_x_m - d, b.center_y_m + side, -b.entrance_height_m), 0.0)
+                img, view = w.render_frame(), w.project_entrance()
+                for key, box in (("box", b.shape), ("paper", Box())):
+                    obs = Perception(sc.camera.model, sc.window, box=box).observe("entrance", img, 0.0)
+                    if obs is not None:
+                        assert _near(obs, np.asarray(view.corners_px), view.depth_m, 0.05), (key, d, side)
+                        found[key] += 1
+    assert found == {"box": 12, "paper": 0}
+    # the mission flies the vehicle's passage geometry (here the sim's world) and Part 1 checks that box
+    vehicle = SimVehicle(sc)
+    mission = _Mission(vehicle, MissionConfig(), None, None, False, 0.5, None)
+    assert mission.config.box == b.shape and mission.perception.entrance.box == b.shape

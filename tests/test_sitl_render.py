@@ -249,6 +249,29 @@ def test_lens_distortion_is_rendered_and_projected_consistently():
         assert np.abs(pin - dist).max() > 3.0
 
 
+def test_a_distorting_lens_leaves_no_black_border():
+    """With barrel distortion the delivered image's edges and corners come from the wider pinhole render
+    (``sitl.render.pinhole_render_camera``), not from outside it: no black rim, as a real lens has none
+    (before, pixels whose source fell outside the 480 x 360 render stayed black, a frame of strong
+    edges around every image).  ``render_clean`` stays the camera's own pinhole image."""
+    from sitl.render import pinhole_render_camera
+
+    cam = CameraModel(fx=380.0, fy=380.0, dist=(-0.12, 0.05, 0.0, 0.0, 0.0))
+    pin, pad = pinhole_render_camera(cam)
+    assert pad >= 10 and (pin.width, pin.height) == (480 + 2 * pad, 360 + 2 * pad)
+    assert (pin.cx, pin.cy, pin.fx) == (cam.cx + pad, cam.cy + pad, cam.fx) and not pin.dist
+    assert pinhole_render_camera(CameraModel()) == (CameraModel(), 0)
+    sc = dataclasses.replace(BASE, camera=CameraConfig(model=cam, noise_std_dn=0.0))
+    with World(sc) as w:
+        w.set_pose((1.5, 0.0, -0.75), 0.0)
+        img = w.render_frame()
+        assert img.shape == (360, 480, 3)
+        rim = np.concatenate([img[:2].reshape(-1, 3), img[-2:].reshape(-1, 3), img[:, :2].reshape(-1, 3),
+                              img[:, -2:].reshape(-1, 3)])
+        assert rim.max(axis=1).min() > 20, "black pixels on the image's rim"
+        assert w.render_clean().shape == (360, 480, 3)
+
+
 def _inside_and_out(lighting: LightingConfig) -> dict[str, float]:
     """Mean grey levels: from inside, 0.8 m from the exit, through the opening and on the inner face around
     it; from outside, 1.8 m out, on the box face around the entrance and on the room wall beside it."""

@@ -9,7 +9,8 @@ import pytest
 
 from companion.commands.sweep import conditions, fly_on_ray, summarise, write_report
 from companion.errors import ConfigError
-from sitl.scenarios import DARK_ROOM_ALBEDO, HARD_RANGES, LightingConfig, dumps, entrance_in_view, loads, resolve
+from sitl.scenarios import (DARK_ROOM_ALBEDO, HARD_RANGES, RIG_RANGES, LightingConfig, dumps, entrance_in_view, loads,
+                            resolve)
 
 
 def test_hard_family_spans_its_ranges_reproducibly():
@@ -45,6 +46,37 @@ def test_dark_family_is_the_hard_family_in_a_dark_room():
     assert loads(dumps(dark[3])) == dark[3]
     with pytest.raises(ConfigError, match="room_albedo"):
         LightingConfig(room_albedo=1.5)
+
+
+def test_rig_family_is_the_hard_family_on_another_rig():
+    """Draw for draw the hard world, with another camera (intrinsics, distortion, tilt, offset), airframe
+    dynamics and entrance (the box grown with a wider one); every draw makes a valid mission config."""
+    from companion.config import MissionConfig
+
+    hard, rig = resolve("hard", trials=40, seed=11), resolve("rig", trials=40, seed=11)
+    assert [s.name for s in rig[:2]] == ["rig-11-0", "rig-11-1"]
+    r = RIG_RANGES
+    for h, g in zip(hard, rig):
+        assert replace(g, name=h.name, camera=h.camera, vehicle=h.vehicle, window=h.window, box=h.box) == h
+        assert replace(g.camera, model=h.camera.model, tilt_rad=0.0, offset_m=(0.0, 0.0, 0.0)) == h.camera
+        f = g.camera.model.fx / h.camera.model.fx
+        assert r["focal_scale"][0] - 1e-3 <= f <= r["focal_scale"][1] + 1e-3
+        assert abs(g.camera.model.cx - h.camera.model.cx) <= r["abs_principal_offset_px"] + 0.01
+        assert r["tilt_rad"][0] - 1e-4 <= g.camera.tilt_rad <= r["tilt_rad"][1] + 1e-4
+        tau = r["velocity_time_constant_s"]
+        assert tau[0] <= g.vehicle.velocity_time_constant_s <= tau[1]
+        w = g.window
+        assert r["entrance_width_m"][0] <= w.width_m <= r["entrance_width_m"][1]
+        assert r["entrance_aspect"][0] - 0.01 <= w.width_m / w.height_m <= r["entrance_aspect"][1] + 0.01
+        k = g.box.width_m / h.box.width_m
+        assert k == pytest.approx(max(1.0, w.width_m / h.window.width_m), abs=2e-3)
+        assert g.box.entrance_height_m >= g.box.height_m / 2
+        MissionConfig(camera=g.camera.model, window=w, box=g.box.shape)  # the mission flies it
+    fx = [g.camera.model.fx for g in rig]
+    assert min(fx) < 0.9 * 466.0 and max(fx) > 1.15 * 466.0
+    assert min(g.window.width_m for g in rig) < 0.46 and max(g.window.width_m for g in rig) > 0.56
+    assert loads(dumps(rig[3])) == rig[3]
+    assert conditions(rig[3])["fx_px"] == rig[3].camera.model.fx
 
 
 def _flight(name, ok, phase="LAND", reason="passed", fps=30.0, exit_by="exit"):

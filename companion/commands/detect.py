@@ -2,7 +2,8 @@
 
 One line per image: with ``--json`` a JSON object ``{"image": path, "found": bool, ...observation}``
 (the fields of :meth:`WindowObservation.to_json` when found), otherwise a short human line.  The camera is
-the paper's by default, or ``--config FILE.toml`` (its ``camera`` and ``window``), with ``--fx/--fy/--cx/
+the paper's by default, or ``--config FILE.toml`` (its ``camera``, ``window`` and ``box``: the face around
+the opening is checked where that box puts it), with ``--fx/--fy/--cx/
 --cy`` overriding single intrinsics.  An image of another size than the camera is handled with the camera
 scaled to it.  An unreadable image gives a line with ``"error"`` and the exit status is 1 at the end.
 """
@@ -19,7 +20,7 @@ import sys
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("images", nargs="+", metavar="IMAGE", help="image files (PNG, JPEG, ...)")
     parser.add_argument("--json", action="store_true", help="one JSON object per line")
-    parser.add_argument("--config", metavar="FILE.toml", help="mission config: its camera and window are used")
+    parser.add_argument("--config", metavar="FILE.toml", help="mission config: its camera, window and box are used")
     for name in ("fx", "fy", "cx", "cy"):
         parser.add_argument(f"--{name}", type=float, help=f"camera {name} in pixels (overrides the config)")
     parser.add_argument("--width", type=int, default=None,
@@ -29,18 +30,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="inside of the opening darker (seen from outside, default) or brighter than its frame")
 
 
-def _camera_and_window(args):
-    from companion.config import PAPER_CAMERA, Window, load_config
+def _camera_window_box(args):
+    from companion.config import PAPER_CAMERA, Box, Window, load_config
 
-    camera, window = PAPER_CAMERA, Window()
+    camera, window, box = PAPER_CAMERA, Window(), Box()
     if args.config:
         cfg = load_config(args.config)
-        camera, window = cfg.camera, cfg.window
+        camera, window, box = cfg.camera, cfg.window, cfg.box
     changes = {k: getattr(args, k) for k in ("fx", "fy", "cx", "cy", "width", "height")
                if getattr(args, k) is not None}
     if changes:
         camera = dataclasses.replace(camera, **changes)
-    return camera, window
+    return camera, window, box
 
 
 #: Image sides the detector takes, in pixels (the camera model's range).
@@ -77,7 +78,7 @@ def run(args) -> int:
 
     from companion.errors import PassageError
 
-    camera, window = _camera_and_window(args)
+    camera, window, box = _camera_window_box(args)
     detectors: dict[tuple[int, int], WindowDetector] = {}
     failed = 0
     for path in args.images:
@@ -89,7 +90,7 @@ def run(args) -> int:
                 det = detectors.get((w, h))
                 if det is None:
                     cam = camera if (w, h) == camera.size else camera.scaled(w, h)
-                    det = detectors[(w, h)] = WindowDetector(cam, window, polarity=args.polarity)
+                    det = detectors[(w, h)] = WindowDetector(cam, window, polarity=args.polarity, box=box)
                 obs = det.detect(img)
             except (PassageError, cv2.error) as exc:
                 why = f"cannot run the detector on this {w} x {h} image: {' '.join(str(exc).split())}"

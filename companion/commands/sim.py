@@ -34,8 +34,9 @@ from typing import Any
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper-1",
-                   help="paper-1 .. paper-6, paper (all six), random, hard, dark (hard in a dark room), default, "
-                        "or a scenario TOML file (default: paper-1)")
+                   help="paper-1 .. paper-6, paper (all six), random, hard, dark (hard in a dark room), rig (hard "
+                        "on another rig: camera, mount, airframe, entrance), default, or a scenario TOML file "
+                        "(default: paper-1)")
     p.add_argument("--trials", type=int, default=1, help="number of flights (random scenarios: N draws)")
     p.add_argument("--seed", type=int, default=0, help="seed for --scenario random / repeated trials")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")

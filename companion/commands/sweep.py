@@ -54,6 +54,11 @@ def conditions(scenario) -> dict[str, float]:
         "start_side_m": round(abs(across), 3),
         "box_yaw_deg": round(math.degrees(b.yaw_rad), 1),
         "entrance_height_m": b.entrance_height_m,
+        # the rig: camera, mount, airframe and entrance (the ``rig`` family varies them)
+        "fx_px": scenario.camera.model.fx,
+        "tilt_deg": round(math.degrees(scenario.camera.tilt_rad), 1),
+        "velocity_tau_s": scenario.vehicle.velocity_time_constant_s,
+        "entrance_width_m": scenario.window.width_m,
     }
 
 

@@ -6,7 +6,8 @@ numpy, the standard library and companion's shared leaves (config, geometry, tom
 """
 
 from sitl.scenarios.catalogue import PAPER_STARTS, builtin, builtin_names, resolve
-from sitl.scenarios.hard import DARK_ROOM_ALBEDO, HARD_RANGES, dark_room_scenarios, hard_scenarios
+from sitl.scenarios.hard import (DARK_ROOM_ALBEDO, HARD_RANGES, RIG_RANGES, dark_room_scenarios, hard_scenarios,
+                                 rig_scenarios)
 from sitl.scenarios.randomise import RANDOM_START_REGION, entrance_in_view, random_scenarios
 from sitl.scenarios.schema import (
     AeroConfig,
@@ -34,6 +35,7 @@ __all__ = [
     "HARD_RANGES",
     "CameraConfig",
     "DARK_ROOM_ALBEDO",
+    "RIG_RANGES",
     "LightingConfig",
     "OdometryConfig",
     "PAPER_STARTS",
@@ -50,6 +52,7 @@ __all__ = [
     "dark_room_scenarios",
     "dumps",
     "hard_scenarios",
+    "rig_scenarios",
     "entrance_in_view",
     "load",
     "loads",

@@ -7,7 +7,8 @@
 * every packaged ``sitl/scenarios/NAME.toml`` by its stem;
 * :func:`resolve` also takes ``random`` (:func:`sitl.scenarios.randomise.random_scenarios`), ``hard``
   (:func:`sitl.scenarios.hard.hard_scenarios`), ``dark`` (the hard family in a dark room,
-  :func:`sitl.scenarios.hard.dark_room_scenarios`) and TOML paths.
+  :func:`sitl.scenarios.hard.dark_room_scenarios`), ``rig`` (the hard family flown by another rig: camera,
+  mount, airframe and entrance, :func:`sitl.scenarios.hard.rig_scenarios`) and TOML paths.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import math
 from pathlib import Path
 
 from companion.errors import ConfigError
-from sitl.scenarios.hard import dark_room_scenarios, hard_scenarios
+from sitl.scenarios.hard import dark_room_scenarios, hard_scenarios, rig_scenarios
 from sitl.scenarios.randomise import random_scenarios
 from sitl.scenarios.schema import LightingConfig, Scenario, StartPose, TextureConfig, load
 
@@ -69,9 +70,10 @@ def builtin(name: str) -> list[Scenario]:
 
 
 def resolve(name_or_path: str | Path, trials: int = 1, seed: int = 0) -> list[Scenario]:
-    """Scenarios for the CLI: ``random``, ``hard`` or ``dark`` (``trials`` draws from ``seed``), a built-in name,
-    a packaged name or a TOML path.  For a fixed scenario with ``trials > 1`` the copies differ only in ``seed``
-    (gusts, noise, odometry drift, turbulence, frame drops), set to ``seed + k`` ... and named ``NAME#k``.
+    """Scenarios for the CLI: ``random``, ``hard``, ``dark`` or ``rig`` (``trials`` draws from ``seed``), a
+    built-in name, a packaged name or a TOML path.  For a fixed scenario with ``trials > 1`` the copies differ
+    only in ``seed`` (gusts, noise, odometry drift, turbulence, frame drops), set to ``seed + k`` ... and
+    named ``NAME#k``.
     """
     if not isinstance(trials, int) or trials < 1:
         raise ConfigError(f"trials must be a whole number >= 1, got {trials!r}")
@@ -82,6 +84,8 @@ def resolve(name_or_path: str | Path, trials: int = 1, seed: int = 0) -> list[Sc
         return hard_scenarios(trials, seed)
     if text == "dark":
         return dark_room_scenarios(trials, seed)
+    if text == "rig":
+        return rig_scenarios(trials, seed)
     path = Path(text)
     if text.endswith(".toml") or path.is_file():
         base = [load(path)]

@@ -20,6 +20,14 @@ room's own surfaces take ``lighting.room_albedo`` = 0.2-0.7 x the box's ``box_in
 their own, so ``dark-S-i`` is ``hard-S-i`` with only the room darkened).  From inside, the exit then shows
 a room darker than the box's inside, its lit floor a horizon across the opening: the view in which the
 reference capture and the edges from the motion prior must work without a bright opening.
+
+The ``rig`` family (:func:`rig_scenarios`) is the hard family, draw for draw, flown by another rig: other
+camera intrinsics (focal length 0.8-1.25 x the paper's, the principal point up to 12 px off the paper's,
+radial distortion), the camera tilted -8..+6 deg on its mount and up to 6 cm ahead of the body's centre,
+another airframe's dynamics (velocity loop 0.25-0.7 s, vertical 0.2-0.5 s, yaw 0.08-0.25 s, tilt limit
+18-30 deg, drag 0.6-1.6 x, mass 0.07-0.10 kg), and another entrance (0.42-0.60 m wide at an aspect of
+1.5-1.9, the box grown with a wider one).  The mission is told the rig as a user configures it (the camera model
+and mount, the entrance and box sizes); the dynamics it is not told.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ import math
 import numpy as np
 
 from companion.errors import ConfigError
+from companion.config import Window
 from sitl.scenarios.schema import (
     AeroConfig,
     BoxPlacement,
@@ -42,7 +51,7 @@ from sitl.scenarios.schema import (
     WindConfig,
 )
 
-__all__ = ["DARK_ROOM_ALBEDO", "HARD_RANGES", "dark_room_scenarios", "hard_scenarios"]
+__all__ = ["DARK_ROOM_ALBEDO", "HARD_RANGES", "RIG_RANGES", "dark_room_scenarios", "hard_scenarios", "rig_scenarios"]
 
 #: The ranges of the family (SI units; angles in radians).
 HARD_RANGES = {
@@ -136,4 +145,60 @@ def dark_room_scenarios(n: int, seed: int = 0) -> list[Scenario]:
         albedo = round(sc.lighting.box_interior * float(rng.uniform(*DARK_ROOM_ALBEDO)), 3)
         out.append(dataclasses.replace(sc, name=sc.name.replace("hard-", "dark-", 1),
                                        lighting=dataclasses.replace(sc.lighting, room_albedo=albedo)))
+    return out
+
+
+#: The ``rig`` family's ranges beyond the hard family's (SI units; angles in radians).
+RIG_RANGES = {
+    "focal_scale": (0.8, 1.25),
+    "abs_principal_offset_px": 12.0,
+    "k1": (-0.12, 0.03),
+    "k2": (-0.02, 0.05),
+    "tilt_rad": (math.radians(-8.0), math.radians(6.0)),
+    "offset_forward_m": (0.0, 0.06),
+    "velocity_time_constant_s": (0.25, 0.7),
+    "vertical_time_constant_s": (0.2, 0.5),
+    "yaw_rate_time_constant_s": (0.08, 0.25),
+    "max_tilt_rad": (math.radians(18.0), math.radians(30.0)),
+    "drag_scale": (0.6, 1.6),
+    "mass_kg": (0.07, 0.10),
+    "entrance_width_m": (0.42, 0.60),
+    "entrance_aspect": (1.5, 1.9),
+}
+
+
+def rig_scenarios(n: int, seed: int = 0) -> list[Scenario]:
+    """``n`` scenarios of the ``rig`` family: :func:`hard_scenarios` ``(n, seed)`` each flown by another rig
+    (see the module docstring), named ``rig-SEED-i``."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x51B7]))
+    r = RIG_RANGES
+    u = lambda lo, hi, nd=4: round(float(rng.uniform(lo, hi)), nd)  # noqa: E731
+    out = []
+    for sc in hard_scenarios(n, seed):
+        base = sc.camera.model
+        f = u(*r["focal_scale"])
+        off = r["abs_principal_offset_px"]
+        model = dataclasses.replace(base, fx=round(base.fx * f, 2), fy=round(base.fy * f * u(0.99, 1.01), 2),
+                                    cx=round(base.cx + u(-off, off), 2), cy=round(base.cy + u(-off, off), 2),
+                                    dist=(u(*r["k1"]), u(*r["k2"]), 0.0, 0.0, 0.0))
+        camera = dataclasses.replace(sc.camera, model=model, tilt_rad=u(*r["tilt_rad"]),
+                                     offset_m=(u(*r["offset_forward_m"], 3), 0.0, u(-0.01, 0.01, 3)))
+        v = sc.vehicle
+        mass = u(*r["mass_kg"], 3)
+        vehicle = dataclasses.replace(
+            v, mass_kg=mass, inertia_kg_m2=tuple(round(i * mass / v.mass_kg, 7) for i in v.inertia_kg_m2),
+            velocity_time_constant_s=u(*r["velocity_time_constant_s"], 3),
+            vertical_time_constant_s=u(*r["vertical_time_constant_s"], 3),
+            yaw_rate_time_constant_s=u(*r["yaw_rate_time_constant_s"], 3),
+            max_tilt_rad=u(*r["max_tilt_rad"]), drag_n_per_m_s=round(v.drag_n_per_m_s * u(*r["drag_scale"]), 4),
+            vertical_drag_n_per_m_s=round(v.vertical_drag_n_per_m_s * u(*r["drag_scale"]), 4))
+        w = u(*r["entrance_width_m"], 3)
+        window = Window(w, round(w / u(*r["entrance_aspect"]), 3))
+        k = max(1.0, w / sc.window.width_m)  # the box grown with a wider entrance (the paper's thresholds fit it)
+        b = sc.box
+        box = dataclasses.replace(b, width_m=round(b.width_m * k, 3), height_m=round(b.height_m * k, 3),
+                                  depth_m=round(b.depth_m * k, 3),
+                                  entrance_height_m=max(b.entrance_height_m, round(b.height_m * k / 2 + 0.01, 3)))
+        out.append(dataclasses.replace(sc, name=sc.name.replace("hard-", "rig-", 1), camera=camera,
+                                       vehicle=vehicle, window=window, box=box))
     return out
