@@ -211,7 +211,9 @@ class Timeouts:
     """Per-phase time limits and the failsafe timings, in seconds."""
 
     takeoff_s: float = 10.0
-    #: the search's plan reaches its last height step, 0.6 m below the start, at about 37 s (30 s cut it off)
+    #: the search's plan reaches its last height step, 0.6 m below the start, at about 37 s (30 s cut it off);
+    #: a search still flying its height steps is not cut off (a slower vehicle takes longer over them:
+    #: 44 s in rig-21-2), ``outside_s`` bounds it
     search_s: float = 45.0
     align_s: float = 60.0
     enter_s: float = 20.0

@@ -755,6 +755,34 @@ def test_a_search_without_any_sighting_never_advances_blind():
     assert c.closed_in_m == 0.0
 
 
+def test_a_slow_search_flies_all_its_height_steps_and_outside_s_still_bounds_it():
+    """rig-21-2 (a slow vertical loop, the camera tilted 5 deg up): the plan's last height step, 0.6 m down,
+    came at 44 s and the search's 45 s cut it off.  A search still flying its height steps is not timed
+    out; once they are flown it is (at once, past ``search_s``), and a vehicle that never reaches its
+    height targets is given up on by ``timeouts.outside_s``."""
+    from companion.control.search import HEIGHTS
+
+    for pace, stuck in ((0.45, False), (0.0, True)):
+        c = started(Phase.SEARCH)
+        t, yaw, h, lowest, stage_at_45 = 2.05, 0.0, 1.77, 1.77, None
+        while c.phase is Phase.SEARCH and t < 200.0:
+            d = c.step(None, telemetry(t, position_ned_m=(0.0, 0.0, -h), yaw_rad=yaw, height_m=h), t)
+            if not isinstance(d, Velocity):
+                break
+            if stage_at_45 is None and t > 2.0 + CFG.timeouts.search_s + 1.0:
+                stage_at_45 = c.search.target.stage
+            yaw += d.command.yaw_rate_rad_s * 0.05
+            h -= pace * d.command.down_m_s * 0.05  # a vertical response at a fraction of the command
+            lowest = min(lowest, h)
+            t += 0.05
+        assert c.phase is Phase.LAND and stage_at_45 == HEIGHTS
+        if stuck:
+            assert "outside_s = 75 s" in c.outcome.reason and t == pytest.approx(CFG.timeouts.outside_s + 2.0, abs=0.2)
+        else:
+            assert "SEARCH took longer" in c.outcome.reason and lowest < 1.77 - 0.55
+            assert 2.0 + CFG.timeouts.search_s + 2.0 < t < CFG.timeouts.outside_s
+
+
 def test_a_search_after_glimpses_advances_toward_their_estimate_after_its_first_swing():
     c = started(Phase.SEARCH)
     c.heights = None

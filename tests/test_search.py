@@ -107,3 +107,42 @@ def test_the_default_search_looks_0_6_m_below_a_high_start_within_the_search_tim
         h -= c.down_m_s * 0.05
         t += 0.05
     assert reached is not None and reached < to.search_s - 5.0, reached
+
+
+def test_the_search_holds_where_it_began_against_a_steady_drift():
+    """An autopilot that holds a velocity, not a position, drifts with wind (a search of 40 s drifted
+    0.9 m toward the box in a world of slow velocity loops, ``rig-21-0``).  The pattern holds the
+    position the search began at (``Station``, on the odometry): a vehicle pushed at 5 cm/s while it flies
+    the whole default plan (76 s) ends within 22 cm of its station (its 15 cm of slack and the P loop's
+    7 cm; 3.8 m away without it), and the station's command points back along the level frame at any
+    heading, clipped to its speed, and is nothing within the slack."""
+    from companion.control.decisions import ControllerSettings
+    from companion.control.search import Station
+
+    s = ControllerSettings()
+    hw = HeightWindow.around(1.2, s.floor_margin_m, s.search_plan_below_start_m, s.search_above_start_m)
+    plan = search_plan(0.0, 1.2, hw, None)
+    ends = {}
+    for held in (True, False):
+        station = Station(0.0, 0.0, s.search_station_gain_per_s, s.search_station_max_m_s,
+                          s.search_station_slack_m) if held else None
+        p = SearchPattern(plan, hw, s.search_yaw_rate_rad_s, s.search_vertical_m_s, s.search_dwell_s, station)
+        n = e = yaw = 0.0
+        h, t = 1.2, 0.0
+        while not p.done and t < 200.0:
+            c = p.command(telemetry(t, yaw_rad=yaw, height_m=h, position_ned_m=(n, e, -h)), t)
+            # the body command rotated into NED, plus a steady drift of 5 cm/s to the north-east
+            n += (c.forward_m_s * math.cos(yaw) - c.right_m_s * math.sin(yaw) + 0.035) * 0.05
+            e += (c.forward_m_s * math.sin(yaw) + c.right_m_s * math.cos(yaw) + 0.035) * 0.05
+            yaw += c.yaw_rate_rad_s * 0.05
+            h -= c.down_m_s * 0.05
+            t += 0.05
+        assert p.done
+        ends[held] = math.hypot(n, e)
+    assert ends[True] < 0.23 and ends[False] > 3.0, ends
+    st = Station(1.0, 0.0, 0.8, 0.15, 0.15)
+    f, r = st.velocity(telemetry(0.0, yaw_rad=math.pi / 2, position_ned_m=(0.75, 0.0, -1.0)))
+    assert f == pytest.approx(0.0, abs=1e-9) and r == pytest.approx(-0.08)  # facing east, north is to the left
+    f, r = st.velocity(telemetry(0.0, yaw_rad=0.0, position_ned_m=(0.0, 0.0, -1.0)))
+    assert (f, r) == (pytest.approx(0.15), pytest.approx(0.0))
+    assert st.velocity(telemetry(0.0, yaw_rad=0.3, position_ned_m=(0.9, 0.05, -1.0))) == (0.0, 0.0)  # in the slack

@@ -86,6 +86,11 @@ class ControllerSettings:
     search_yaw_rate_rad_s: float = math.radians(30.0)
     search_vertical_m_s: float = 0.2
     search_dwell_s: float = 0.3
+    #: the search holds the horizontal position where it began (odometry) to within the slack: P gain on
+    #: the distance past it, speed cap per axis
+    search_station_gain_per_s: float = 0.8
+    search_station_max_m_s: float = 0.15
+    search_station_slack_m: float = 0.15
     floor_margin_m: float = 0.3
     search_below_start_m: float = 0.3
     #: the search plan's own lowest height below the start (its height steps and the pattern that flies

@@ -35,6 +35,12 @@ def level_delta(target: Vec3, position: Vec3, yaw_rad: float) -> Vec3:
     return (f, r, dz)
 
 
+def toward(target: Vec3, position: Vec3, yaw_rad: float, gain_per_s: float, max_m_s: float) -> Vec3:
+    """The level-frame velocity (forward, right, down) that closes on ``target`` from ``position``: P of
+    :func:`level_delta`, each axis clipped to ``max_m_s``."""
+    return tuple(max(-max_m_s, min(max_m_s, gain_per_s * v)) for v in level_delta(target, position, yaw_rad))
+
+
 @dataclass(frozen=True)
 class Leg:
     """One straight odometry move of a retrace: displacement (forward, right, down) from where it starts."""

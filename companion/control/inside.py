@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 from companion.config import Airframe, Box, Thresholds
 from companion.geometry import CameraMount
 from companion.control.decisions import ControllerSettings
-from companion.control.entry import EntryPath, level_delta
+from companion.control.entry import EntryPath, toward
 from vehicles.base import BodyVelocity, Telemetry
 
 log = logging.getLogger(__name__)
@@ -102,10 +102,8 @@ def hold_on_line(entry: EntryPath, tel: Telemetry, box: Box, airframe: Airframe,
     if entry.centre is None or entry.axis_rad is None:
         return BodyVelocity(yaw_rate_rad_s=yaw_rate_rad_s)
     target = entry.point(min(max(along_m, 0.3), deepest_hold_m(box, airframe)))
-    f, r, d = level_delta(target, tel.position_ned_m, tel.yaw_rad)
-    k, vmax = s.inside_hold_gain_per_s, s.inside_hold_max_m_s
-    clip = lambda v: max(-vmax, min(vmax, k * v))  # noqa: E731
-    return BodyVelocity(clip(f), clip(r), clip(d), yaw_rate_rad_s)
+    f, r, d = toward(target, tel.position_ned_m, tel.yaw_rad, s.inside_hold_gain_per_s, s.inside_hold_max_m_s)
+    return BodyVelocity(f, r, d, yaw_rate_rad_s)
 
 
 def odometry_drift_m(entry: EntryPath, fix: FloorHeightFix, s: ControllerSettings, position_ned_m,

@@ -56,7 +56,7 @@ from companion.control.leaving import LeavingPhases
 from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, Schedule, relaxed, schedule
 from companion.control.pid import Pid
 from companion.control.reacquire import back_off, close_in, how_lost
-from companion.control.search import HEIGHTS, HeightWindow, SearchPattern, StartLine, search_plan
+from companion.control.search import HEIGHTS, HeightWindow, SearchPattern, StartLine, Station, search_plan
 from companion.errors import StateError
 from companion.geometry import LevelErrors, target_errors
 from companion.vision.observation import WindowObservation
@@ -93,6 +93,7 @@ class PassageController(LeavingPhases):
         self.search_heights: HeightWindow | None = None  # the search plan's (lower) window
         self.start_line: StartLine | None = None
         self.search: SearchPattern | None = None
+        self.station: Station | None = None
         self.reacquired = 0
         self._aligning_before_s = 0.0  # ALIGN's earlier stints on the entrance it re-acquired (patience)
         self.closed_in_m = 0.0
@@ -267,8 +268,12 @@ class PassageController(LeavingPhases):
             self._enter(Phase.ALIGN, t)
             return self._align(obs, tel, t)
         self.info = TickInfo(Phase.SEARCH)
+        if self.station is None:  # where this search began: held while it looks (a back-off or advance moves it)
+            self.station = Station.at(tel, s.search_station_gain_per_s, s.search_station_max_m_s,
+                                      s.search_station_slack_m)
         if t - self.phase_started_s < s.search_hold_s:
-            return Velocity(BodyVelocity(down_m_s=self.heights.guard(0.0, tel.height_m)))
+            f, r = self.station.velocity(tel)
+            return Velocity(BodyVelocity(f, r, self.heights.guard(0.0, tel.height_m)))
         if self.search is None:
             bearing = 0.0  # the start's prior: the box is ahead of the start line
             if self.entry.centre is not None:
@@ -277,7 +282,7 @@ class PassageController(LeavingPhases):
             plan = search_plan(tel.yaw_rad, tel.height_m, self.search_heights, bearing, self._last_side)
             dwell = max(s.search_dwell_s, 3.0 * self.rates.period_s + self.rates.latency_s)
             self.search = SearchPattern(plan, self.search_heights, s.search_yaw_rate_rad_s, s.search_vertical_m_s,
-                                        dwell)
+                                        dwell, self.station)
             log.info("searching: %d targets from bearing %.0f deg, last seen side %+d",
                      len(plan), math.degrees(bearing), self._last_side)
         if self.search.done:
@@ -535,6 +540,7 @@ class PassageController(LeavingPhases):
         self.filter.reset()
         self._confirmed = self._confirmed and phase is not Phase.SEARCH  # another object may be found next
         self.search = None
+        self.station = None
         self._advanced = False
         self._lost_since = None
         self._last_command = HOVER  # never replay a command of another phase
@@ -559,6 +565,9 @@ class PassageController(LeavingPhases):
         limit = {Phase.TAKEOFF: to.takeoff_s, Phase.SEARCH: to.search_s, Phase.ALIGN: to.align_s,
                  Phase.ENTER: to.enter_s, Phase.TURN: to.turn_s, Phase.ALIGN_EXIT: to.align_exit_s,
                  Phase.EXIT: to.exit_s}.get(self.phase)
+        if self.phase is Phase.SEARCH and self.search is not None and not self.search.done \
+                and self.search.target.stage <= HEIGHTS:
+            return False  # its height steps are flown whatever the vehicle's pace (outside_s bounds them)
         return limit is not None and t - self.phase_started_s > limit
 
     def _lost(self, t: float) -> float:

@@ -12,7 +12,11 @@ range sensor's margin and never more than ``ControllerSettings.search_plan_below
 start height (re-acquiring an entrance never trades more height for it).
 
 :class:`SearchPattern` flies a plan: yaw and height targets tracked on odometry yaw and the measured
-height, a short dwell at each so that a frame or two of the camera (at the measured rate) sees it.
+height, a short dwell at each so that a frame or two of the camera (at the measured rate) sees it, and
+the horizontal position where the search began held on the odometry to within 15 cm (``station``): an
+autopilot that holds only a velocity drifts with gusts and wind, and a search of 40 s drifted 0.9 m
+toward the box in a world of a slow velocity loop (``rig-21-0``), its entrance below the view at every
+step.
 Pure, time passed in.
 """
 
@@ -21,6 +25,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from companion.control.entry import toward
 from companion.geometry import wrap_angle
 from vehicles.base import BodyVelocity, Telemetry
 
@@ -144,6 +149,34 @@ def search_plan(current_yaw_rad: float, current_height_m: float | None, heights:
     return plan + [SearchTarget(wrap_angle(y), home, WIDE) for y in sweep(wide)]
 
 
+@dataclass(frozen=True)
+class Station:
+    """A horizontal position held on the odometry (world NED north, east) to within ``slack_m``: beyond it,
+    P at ``gain_per_s`` on the distance past the slack, at most ``max_m_s`` per axis of the level frame.
+    A drift inside the slack is left alone (a few centimetres change no view; a vehicle corrected for
+    them flew another search, and two random-7 flights that glimpsed their entrance in it no longer did)."""
+
+    north_m: float
+    east_m: float
+    gain_per_s: float = 0.8
+    max_m_s: float = 0.15
+    slack_m: float = 0.15
+
+    @staticmethod
+    def at(tel: Telemetry, gain_per_s: float, max_m_s: float, slack_m: float) -> "Station":
+        return Station(float(tel.position_ned_m[0]), float(tel.position_ned_m[1]), gain_per_s, max_m_s, slack_m)
+
+    def velocity(self, tel: Telemetry) -> tuple[float, float]:
+        """Forward and right (level frame) back toward the station: zero within the slack."""
+        p = tel.position_ned_m
+        d = math.hypot(self.north_m - p[0], self.east_m - p[1])
+        if d <= self.slack_m:
+            return 0.0, 0.0
+        k = self.gain_per_s * (d - self.slack_m) / d  # P on the distance past the slack
+        f, r, _ = toward((self.north_m, self.east_m, p[2]), p, tel.yaw_rad, k, self.max_m_s)
+        return f, r
+
+
 class SearchPattern:
     """Flies a :func:`search_plan`: P control of yaw and height toward each target, a dwell at each."""
 
@@ -151,8 +184,9 @@ class SearchPattern:
     height_tolerance_m = 0.05
 
     def __init__(self, plan: list[SearchTarget], heights: HeightWindow, yaw_rate_rad_s: float,
-                 vertical_m_s: float, dwell_s: float) -> None:
+                 vertical_m_s: float, dwell_s: float, station: Station | None = None) -> None:
         self.plan = plan
+        self.station = station
         self.heights = heights
         self.yaw_rate_rad_s = yaw_rate_rad_s
         self.vertical_m_s = vertical_m_s
@@ -181,7 +215,7 @@ class SearchPattern:
                     self.index += 1
                     self._reached_at = None
                     continue
-                return BodyVelocity(down_m_s=self.heights.guard(0.0, tel.height_m))
+                return self._held(0.0, 0.0, tel)
             self._reached_at = None
             wz = max(-self.yaw_rate_rad_s, min(self.yaw_rate_rad_s, 2.0 * dyaw))
             if abs(dyaw) > self.yaw_tolerance_rad:
@@ -189,5 +223,9 @@ class SearchPattern:
             else:
                 wz = 0.0
             vz = max(-self.vertical_m_s, min(self.vertical_m_s, -1.5 * dh))
-            return BodyVelocity(0.0, 0.0, self.heights.guard(vz, tel.height_m), wz)
-        return BodyVelocity(down_m_s=self.heights.guard(0.0, tel.height_m))
+            return self._held(vz, wz, tel)
+        return self._held(0.0, 0.0, tel)
+
+    def _held(self, down_m_s: float, yaw_rate_rad_s: float, tel: Telemetry) -> BodyVelocity:
+        f, r = (0.0, 0.0) if self.station is None else self.station.velocity(tel)
+        return BodyVelocity(f, r, self.heights.guard(down_m_s, tel.height_m), yaw_rate_rad_s)
