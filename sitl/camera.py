@@ -110,16 +110,16 @@ class Camera:
         """Render the camera now, RGB, without the sensor model (for tests and ground truth): the pinhole
         image of the camera's intrinsics, its distortion not applied."""
         img = self.render_pinhole()
-        p = self._sensor.pad
+        p = self._sensor.render_pad_px
         return img[p:img.shape[0] - p, p:img.shape[1] - p] if p else img
 
     def render_pinhole(self) -> np.ndarray:
         """Render the camera now, RGB: the pinhole image the sensor model takes, padded for the lens's
-        distortion by ``sensor.pad`` px on every side (:func:`sitl.render.pinhole_render_camera`)."""
+        distortion by ``sensor.render_pad_px`` on every side (:func:`sitl.render.pinhole_render_camera`)."""
         if not self.render_enabled:
             raise StateError("this world was built with render=False")
         if self.renderer is None:
-            cm, _ = _render.pinhole_render_camera(self.config.model)
+            cm = _render.padded_camera(self.config.model, self._sensor.render_pad_px)
             self.renderer = _render.CameraRenderer(self.model, self.name, cm.width, cm.height)
         m, d = self.model, self.data
         mujoco.mj_kinematics(m, d)

@@ -109,18 +109,28 @@ def _undistort_map(camera: CameraModel) -> np.ndarray:
     return cv2.undistortPoints(pts, camera.K, camera.dist_coeffs, P=camera.K).reshape(h, w, 2)
 
 
+def _pad_px(camera: CameraModel, und: np.ndarray) -> int:
+    """The padding (px on every side) that holds the source of every distorted pixel of ``und``
+    (:func:`_undistort_map`), 2 px to spare."""
+    over = max(float(-und[..., 0].min()), float(und[..., 0].max() - (camera.width - 1)),
+               float(-und[..., 1].min()), float(und[..., 1].max() - (camera.height - 1)), 0.0)
+    return int(math.ceil(over)) + 2
+
+
+def padded_camera(camera: CameraModel, pad_px: int) -> CameraModel:
+    """``camera``'s pinhole intrinsics on an image ``pad_px`` wider on every side (``camera`` at 0)."""
+    if pad_px == 0:
+        return camera
+    return CameraModel(camera.fx, camera.fy, camera.cx + pad_px, camera.cy + pad_px, camera.width + 2 * pad_px,
+                       camera.height + 2 * pad_px)
+
+
 def pinhole_render_camera(camera: CameraModel) -> tuple[CameraModel, int]:
     """The pinhole camera to render for ``camera`` and its padding (px on every side): ``camera`` itself
     (pad 0) without distortion; with it, the same intrinsics on an image wider and taller by twice the
     padding, which holds the source of every distorted pixel (2 px to spare)."""
-    if not _distorted(camera):
-        return camera, 0
-    und = _undistort_map(camera)
-    over = max(float(-und[..., 0].min()), float(und[..., 0].max() - (camera.width - 1)),
-               float(-und[..., 1].min()), float(und[..., 1].max() - (camera.height - 1)), 0.0)
-    pad = int(math.ceil(over)) + 2
-    return CameraModel(camera.fx, camera.fy, camera.cx + pad, camera.cy + pad, camera.width + 2 * pad,
-                       camera.height + 2 * pad), pad
+    pad = _pad_px(camera, _undistort_map(camera)) if _distorted(camera) else 0
+    return padded_camera(camera, pad), pad
 
 
 def mujoco_camera_attributes(camera: CameraModel) -> dict[str, str]:
@@ -254,16 +264,17 @@ class SensorModel:
         self._bank = bank
         self._noise: list[np.ndarray] | None = None  # drawn on first use (worlds without a camera skip it)
         self._maps = None
-        self.pad = 0  # px on every side of the renders apply() takes (pinhole_render_camera)
+        self.render_pad_px = 0  # px on every side of the renders apply() takes (pinhole_render_camera)
         if _distorted(m):
             # for each distorted output pixel, where it comes from in the (padded) pinhole render
-            _, self.pad = pinhole_render_camera(m)
-            und = _undistort_map(m) + self.pad
+            und = _undistort_map(m)
+            self.render_pad_px = _pad_px(m, und)
+            und += self.render_pad_px
             self._maps = (und[..., 0].astype(np.float32), und[..., 1].astype(np.float32))
 
     def apply(self, rgb: np.ndarray, t_s: float, flow_px_s: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
         """The delivered BGR image for the clean render ``rgb`` exposed at ``t_s`` (the pinhole render of
-        :func:`pinhole_render_camera`'s camera: padded by :attr:`pad` when the lens distorts).
+        :func:`pinhole_render_camera`'s camera: padded by :attr:`render_pad_px` when the lens distorts).
 
         ``flow_px_s`` is the image motion (u, v) in pixels per second near the image centre, used for the
         motion blur over ``exposure_time_s``.

@@ -26,8 +26,8 @@ camera intrinsics (focal length 0.8-1.25 x the paper's, the principal point up t
 radial distortion), the camera tilted -8..+6 deg on its mount and up to 6 cm ahead of the body's centre,
 another airframe's dynamics (velocity loop 0.25-0.7 s, vertical 0.2-0.5 s, yaw 0.08-0.25 s, tilt limit
 18-30 deg, drag 0.6-1.6 x, mass 0.07-0.10 kg), and another entrance (0.42-0.60 m wide at an aspect of
-1.5-1.9, the box grown with a wider one).  The mission is told the rig as a user configures it (the camera model
-and mount, the entrance and box sizes); the dynamics it is not told.
+1.5-1.9, the box grown with a wider one).  The mission is told the rig as a user configures it (the camera
+model and mount, the entrance and box sizes); the dynamics it is not told.
 """
 
 from __future__ import annotations
@@ -51,7 +51,8 @@ from sitl.scenarios.schema import (
     WindConfig,
 )
 
-__all__ = ["DARK_ROOM_ALBEDO", "HARD_RANGES", "RIG_RANGES", "dark_room_scenarios", "hard_scenarios", "rig_scenarios"]
+__all__ = ["DARK_ROOM_ALBEDO", "HARD_RANGES", "RIG_RANGES", "dark_room_scenarios", "hard_scenarios",
+           "rig_scenarios"]
 
 #: The ranges of the family (SI units; angles in radians).
 HARD_RANGES = {
