@@ -130,9 +130,9 @@ def test_part1_checks_the_face_of_the_box_the_config_names_not_the_papers():
     """A box larger than the paper's (89 x 89 x 142 cm around a 57 x 37 cm entrance, as a user's config
     says): the face check looks for that box's face around the opening.  Before the mission passed its
     ``config.box`` on, Part 1 looked for the paper's 75 cm face, found none, and hard-21-0 flown with
-    rig-21-0's entrance and box searched until its time-out with the entrance in view (it passes now).  From 1.2-2.4 m on the box's axis and
-    0.3 m to either side: every frame found (centre within 5 px, depth within 5 %) with the box, none
-    with the paper's; the mission hands its config's box to Part 1."""
+    rig-21-0's entrance and box searched until its time-out with the entrance in view (it passes now).
+    From 1.2-2.4 m on the box's axis and 0.3 m to either side: every frame found (centre within 5 px,
+    depth within 5 %) with the box, none with the paper's; the mission hands its config's box to Part 1."""
     from companion.config import Box, MissionConfig
     from companion.mission import _Mission
     from sitl.scenarios.schema import BoxPlacement, Scenario

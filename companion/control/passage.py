@@ -565,8 +565,7 @@ class PassageController(LeavingPhases):
         limit = {Phase.TAKEOFF: to.takeoff_s, Phase.SEARCH: to.search_s, Phase.ALIGN: to.align_s,
                  Phase.ENTER: to.enter_s, Phase.TURN: to.turn_s, Phase.ALIGN_EXIT: to.align_exit_s,
                  Phase.EXIT: to.exit_s}.get(self.phase)
-        if self.phase is Phase.SEARCH and self.search is not None and not self.search.done \
-                and self.search.target.stage <= HEIGHTS:
+        if self.phase is Phase.SEARCH and self.search is not None and self.search.flying_heights:
             return False  # its height steps are flown whatever the vehicle's pace (outside_s bounds them)
         return limit is not None and t - self.phase_started_s > limit
 

@@ -158,9 +158,9 @@ class Station:
 
     north_m: float
     east_m: float
-    gain_per_s: float = 0.8
-    max_m_s: float = 0.15
-    slack_m: float = 0.15
+    gain_per_s: float
+    max_m_s: float
+    slack_m: float
 
     @staticmethod
     def at(tel: Telemetry, gain_per_s: float, max_m_s: float, slack_m: float) -> "Station":
@@ -201,6 +201,11 @@ class SearchPattern:
     @property
     def target(self) -> SearchTarget | None:
         return None if self.done else self.plan[self.index]
+
+    @property
+    def flying_heights(self) -> bool:
+        """Still in its narrow swings or its height steps (not yet at the wide sweeps, not done)."""
+        return not self.done and self.plan[self.index].stage <= HEIGHTS
 
     def command(self, tel: Telemetry, t: float) -> BodyVelocity:
         """The velocity for this tick (hover once the plan is exhausted)."""
