@@ -4,7 +4,8 @@
 
 * one control tick per camera frame; the newest frame only: frames older than ``max_frame_age_s`` on
   the vehicle clock are dropped and counted (``stale_frames``), as are frames the backend skipped
-  because the loop was slower than the camera (gaps in ``Frame.seq``: ``skipped_frames``);
+  because the loop was slower than the camera (gaps in ``Frame.seq``: ``skipped_frames``); a phase that
+  flies velocity commands without vision (the moves into and out of the box) still ticks on frames;
 * vision runs in a worker thread, off the event loop, so telemetry and command I/O keep flowing;
 * timestamps end to end: each tick logs the frame's exposure time, its age when it arrived, the
   vision time and the frame-to-command latency (wall clock, excluding the camera's own latency);
@@ -275,6 +276,7 @@ class _Mission:
         self._vision_mode = "none"
         self.ended: str | None = None  # "cancelled", "error" or "crashed" when an exception ended the flight
         self._in_flight: tuple | None = None  # the tick whose action is being executed, for the log
+        self._velocity_sent = False  # the last tick sent a velocity command (not an action)
 
     async def run(self) -> FlightResult:
         frames = self.vehicle.frames().__aiter__()
@@ -339,7 +341,13 @@ class _Mission:
         vision_ms = None
         t_frame_wall = time.perf_counter()
         self._vision_mode = ctl.vision  # logged with the tick: replays run the same vision on the frame
-        if ctl.vision != "none":
+        if ctl.vision == "none" and self._velocity_sent:
+            # velocity commands without vision (the tracked moves into and out of the box): the next frame is
+            # the tick's clock, so that they go out at the camera's rate (without it the loop spun, never
+            # letting time pass)
+            frame = await frames.__anext__()
+            self._count_skips(frame)
+        elif ctl.vision != "none":
             frame = await frames.__anext__()
             t_frame_wall = time.perf_counter()
             now = self.vehicle.clock()
@@ -374,7 +382,9 @@ class _Mission:
         decision = ctl.step(obs, tel, now, frame_time_s=frame.time_s if vision_ms is not None else None)
         info = ctl.info  # what the decision was made on, before an action moves the phase on
         self._in_flight = (frame, obs, tel, now, info, decision, vision_ms, None)
-        latency_ms = await self._execute(decision, t_frame_wall if frame is not None else None)
+        latency_ms = await self._execute(decision, t_frame_wall if frame is not None and self._vision_mode != "none"
+                                         else None)
+        self._velocity_sent = isinstance(decision, Velocity)
         self._in_flight = None
         self._record(frame, obs, tel, now, info, decision, vision_ms, latency_ms)
 

@@ -200,9 +200,12 @@ class InnerLoop:
 
     def update(self, sp: tuple[float, float, float, float], v_est: tuple[float, float, float],
                roll: float, pitch: float, rates: tuple[float, float, float],
-               thrust_ratio_hint: float = 1.0) -> tuple[float, tuple[float, float, float]]:
+               thrust_ratio_hint: float = 1.0, landing: bool = False) -> tuple[float, tuple[float, float, float]]:
         """One control step.  ``sp`` = (forward, right, down, yaw rate), ``v_est`` the estimated level-frame
-        velocity, ``rates`` the body angular velocity (p, q, r).  Returns (thrust N, body torque N m)."""
+        velocity, ``rates`` the body angular velocity (p, q, r).  Returns (thrust N, body torque N m).
+        ``landing``: the vertical integral also runs while the vehicle stays put short of its descent
+        setpoint (a landing's: held up by the ground effect and an integral left from the flight, a vehicle
+        hovered 4-7 cm above the floor until the landing timed out)."""
         c, dt = self.c, self.dt
         vf_sp, vr_sp, vd_sp, r_sp = sp
         h = math.hypot(vf_sp, vr_sp)
@@ -225,7 +228,7 @@ class InnerLoop:
             # integral rejects wind and model errors without winding up during steps)
             self.i_f = _clip(self.i_f + ef * dt, -1.0, 1.0)
             self.i_r = _clip(self.i_r + er * dt, -1.0, 1.0)
-        if abs(ed) < 0.05:
+        if abs(ed) < 0.05 or (landing and abs(v_est[2]) < 0.05):
             self.i_d = _clip(self.i_d + ed * dt, -1.0, 1.0)
         pitch_sp = math.atan2(-af, G)
         roll_sp = math.atan2(ar * math.cos(pitch_sp), G)

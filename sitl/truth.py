@@ -72,7 +72,10 @@ class Truth:
       ``min_clearance_m`` (+ time, surface): its minimum since the start (negative = penetration);
     * ``inside_box``: the vehicle centre is in the cavity; ``fully_inside``: the whole hull is;
       ``entered``: it has been fully inside; ``exited``/``passed_through``: after that it was fully out
-      in front of the entrance again.
+      in front of the entrance again;
+    * ``entry_offset_m`` / ``exit_offset_m``: where the vehicle centre crossed the entrance plane (box
+      frame: right and down of the entrance centre), first on the way in, last on the way out (None until
+      it has).
     """
 
     collisions: list[Collision] = field(default_factory=list)
@@ -86,6 +89,8 @@ class Truth:
     exited: bool = False
     entered_time_s: float = math.nan
     exited_time_s: float = math.nan
+    entry_offset_m: tuple[float, float] | None = None
+    exit_offset_m: tuple[float, float] | None = None
 
     @property
     def passed_through(self) -> bool:
@@ -144,6 +149,7 @@ class TruthTracker:
         self._surface = ""
         self._v_start = (0.0, 0.0, 0.0)
         self._airborne = False
+        self._last_box_x: float | None = None  # the vehicle centre's box-frame x at the last period
 
     # -- per control period ---------------------------------------------------------------------------
     def begin_period(self, v_start: tuple[float, float, float], airborne: bool) -> None:
@@ -261,4 +267,11 @@ class TruthTracker:
         if tr.entered and not tr.exited and bx + ext[0] < 0.0:
             tr.exited = True
             tr.exited_time_s = t
+        last = self._last_box_x
+        if last is not None and (last < 0.0) != (bx < 0.0) and abs(by) < self.layout.W / 2:
+            if bx >= 0.0 and tr.entry_offset_m is None:
+                tr.entry_offset_m = (by, bz)
+            elif bx < 0.0:
+                tr.exit_offset_m = (by, bz)
+        self._last_box_x = bx
         return inside

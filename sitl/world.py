@@ -349,7 +349,8 @@ class World:
         if on:
             sp = ap.setpoint(t, self.range_down_m, vz, yaw_rate)
             ratio, wfx, wfy, _ = self._aero(R)
-            thrust, tau = self.inner.update(sp, self.odometry.velocity_body, roll, pitch, (wp, wq, wr))
+            thrust, tau = self.inner.update(sp, self.odometry.velocity_body, roll, pitch, (wp, wq, wr),
+                                            landing=ap.mode is Mode.LAND)
             T = thrust * ratio
             fx = -r02 * T + wfx * T
             fy = -r12 * T + wfy * T

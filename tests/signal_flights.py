@@ -28,17 +28,17 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: Target phase -> (the log shows a row of this phase, then ``cond``; the extra random delay range in s).
 #: Phase ``None``: the log file exists (the mission has started: the take-off is under way).  ``cond``:
-#: ``"action"`` the row is an action's (written when the action is done), ``"quiet"`` then no new row for
-#: :data:`QUIET_S` (an odometry move is under way), ``None`` the row itself.
+#: ``"quiet"`` then no new row for :data:`QUIET_S` (an action is under way: the turn after ENTER's ticks,
+#: the landing after EXIT's), ``None`` the row itself.
 TRIGGERS: dict[str, tuple[str | None, str | None, tuple[float, float]]] = {
     "TAKEOFF": (None, None, (0.0, 0.1)),
     "SEARCH": ("TAKEOFF", None, (0.0, 0.6)),
     "ALIGN": ("ALIGN", None, (0.0, 0.8)),
     "ENTER": ("ENTER", None, (0.0, 0.5)),
-    "TURN": ("ENTER", "action", (0.0, 0.3)),
+    "TURN": ("ENTER", "quiet", (0.0, 0.3)),
     "ALIGN_EXIT": ("TURN", None, (0.0, 0.3)),
-    "EXIT": ("ALIGN_EXIT", "quiet", (0.0, 0.4)),
-    "LAND": ("EXIT", None, (0.0, 0.4)),
+    "EXIT": ("EXIT", None, (0.0, 0.4)),
+    "LAND": ("EXIT", "quiet", (0.0, 0.4)),
 }
 QUIET_S = 0.15
 PHASES = list(TRIGGERS)
@@ -114,7 +114,7 @@ def fly_and_signal(tmp: Path, target: str, sig: signal.Signals, rng: random.Rand
             now = time.monotonic()
             if new:
                 last_row_at = now
-            if seen_at is None and any(r["phase"] == after and (cond != "action" or "action" in r) for r in new):
+            if seen_at is None and any(r["phase"] == after for r in new):
                 seen_at = now
             if seen_at is not None and (cond != "quiet" or now - last_row_at >= QUIET_S):
                 break

@@ -16,7 +16,7 @@ from companion.config import MissionConfig
 from companion.flightlog import read_log
 from companion.mission import fly
 from sitl.scenarios import resolve
-from vehicles.base import VehicleError
+from vehicles.base import VehicleError, VehicleTimeout
 from vehicles.sim import SimVehicle
 
 pytestmark = pytest.mark.slow
@@ -48,6 +48,14 @@ def test_paper_1_flies_in_and_out_without_touching(tmp_path):
     assert 1.55 < aligned[-1]["depth_m"] < 1.65
     exit_rows = [r for r in rows if r["phase"] == "ALIGN_EXIT" and r.get("obs")]
     assert exit_rows and 0.7 < exit_rows[-1]["depth_m"] < 0.95
+    # the moves into the box and out of it are flown by the mission, a velocity command on every frame
+    for phase in ("ENTER", "EXIT"):
+        blind = [r for r in rows if r["phase"] == phase and r.get("vision") == "none"]
+        assert len(blind) > 40 and all("cmd" in r for r in blind)
+        assert [r["frame_seq"] for r in blind] == sorted({r["frame_seq"] for r in blind})
+        steps = [b["t_s"] - a["t_s"] for a, b in zip(blind, blind[1:])]
+        assert max(steps) < 0.1 and sorted(steps)[len(steps) // 2] == pytest.approx(1 / 30, abs=0.01)
+    assert abs(summary["entry_offset_m"][0]) < 0.03 and abs(summary["exit_offset_m"][0]) < 0.03
     assert json.loads((out / "summary.json").read_text())["success"] is True
 
 
@@ -70,34 +78,66 @@ def test_the_exit_is_predicted_at_the_height_the_box_floor_gives(tmp_path):
     off as the vehicle enters, more by the half turn.  Predicted from the odometry alone, the exit was never
     found (no answer for 5 s, then a retrace into the box's wall, 2 contacts).  Inside the box the range
     sensor reads the box's floor, a known height below the opening: predicted at that height, the exit is
-    within 21 px of the answer in the first four frames, and the flight leaves by the exit."""
+    a median of 14 px from the answer over the first four frames (the first, exposed as the turn ended,
+    35 px), and the flight leaves by the exit."""
     base = resolve("paper-1")[0]
     scenario = base.replace(odometry=dataclasses.replace(base.odometry, vertical_bias_std_m_s=0.025))
     summary = asyncio.run(fly_scenario(scenario, tmp_path / "f", MissionConfig(), video=False, mcap=False))
     assert summary["success"], summary["reason"]
     assert summary["exit_by"] == "exit" and summary["collisions"] == 0
     rows = [r for r in read_log(tmp_path / "f" / "log.jsonl") if r["phase"] == "ALIGN_EXIT" and r.get("obs")]
-    assert max(r["obs"]["prior_offset_px"] for r in rows[:4]) < 21.0
+    offsets = sorted(r["obs"]["prior_offset_px"] for r in rows[:4])
+    assert (offsets[1] + offsets[2]) / 2 < 16.0 and offsets[-1] < 40.0
 
 
-class FailingMove(SimVehicle):
-    """The real SITL vehicle whose odometry move fails: the autopilot refuses the waypoint."""
+class FailingOnTheWayIn(SimVehicle):
+    """The real SITL vehicle whose autopilot refuses velocity setpoints once it is 0.6 m from the entrance
+    (offboard lost as ENTER's move into the box begins)."""
 
-    async def move_relative(self, *args, **kwargs):
-        raise VehicleError("odometry move refused (injected)")
+    async def send_velocity(self, command):
+        if self.true_pose().position_ned_m[0] > 3.5 - 0.6:
+            raise VehicleError("velocity setpoint refused (injected)")
+        await super().send_velocity(command)
+
+
+class StuckLanding(SimVehicle):
+    """The real SITL vehicle that cannot touch down (as one pinned against the box's wall by its
+    position hold): the landing holds where it is and times out."""
+
+    async def land(self):
+        await self.hold()
+        raise VehicleTimeout("land did not finish (injected)")
+
+
+def test_a_landing_that_never_finishes_keeps_the_flights_summary(tmp_path, monkeypatch):
+    """The flight fails (its mission time-out), its landing and the landing on the way out of the vehicle's
+    context fail too: the sweep still gets the flight's own summary, scored, with what happened after it
+    (before, the second landing's error replaced it by a "crashed" line without a reason of the flight's)."""
+    import vehicles.sim
+
+    monkeypatch.setattr(vehicles.sim, "SimVehicle", StuckLanding)
+    scenario = resolve("paper-1")[0]
+    config = dataclasses.replace(MissionConfig(), timeouts=dataclasses.replace(MissionConfig().timeouts,
+                                                                               mission_s=6.0))
+    summary = asyncio.run(fly_scenario(scenario, tmp_path / "f", config, video=False, mcap=False))
+    assert not summary["success"] and summary["ended"] == "failed"
+    assert "timeouts.mission_s" in summary["reason"] and summary["phase"] in ("SEARCH", "ALIGN")
+    assert summary["landed"] is False and summary["final_height_m"] > 0.5 and summary["collisions"] == 0
+    assert summary["after_flight"] == "VehicleTimeout: land did not finish (injected)"
+    assert json.loads((tmp_path / "f" / "summary.json").read_text())["after_flight"] == summary["after_flight"]
 
 
 def test_vehicle_error_mid_flight_ends_in_a_landing():
     scenario = resolve("paper-1")[0]
 
     async def go():
-        async with FailingMove(scenario) as vehicle:
+        async with FailingOnTheWayIn(scenario) as vehicle:
             result = await fly(vehicle, mission_config(scenario))
             return result, vehicle.flying, vehicle.true_pose(), vehicle.truth
 
     result, flying, pose, truth = asyncio.run(go())
     assert not result.success and "refused (injected)" in result.reason
-    assert result.phase == "ENTER"
+    assert result.phase == "ENTER" and result.to_json()["ended"] == "error"
     assert not flying and pose.position_ned_m[2] > -0.05  # on the floor, in front of the box
     assert pose.position_ned_m[0] < 3.4 and not truth.collided
 

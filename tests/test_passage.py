@@ -6,6 +6,8 @@ from dataclasses import replace
 import pytest
 
 from companion.config import MissionConfig
+from companion.control.entry import rot_z2
+from companion.control.track import track
 from companion.control.passage import Hold, Land, Move, PassageController, Phase, Takeoff, Turn, Velocity
 from tests.scripted import observation, telemetry
 from vehicles.base import HOVER
@@ -99,6 +101,27 @@ def test_aligned_is_decided_on_the_filtered_errors_over_the_settling_time():
     assert d.command.forward_m_s > 0.2
 
 
+def fly_tracked(c, tel, t, dt=1 / 30, gust_right_m_s=0.0):
+    """Fly the controller's own move (ENTER's into the box, EXIT's out) on an ideal vehicle that does what
+    it is told from ``tel`` on (pushed right by ``gust_right_m_s``): the decision it ends with, the time,
+    the telemetry then and the largest offset from the move's line."""
+    phase, (x, y, z), yaw = c.phase, tel.position_ned_m, tel.yaw_rad
+    worst, v = 0.0, (0.0, 0.0, 0.0)
+    for _ in range(2000):
+        tel = telemetry(t, position_ned_m=(x, y, z), yaw_rad=yaw, velocity_body_m_s=v)
+        d = c.step(None, tel, t)
+        if not isinstance(d, Velocity) or c.phase is not phase:
+            return d, t, tel, worst
+        if c._tracker is not None:
+            worst = max(worst, track(c._tracker.start, c._tracker.end, (x, y, z), yaw, c._tracker.gains).off_m)
+        cmd = d.command
+        v = (cmd.forward_m_s, cmd.right_m_s + gust_right_m_s, cmd.down_m_s)
+        n, e = rot_z2(yaw, v[0], v[1])
+        x, y, z, yaw = x + n * dt, y + e * dt, z + cmd.down_m_s * dt, yaw + cmd.yaw_rate_rad_s * dt
+        t += dt
+    raise AssertionError("the tracked move never ended")
+
+
 def test_enter_servo_then_blind_move_to_the_middle_of_the_box():
     c = started(Phase.ALIGN)
     feed(c, observation(1.6, right_m=0.01, down_m=-0.01), 2.2, 3.5)
@@ -115,17 +138,24 @@ def test_enter_servo_then_blind_move_to_the_middle_of_the_box():
     # Close: the rest is an odometry move through the entrance centre to the middle of the box's depth.
     for k in range(5):
         d = c.step(observation(0.75, right_m=0.0), at(0.85), 4.0 + k / 30, frame_time_s=3.88 + k / 30)
-    move = c.step(observation(0.62), at(0.98), 4.3, frame_time_s=4.18)
-    assert isinstance(move, Move) and c.vision == "none"
+    d = c.step(observation(0.62), at(0.98), 4.3, frame_time_s=4.18)
+    assert isinstance(d, Velocity) and c.vision == "none"
     turn_at = c._turn_point_m()
     assert turn_at == pytest.approx(0.5 * (0.01 + 1.19), abs=1e-6)  # walls 1 cm, radius 12 cm: 0.60 m
-    # From where it stands to centre + 0.6 m along the line of entry (the squared-up heading).
+    # Along the line of entry (the squared-up heading) through the entrance centre to centre + 0.6 m, flown
+    # by the controller itself: straight on at the move speed, back onto the line from 2 cm aside.
     centre = c.entry.centre
     assert centre[0] == pytest.approx(1.6, abs=0.02) and abs(centre[1]) < 0.03
-    assert move.forward_m == pytest.approx(centre[0] + turn_at - 0.98, abs=1e-6)
-    assert abs(move.right_m) < 0.03
-    with pytest.raises(RuntimeError):
-        c.step(None, TEL, 4.4)  # the move is pending
+    assert d.command.forward_m_s == pytest.approx(c.settings.enter_move_speed_m_s, abs=0.01)
+    aside = c.step(None, at(1.0, centre[1] - 0.02), 4.33)
+    assert aside.command.right_m_s == pytest.approx(1.2 * 0.02, abs=2e-3)
+    turn, t, tel, worst = fly_tracked(c, at(1.0, centre[1] - 0.02), 4.36, gust_right_m_s=-0.03)
+    assert isinstance(turn, Turn) and c.phase is Phase.TURN
+    assert tel.position_ned_m[0] == pytest.approx(centre[0] + turn_at, abs=0.05)
+    # pushed 3 cm/s to the left all along, it held within 2.5 cm of the line (P 1.2 /s): no need to get
+    # back onto it before the turn
+    assert abs(tel.position_ned_m[1] - centre[1]) < 0.026 and worst < 0.026
+    assert t - 4.36 < 4.0  # 1.2 m at 0.5 m/s, slowing over its last half metre
 
 
 def verdict(obs, confirmed: bool, contradicted: bool = False):
@@ -170,7 +200,8 @@ def test_enter_does_not_steer_on_a_contradicted_entrance():
     assert isinstance(d, Velocity) and d.command.right_m_s == 0.0 and d.command.yaw_rate_rad_s == 0.0
     d, _ = feed(c, aside, 3.63, 5.0)
     # then blind, on the estimate ALIGN committed to (dead ahead at 1.6 m), not 10 cm aside
-    assert isinstance(d, Move) and abs(d.right_m) < 0.01 and c.entry.centre[1] == pytest.approx(0.0, abs=0.01)
+    assert c.vision == "none" and abs(d.command.right_m_s) < 0.01 and d.command.forward_m_s > 0.4
+    assert c.entry.centre[1] == pytest.approx(0.0, abs=0.01)
     # the same detection not contradicted is steered on
     c = entering()
     d = c.step(verdict(observation(1.3, right_m=0.1), confirmed=True), TEL, 3.6, frame_time_s=3.48)
@@ -237,11 +268,9 @@ def walk_to_align_exit() -> PassageController:
     c = started(Phase.ALIGN, 0.0)
     feed(c, observation(1.6), 3.0, 4.0)
     assert c.phase is Phase.ENTER
-    move = c.step(None, TEL, 4.0)  # the entrance out of view at once: blind from here
-    move = move if isinstance(move, Move) else c.step(None, TEL, 4.5)
-    assert isinstance(move, Move)
-    c.action_done(10.0)
-    assert isinstance(c.step(None, TEL, 10.0), Turn)
+    c.step(None, TEL, 4.0)  # the entrance out of view at once: blind from here
+    turn, t, _, _ = fly_tracked(c, TEL, 4.5)
+    assert isinstance(turn, Turn) and t < 11.0
     c.action_done(14.0)
     assert c.phase is Phase.ALIGN_EXIT
     return c
@@ -253,12 +282,12 @@ def test_full_mission_sequence_succeeds():
     facing = telemetry(14.1, yaw_rad=math.pi)  # turned round
     d = c.step(observation(1.2, source="homography"), facing, 14.1)
     assert d.command.forward_m_s > 0 and d.command.yaw_rate_rad_s == 0.0  # no yaw control inside
-    move, _ = feed(c, observation(0.83, source="homography"), 14.2, 15.5, tel=facing)
-    assert c.phase is Phase.EXIT and isinstance(move, Move)
-    assert move.forward_m == pytest.approx(0.83 + 0.5 + CFG.airframe.radius_m, abs=1e-3)
-    c.action_done(20.0)
-    assert c.phase is Phase.LAND and c.outcome.success and c.outcome.exit_by == "exit"
-    assert isinstance(c.step(None, TEL, 20.0), Land)
+    d, t = feed(c, observation(0.83, source="homography"), 14.2, 15.5, tel=facing)
+    assert c.phase is Phase.EXIT and d.command.forward_m_s == pytest.approx(c.settings.exit_speed_m_s)
+    land, t, tel, _ = fly_tracked(c, facing, t)
+    assert isinstance(land, Land) and c.phase is Phase.LAND and c.outcome.success and c.outcome.exit_by == "exit"
+    # out along the exit axis (south) to 0.83 m + the clearance + the airframe's radius
+    assert -tel.position_ned_m[0] == pytest.approx(0.83 + 0.5 + CFG.airframe.radius_m, abs=0.05)
     c.action_done(22.0)
     assert c.finished
     phases = [p for p, _ in c.phase_log]
@@ -271,12 +300,12 @@ def test_end_action_hold():
 
     c = PassageController(replace(CFG, end_action="hold"))
     c.step(None, TEL, 0.0)
+    c.action_done(1.0)
     c.phase = Phase.EXIT
     c._exit = (0.8, 0.0, 0.0)
-    c.pending = Move(1.0, 0, 0, 0.3)
-    c.action_done(5.0)
-    assert c.phase is Phase.HOLD
-    assert isinstance(c.step(None, TEL, 5.0), Hold)
+    assert isinstance(c.step(None, TEL, 5.0), Velocity)
+    hold, _, _, _ = fly_tracked(c, TEL, 5.0)
+    assert isinstance(hold, Hold) and c.phase is Phase.HOLD and c.outcome.success
 
 
 def test_turn_is_half_a_turn_whatever_pnp_says():
@@ -289,9 +318,7 @@ def test_turn_is_half_a_turn_whatever_pnp_says():
     obs = replace(observation(1.6), pose=pose)  # IPPE's ambiguous yaw near square-on views is not trusted
     feed(c, obs, 3.0, 4.0)
     assert isinstance(c.step(None, TEL, 4.0), Velocity)  # one frame without the entrance: keep the line
-    assert isinstance(c.step(None, TEL, 4.5), Move)
-    c.action_done(9.0)
-    turn = c.step(None, TEL, 9.0)
+    turn, _, _, _ = fly_tracked(c, TEL, 4.5)
     assert turn.yaw_rad == pytest.approx(math.pi)
     assert turn.rate_rad_s == pytest.approx(math.radians(90))
 
@@ -497,10 +524,9 @@ def test_exit_not_seen_holds_searches_in_place_then_retraces_the_entry_path():
 def test_wandered_off_the_line_after_the_blind_move_gets_back_on_it_before_turning():
     c = started(Phase.ALIGN, 0.0)
     feed(c, observation(1.6), 3.0, 4.0)
-    move = c.step(None, TEL, 4.0)
-    move = move if isinstance(move, Move) else c.step(None, TEL, 4.5)
-    c.action_done(10.0)
-    # odometry: 6 cm to the east of the entry line (the vehicle faces north, into the box) and 2 cm high
+    c.step(None, TEL, 4.0)
+    # the move ends at the turning point 6 cm to the east of the entry line (the vehicle faces north, into
+    # the box) and 2 cm high: swung aside by the box's turbulence
     x, y, z = c.entry.point(0.6)
     back = c.step(None, telemetry(10.0, position_ned_m=(x, y + 0.06, z - 0.02)), 10.0)
     assert isinstance(back, Move) and c.phase is Phase.TURN
@@ -581,11 +607,16 @@ def test_exit_move_runs_along_the_exit_axis():
     dyaw = math.radians(4.0)                                  # within the 5 deg heading tolerance
     tel = inside_telemetry(14.1, c, 0.6, yaw=c._exit_heading + dyaw)
     on_axis = observation(0.8 * math.cos(dyaw), right_m=-0.8 * math.sin(dyaw), source="homography")
-    move, _ = feed(c, on_axis, 14.1, 16.0, tel=tel)
-    assert c.phase is Phase.EXIT and isinstance(move, Move)
+    d, t = feed(c, on_axis, 14.1, 16.0, tel=tel)
+    assert c.phase is Phase.EXIT
+    assert math.atan2(d.command.right_m_s, d.command.forward_m_s) == pytest.approx(-dyaw, abs=1e-6)  # 4 deg undone
+    land, _, end, worst = fly_tracked(c, tel, t)
+    assert isinstance(land, Land) and c.outcome.success
+    # out along the exit axis (south, the entry line turned round) through the exit 0.8 m ahead, to the
+    # clearance beyond it, held on that line
     out = 0.8 + 0.5 + CFG.airframe.radius_m
-    assert move.forward_m == pytest.approx(out * math.cos(dyaw), abs=0.01)
-    assert move.right_m == pytest.approx(-out * math.sin(dyaw), abs=0.01)  # the heading's 4 deg undone
+    assert end.position_ned_m[0] == pytest.approx(tel.position_ned_m[0] - out, abs=0.05)
+    assert abs(end.position_ned_m[1] - tel.position_ned_m[1]) < 0.005 and worst < 0.005
 
 
 def test_range_sensor_inside_the_box_corrects_the_odometry_height_for_the_retrace():
@@ -661,7 +692,7 @@ def test_align_exit_held_off_the_thresholds_exits_after_the_patience_on_wider_on
     assert c.phase is Phase.ALIGN_EXIT
     d, t = feed(c, off, 34.0, 14.0 + CFG.timeouts.align_exit_s + 1.0, dt=1 / 6, tel=tel)
     # out by the exit once the limit has grown past 2.2 cm (x 1.47 after 29 s), well before the retrace
-    assert c.phase is Phase.EXIT and isinstance(d, Move) and 14.0 + 29.0 < t < 14.0 + 33.0
+    assert c.phase is Phase.EXIT and isinstance(d, Velocity) and 14.0 + 29.0 < t < 14.0 + 33.0
 
 
 def test_align_timeout_and_mission_timeout():
@@ -699,10 +730,11 @@ def test_failed_action_lands():
     c = started(Phase.ALIGN)
     feed(c, observation(1.6), 3.0, 4.0)
     c.step(None, TEL, 4.0)
-    assert isinstance(c.step(None, TEL, 4.5), Move)
-    c.action_failed(5.0, RuntimeError("odometry lost"))
+    turn, t, _, _ = fly_tracked(c, TEL, 4.5)
+    assert isinstance(turn, Turn)
+    c.action_failed(t + 1.0, RuntimeError("odometry lost"))
     assert c.phase is Phase.LAND and not c.outcome.success
-    assert "Move failed: odometry lost" in c.outcome.reason
+    assert "Turn failed: odometry lost" in c.outcome.reason
     assert isinstance(c.step(None, TEL, 5.1), Land)
     c.action_failed(6.0, RuntimeError("motor"))
     assert c.finished and not c.outcome.success

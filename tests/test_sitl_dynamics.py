@@ -233,6 +233,21 @@ def test_land_and_emergency_stop():
     assert w.autopilot.mode is Mode.ESTOP and w.truth.collisions == []
 
 
+def test_a_landing_pushes_through_the_ground_effect_whatever_integral_the_flight_left():
+    """A vertical integral left by the flight that holds 0.25 m/s^2 of thrust up (an odometry's vertical
+    bias leaves such), a slow vehicle (92 g, vertical loop 0.49 s; rig-24-10's): the descent's error stays
+    above the band the integral runs in, and the vehicle hovered 4-8 cm above the floor until the landing
+    timed out.  The landing's integral runs while the vehicle stays put: down in 12 s."""
+    rig = dataclasses.replace(FREE.vehicle, mass_kg=0.092, velocity_time_constant_s=0.567,
+                              vertical_time_constant_s=0.487)
+    w = hovering(dataclasses.replace(FREE, vehicle=rig))
+    w.inner.i_d = -0.1
+    w.land()
+    assert w.run_until(lambda: w.autopilot.done, 20.0)
+    assert w.autopilot.mode is Mode.OFF and w.time_s < 1.5 + 12.0
+    assert w.pose().position_ned_m[2] == pytest.approx(-0.03, abs=0.006)
+
+
 def test_physics_is_deterministic_under_a_seed():
     sc = dataclasses.replace(FREE, odometry=OdometryConfig(), wind=WindConfig(gust_std_m_s=0.1))
 

@@ -111,6 +111,9 @@ def test_flying_through_the_centre_of_the_entrance_is_clean():
     w.run_for(6.0)                                   # and back out
     assert t.collisions == [] and t.exited and t.passed_through and not t.inside_box
     assert t.exited_time_s > t.entered_time_s
+    # where it crossed the entrance plane, right and down of the entrance centre, in and out
+    assert t.entry_offset_m == pytest.approx((p[1], p[2] + 1.0), abs=0.01)
+    assert t.exit_offset_m == pytest.approx(t.entry_offset_m, abs=0.02)
 
 
 def test_poses_reported_by_an_external_autopilot_are_scored_as_a_flight():
@@ -125,6 +128,7 @@ def test_poses_reported_by_an_external_autopilot_are_scored_as_a_flight():
     assert t.collisions == [] and t.passed_through
     assert t.min_clearance_m == pytest.approx(min(0.14 - 0.025, 0.24 - 0.085), abs=0.008)
     assert t.exited_time_s > t.entered_time_s > 0
+    assert t.entry_offset_m == pytest.approx((0.0, 0.0), abs=1e-9) and t.exit_offset_m == t.entry_offset_m
     w.set_pose((3.45, 0.26, -1.0), 0.0)               # the hull 3.5 cm into the wall beside the entrance
     w.score_pose(20.0)
     assert t.collisions and {c.surface for c in t.collisions} == {"box/front_right"}

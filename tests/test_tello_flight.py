@@ -56,9 +56,7 @@ def test_companion_fly_flies_the_whole_mission_on_the_emulator(tmp_path):
     assert report["vehicle"].startswith(f"tello {EMULATOR_HOST}:{port}")
     assert truth["collisions"] == 0 and truth["passed_through"] is True, truth
     assert truth["flying"] is False and truth["auto_lands"] == 0
-    # every motion once: take off, in, turn, out, land
-    kinds = [m.split()[0] for m in truth["motions"]]
-    moves = ("go", "forward", "back", "left", "right", "up", "down")
-    assert len(kinds) == 5 and kinds[0] == "takeoff" and kinds[1] in moves and kinds[2] in ("cw", "ccw") \
-        and kinds[3] in moves and kinds[4] == "land", truth["motions"]
+    # every motion once: take off, turn, land; in and out flown on rc (the mission's own tracked moves)
+    assert [m.split()[0] for m in truth["motions"]] in (["takeoff", "cw", "land"], ["takeoff", "ccw", "land"]), \
+        truth["motions"]
     assert report["latency_ms_p50"] is not None and report["ticks"] > 100

@@ -24,12 +24,15 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import logging
 import statistics
 import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
+
+log = logging.getLogger(__name__)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -243,10 +246,8 @@ async def _fly_reported(job: tuple, on_tick=None) -> dict[str, Any]:
     except (Interrupted, asyncio.CancelledError):
         raise
     except Exception as exc:  # report the bad flight and go on with the others
-        import logging
-
-        logging.getLogger(__name__).error("flight %s failed: %s: %s", scenario.name, type(exc).__name__, exc,
-                                          exc_info=logging.getLogger().isEnabledFor(logging.DEBUG))
+        log.error("flight %s failed: %s: %s", scenario.name, type(exc).__name__, exc,
+                  exc_info=logging.getLogger().isEnabledFor(logging.DEBUG))
         return {"scenario": scenario.name, "success": False, "phase": None, "ended": "crashed",
                 "reason": f"{type(exc).__name__}: {exc}", "duration_s": 0.0, "collisions": 0,
                 "min_clearance_m": 0.0, "out": str(out)}
@@ -256,8 +257,9 @@ def score(summary: dict[str, Any], vehicle) -> dict[str, Any]:
     """The mission's summary with what the vehicle's ground truth says, where it has one (the simulator).
 
     Success then needs the mission's word, a real pass through and no contact; ``landed`` and
-    ``final_height_m`` say where the vehicle ended.  A vehicle without truth reports the mission's word
-    and ``collisions: null`` (nothing here can see).
+    ``final_height_m`` say where the vehicle ended, ``entry_offset_m`` and ``exit_offset_m`` where it
+    crossed the entrance plane (right, down of the entrance centre, m; null if it did not).  A vehicle
+    without truth reports the mission's word and ``collisions: null`` (nothing here can see).
     """
     out = dict(summary)
     scenario = getattr(vehicle, "scenario", None)
@@ -281,11 +283,17 @@ def score(summary: dict[str, Any], vehicle) -> dict[str, Any]:
         collision_surfaces=sorted({c.surface for c in truth.collisions}),
         min_clearance_m=round(float(truth.min_clearance_m), 4),
         passed_through=truth.passed_through,
+        entry_offset_m=_offset(truth.entry_offset_m),
+        exit_offset_m=_offset(truth.exit_offset_m),
     )
     if hasattr(vehicle, "true_pose"):
         out.update(landed=not vehicle.flying,
                    final_height_m=round(-float(vehicle.true_pose().position_ned_m[2]), 3))
     return out
+
+
+def _offset(yz: tuple[float, float] | None) -> list[float] | None:
+    return None if yz is None else [round(float(v), 4) for v in yz]
 
 
 async def fly_scenario(scenario, out: Path, config, video: bool = True, realtime: bool = False,
@@ -294,10 +302,25 @@ async def fly_scenario(scenario, out: Path, config, video: bool = True, realtime
 
     ``fly_options`` go to :func:`companion.mission.fly` (``reference``, ``mcap``, ``live_port`` ...).
     """
+    from vehicles.base import VehicleError
     from vehicles.sim import SimVehicle
 
-    async with SimVehicle(scenario, realtime=realtime) as vehicle:
-        return await fly_vehicle(vehicle, config, out, video=video, on_tick=on_tick, **fly_options)
+    summary: dict[str, Any] | None = None
+    try:
+        async with SimVehicle(scenario, realtime=realtime) as vehicle:
+            summary = await fly_vehicle(vehicle, config, out, video=video, on_tick=on_tick, **fly_options)
+    except VehicleError as exc:
+        if summary is None:
+            raise
+        # the flight ended and was scored; landing once more on the way out failed (a vehicle pinned
+        # against the box's wall does not touch down): keep the flight's summary, say so in it
+        log.warning("%s: the vehicle was still flying after the flight and did not land: %s", scenario.name, exc)
+        summary["after_flight"] = f"{type(exc).__name__}: {exc}"
+        if summary.get("out"):
+            from companion.flightlog import write_summary
+
+            write_summary(summary["out"], summary)
+    return summary
 
 
 def scenario_config(config, scenario):

@@ -8,8 +8,8 @@
   sin 15 deg = 20 cm off the axis, at the side wall (random-3-43).  ALIGN's patience.  Exit not seen:
   hold on the entry line where the exit is all in view (backing to the middle of the band), then search in
   place (a small yaw swing about the exit heading), then RETRACE.
-* EXIT: an odometry move out through the centre, along the exit axis, to ``exit_clearance_m`` beyond the
-  entrance plane.
+* EXIT: out through the centre along the exit axis, to ``exit_clearance_m`` beyond the entrance plane, by
+  odometry, flown by the controller and held on that line (:mod:`.track`).
 * RETRACE (:mod:`companion.control.entry`): square up to the entry line, then out along it by odometry
   (the height corrected by the box's floor, :mod:`.inside`), unless the odometry may have drifted more
   than the opening's clearance: then (only then) land inside.
@@ -22,8 +22,8 @@ import math
 from typing import TYPE_CHECKING
 
 from companion.control.approach import approach_speed
-from companion.control.decisions import Decision, Move, Phase, TickInfo, Turn, Velocity
-from companion.control.entry import level_delta
+from companion.control.decisions import Decision, Move, Outcome, Phase, TickInfo, Turn, Velocity
+from companion.control.entry import level_delta, rot_z2
 from companion.control.estimate import relaxed
 from companion.control.inside import exit_view_m, from_axis, hold_on_line, odometry_drift_m, to_axis
 from vehicles.base import HOVER, BodyVelocity, Telemetry
@@ -97,13 +97,26 @@ class LeavingPhases:
         return Velocity(self._limit(cmd))
 
     def _exit_box(self: "PassageController", obs, tel, t) -> Decision:
-        assert self._exit is not None
-        along, across, down = self._exit
-        out = self.settings.exit_clearance_m + self.config.airframe.radius_m
-        # aligned on the exit by Part 2: out along the exit axis at the exit speed (a straight line needs no
-        # slow care)
-        fwd, right = from_axis(along + out, across, tel.yaw_rad, self._exit_axis(tel))
-        return Move(fwd, right, down, self.settings.exit_speed_m_s)
+        if self._tracker is None:
+            # aligned on the exit by Part 2: out through its centre along the exit axis, held on that line, at
+            # the exit speed (a straight line needs no slow care), to the clearance beyond the entrance plane
+            assert self._exit is not None
+            along, across, down = self._exit
+            out = self.settings.exit_clearance_m + self.config.airframe.radius_m
+            axis = self._exit_axis(tel)
+            p = tel.position_ned_m
+            n, e = rot_z2(axis, along, across)
+            u = (math.cos(axis), math.sin(axis))
+            centre = (p[0] + n, p[1] + e, p[2] + down)
+            self._track((centre[0] - u[0], centre[1] - u[1], centre[2]),
+                        (centre[0] + out * u[0], centre[1] + out * u[1], centre[2]), self.settings.exit_speed_m_s, tel)
+        command = self._tracked(tel)
+        if command is None:
+            self.outcome = Outcome(True, "passed through the entrance and back out", exit_by="exit")
+            end = Phase.LAND if self.config.end_action == "land" else Phase.HOLD
+            self._enter(end, t)
+            return self._land(obs, tel, t) if end is Phase.LAND else self._hold(obs, tel, t)
+        return command
 
     # -- the way out without the exit in view ------------------------------------------------------------
     def _plan_retrace(self: "PassageController", why: str, t: float, tel: Telemetry) -> bool:

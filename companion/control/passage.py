@@ -18,8 +18,9 @@ TAKEOFF -> SEARCH -> ALIGN -> ENTER -> TURN -> ALIGN_EXIT -> EXIT -> LAND | HOLD
 * ENTER: a visual servo while the entrance is in view (forward at ``enter_speed_m_s``, PID on Y_e and Z_e,
   stopping forward motion when pushed off the line; a contradicted detection is not steered on), then,
   once the entrance is closer than
-  ``enter_blind_depth_m`` or out of view, an odometry move to the turning point inside the box (the
-  middle of the box's free depth), computed from the entrance centre estimated in the odometry frame.
+  ``enter_blind_depth_m`` or out of view, on by odometry to the turning point inside the box (the middle
+  of the box's free depth) along the entry line through the entrance centre estimated in the odometry
+  frame, flown by the controller and held on that line (:mod:`companion.control.track`).
 * TURN: turn by pi on odometry to face the exit (not by solvePnP's normal: IPPE's ambiguity at 1.6 m).
 * ALIGN_EXIT, EXIT and RETRACE, the way out (:mod:`companion.control.leaving`): Part 2's alignment on the
   exit, the move out through it, or, exit not seen, out along the entry line by odometry.  Then LAND or
@@ -56,6 +57,7 @@ from companion.control.leaving import LeavingPhases
 from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, Schedule, relaxed, schedule
 from companion.control.pid import Pid
 from companion.control.reacquire import back_off, close_in, how_lost
+from companion.control.track import MoveTracker, TrackedMoves
 from companion.control.search import HEIGHTS, HeightWindow, SearchPattern, StartLine, Station, search_plan
 from companion.errors import StateError
 from companion.geometry import LevelErrors, target_errors
@@ -66,7 +68,7 @@ log = logging.getLogger(__name__)
 
 
 @dataclass
-class PassageController(LeavingPhases):
+class PassageController(LeavingPhases, TrackedMoves):
     config: MissionConfig
     settings: ControllerSettings = field(default_factory=ControllerSettings)
 
@@ -106,6 +108,8 @@ class PassageController(LeavingPhases):
         self._confirmed = False
         self._waiting_confirmation = False
         self._blind = False
+        self._tracker: MoveTracker | None = None  # the move ENTER or EXIT flies itself, while it is flown
+        self._tracker_heading = 0.0
         self._recentred = False
         self._squared_up = False
         self._exit: tuple[float, float, float] | None = None
@@ -218,9 +222,6 @@ class PassageController(LeavingPhases):
         elif self.phase is Phase.TURN and isinstance(action, Turn):
             self._inside_since = self._inside_since if self._inside_since is not None else time_s
             self._enter(Phase.ALIGN_EXIT, time_s)
-        elif self.phase is Phase.EXIT:
-            self.outcome = Outcome(True, "passed through the entrance and back out", exit_by="exit")
-            self._enter(end, time_s)
         elif self.phase is Phase.RETRACE:
             if not self._legs and not isinstance(action, Turn):
                 self.outcome = Outcome(True, f"passed in and back out by retracing the entry path "
@@ -490,15 +491,22 @@ class PassageController(LeavingPhases):
             # a frame or two without the entrance: straight on at the servo's pace, no correction replayed
             # without feedback (a lateral command held for the grace time carried the vehicle 4 cm aside)
             return Velocity(BodyVelocity(max(0.0, self._last_command.forward_m_s)))
-        self._blind = True
-        f_psi = self.filter.value.psi_px
-        if f_psi is not None and abs(f_psi) < th.psi_t_px:
-            # squared up: the heading is the entrance normal, the better line into the box
-            self.entry.axis_rad = tel.yaw_rad
-        target = self.entry.point(self._turn_point_m())
-        f, r, d = level_delta(target, tel.position_ned_m, tel.yaw_rad)
-        self.info = TickInfo(Phase.ENTER)
-        return Move(f, r, d, s.enter_move_speed_m_s)  # briskly: the odometry drifts with time, not distance
+        if not self._blind:
+            self._blind = True
+            f_psi = self.filter.value.psi_px
+            if f_psi is not None and abs(f_psi) < th.psi_t_px:
+                # squared up: the heading is the entrance normal, the better line into the box
+                self.entry.axis_rad = tel.yaw_rad
+            # along the entry line to the turning point, held on it, briskly (the odometry drifts with time,
+            # not distance)
+            self._track(self.entry.point(-1.0), self.entry.point(self._turn_point_m()), s.enter_move_speed_m_s, tel)
+        command = self._tracked(tel)
+        if command is None:
+            self._enter(Phase.TURN, t)
+            return self._turn(obs, tel, t)
+        _, lateral, vertical = self.entry.along_and_off(tel.position_ned_m)
+        self.info = TickInfo(Phase.ENTER, lateral, vertical)  # off the entry line
+        return command
 
     def _turn(self, obs, tel, t) -> Decision:
         if not self._recentred and self.entry.centre is not None and self.entry.axis_rad is not None:
