@@ -45,6 +45,11 @@ class LeavingPhases:
         return hold_on_line(self.entry, tel, c.box, c.airframe, self.settings, yaw_rate_rad_s,
                             exit_view_m(c.box, c.airframe, c.thresholds, c.camera_mount))
 
+    @property
+    def _end_phase(self: "PassageController") -> Phase:
+        """Where a flight out of the box ends: LAND or HOLD (``config.end_action``)."""
+        return Phase.LAND if self.config.end_action == "land" else Phase.HOLD
+
     def _exit_axis(self: "PassageController", tel: Telemetry) -> float:
         """The exit heading (odometry), or the present heading when no turn set one."""
         return tel.yaw_rad if self._exit_heading is None else self._exit_heading
@@ -113,9 +118,8 @@ class LeavingPhases:
         command = self._tracked(tel)
         if command is None:
             self.outcome = Outcome(True, "passed through the entrance and back out", exit_by="exit")
-            end = Phase.LAND if self.config.end_action == "land" else Phase.HOLD
-            self._enter(end, t)
-            return self._land(obs, tel, t) if end is Phase.LAND else self._hold(obs, tel, t)
+            self._enter(self._end_phase, t)
+            return self._land(obs, tel, t) if self.phase is Phase.LAND else self._hold(obs, tel, t)
         return command
 
     # -- the way out without the exit in view ------------------------------------------------------------

@@ -213,7 +213,7 @@ class PassageController(LeavingPhases, TrackedMoves):
             raise StateError("action_done() without a pending action")
         if isinstance(action, (Land, Hold)):
             return
-        end = Phase.LAND if self.config.end_action == "land" else Phase.HOLD
+        end = self._end_phase
         if self.phase is Phase.TAKEOFF:
             self.outside_started_s = time_s
             self._enter(Phase.SEARCH, time_s)

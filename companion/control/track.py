@@ -56,14 +56,23 @@ class TrackStep:
     off_m: float
 
 
-def track(start: Vec3, end: Vec3, position: Vec3, yaw_rad: float, gains: TrackGains) -> TrackStep:
-    """The level-frame velocity that flies ``position`` along the line ``start`` -> ``end`` toward ``end``
-    and back onto the line (see the module)."""
+def _direction(start: Vec3, end: Vec3) -> list[float]:
+    """The unit vector from ``start`` to ``end``."""
     d = [b - a for a, b in zip(start, end)]
     length = math.sqrt(sum(c * c for c in d))
     if length < 1e-6:
         raise InvalidArgument("track: the line's start and end are the same point; give two points apart")
-    u = [c / length for c in d]
+    return [c / length for c in d]
+
+
+def track(start: Vec3, end: Vec3, position: Vec3, yaw_rad: float, gains: TrackGains) -> TrackStep:
+    """The level-frame velocity that flies ``position`` along the line ``start`` -> ``end`` toward ``end``
+    and back onto the line (see the module)."""
+    return _along(_direction(start, end), end, position, yaw_rad, gains)
+
+
+def _along(u: list[float], end: Vec3, position: Vec3, yaw_rad: float, gains: TrackGains) -> TrackStep:
+    """:func:`track` on the line through ``end`` along the unit vector ``u``."""
     to_end = [b - p for p, b in zip(position, end)]
     left = sum(a * b for a, b in zip(to_end, u))  # negative: past the end
     cross = [left * k - c for c, k in zip(to_end, u)]  # the position's offset from the line
@@ -85,13 +94,15 @@ class MoveTracker:
     gains: TrackGains
     done: bool = False
 
+    def __post_init__(self) -> None:
+        self._u = _direction(self.start, self.end)  # the line's direction, once
+
     def step(self, position: Vec3, yaw_rad: float, velocity_level_m_s: tuple[float, float, float]) -> TrackStep:
         """The command from ``position`` at heading ``yaw_rad``, moving at ``velocity_level_m_s`` (forward,
         right, down; the body FRD velocity taken as level will do); :attr:`done` once the end is reached."""
-        s = track(self.start, self.end, position, yaw_rad, self.gains)
+        s = _along(self._u, self.end, position, yaw_rad, self.gains)
         n, e = rot_z2(yaw_rad, velocity_level_m_s[0], velocity_level_m_s[1])
-        d = [b - a for a, b in zip(self.start, self.end)]
-        along = (n * d[0] + e * d[1] + velocity_level_m_s[2] * d[2]) / math.sqrt(sum(c * c for c in d))
+        along = n * self._u[0] + e * self._u[1] + velocity_level_m_s[2] * self._u[2]
         if s.left_m < DONE_ALONG_M and abs(along) < DONE_SPEED_M_S:
             self.done = True
         return s
