@@ -220,6 +220,8 @@ class Timeouts:
     turn_s: float = 15.0
     align_exit_s: float = 45.0
     exit_s: float = 20.0
+    #: the way out along the entry line when the exit is not seen (a square-up turn and the move out)
+    retrace_s: float = 30.0
     lost_hold_after_s: float = 0.5
     lost_abort_after_s: float = 5.0
     mission_s: float = 180.0

@@ -131,6 +131,20 @@ def depth_from_width(width_px: float, width_m: float, fx: float) -> float:
     return fx * width_m / width_px
 
 
+def skew_rad(yaw_error_px: float, depth_m: float, fy: float, width_m: float, height_m: float) -> float:
+    """The angle between the optical axis and the entrance's normal that Eq. 8's ``yaw_error_px`` (right
+    edge height minus left) means at ``depth_m``: the edges' heights f H / z differ by f H W sin(angle) /
+    depth^2, the sides (``width_m`` W apart, ``height_m`` H tall) W sin(angle) apart in depth.  Signed as
+    ``yaw_error_px``.  First order: within 6 % to 12 deg on Eq. 7's depth, larger angles read larger (20 deg
+    as 23).  The same pixels are a small angle far away and a large one near (6 px, fy 467: 14 deg at
+    1.6 m, 2.0 deg at 0.6 m)."""
+    if not (depth_m > 0.0 and fy > 0.0 and width_m > 0.0 and height_m > 0.0):
+        raise InvalidArgument(f"skew_rad: depth {depth_m!r} m, fy {fy!r} px and the entrance's size "
+                              f"{width_m!r} x {height_m!r} m must be > 0")
+    s = yaw_error_px * depth_m * depth_m / (fy * width_m * height_m)
+    return math.asin(max(-1.0, min(1.0, s)))
+
+
 def rot_x(angle_rad: float) -> np.ndarray:
     c, s = math.cos(angle_rad), math.sin(angle_rad)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])

@@ -50,7 +50,6 @@ from companion.control.passage import (
     Phase,
     Takeoff,
     TickInfo,
-    Turn,
     Velocity,
 )
 from companion.errors import ConfigError, PassageError, VisionInputError
@@ -407,8 +406,6 @@ class _Mission:
                 await v.takeoff(decision.height_m)
             elif isinstance(decision, Move):
                 await v.move_relative(decision.forward_m, decision.right_m, decision.down_m, decision.speed_m_s)
-            elif isinstance(decision, Turn):
-                await v.turn(decision.yaw_rad, decision.rate_rad_s)
             elif isinstance(decision, Land):
                 await v.land()
             elif isinstance(decision, Hold):

@@ -76,3 +76,22 @@ def test_target_errors_pitch_compensation_removes_false_vertical_error():
 def test_wrap_angle():
     assert wrap_angle(math.radians(190)) == pytest.approx(math.radians(-170))
     assert wrap_angle(-math.pi) == pytest.approx(-math.pi)
+
+
+def test_skew_from_the_trapezoid_is_the_angle_that_made_it_near_and_far():
+    from companion.errors import InvalidArgument
+    from companion.geometry import PAPER_CAMERA, skew_rad
+    from tests.scripted import observation
+
+    for depth, deg in ((0.6, 2.5), (0.6, -8.0), (1.6, 12.0), (2.5, -12.0)):
+        obs = observation(depth, yaw_rad=math.radians(deg))
+        got = skew_rad(obs.yaw_error_px, obs.depth_m, PAPER_CAMERA.fy, 0.48, 0.28)
+        assert math.degrees(got) == pytest.approx(deg, rel=0.06)
+    # first order, on the depth from the width (Eq. 7, short by cos(angle)): 20 deg reads as 22.8
+    wide = observation(2.5, yaw_rad=math.radians(20))
+    assert 21.0 < math.degrees(skew_rad(wide.yaw_error_px, wide.depth_m, PAPER_CAMERA.fy, 0.48, 0.28)) < 24.0
+    # the paper's psi_t of 6 px: 2.0 deg at 0.6 m, 14 deg at 1.6 m (fy 467)
+    assert math.degrees(skew_rad(6.0, 0.6, PAPER_CAMERA.fy, 0.48, 0.28)) == pytest.approx(1.97, abs=0.02)
+    assert math.degrees(skew_rad(6.0, 1.6, PAPER_CAMERA.fy, 0.48, 0.28)) == pytest.approx(14.2, abs=0.1)
+    with pytest.raises(InvalidArgument):
+        skew_rad(6.0, 0.0, PAPER_CAMERA.fy, 0.48, 0.28)

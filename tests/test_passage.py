@@ -8,7 +8,7 @@ import pytest
 from companion.config import MissionConfig
 from companion.control.entry import rot_z2
 from companion.control.track import track
-from companion.control.passage import Hold, Land, Move, PassageController, Phase, Takeoff, Turn, Velocity
+from companion.control.passage import Hold, Land, Move, PassageController, Phase, Takeoff, Velocity
 from tests.scripted import observation, telemetry
 from vehicles.base import HOVER
 
@@ -149,13 +149,54 @@ def test_enter_servo_then_blind_move_to_the_middle_of_the_box():
     assert d.command.forward_m_s == pytest.approx(c.settings.enter_move_speed_m_s, abs=0.01)
     aside = c.step(None, at(1.0, centre[1] - 0.02), 4.33)
     assert aside.command.right_m_s == pytest.approx(1.2 * 0.02, abs=2e-3)
-    turn, t, tel, worst = fly_tracked(c, at(1.0, centre[1] - 0.02), 4.36, gust_right_m_s=-0.03)
-    assert isinstance(turn, Turn) and c.phase is Phase.TURN
+    turning, t, tel, worst = fly_tracked(c, at(1.0, centre[1] - 0.02), 4.36, gust_right_m_s=-0.03)
+    assert isinstance(turning, Velocity) and c.phase is Phase.TURN
     assert tel.position_ned_m[0] == pytest.approx(centre[0] + turn_at, abs=0.05)
     # pushed 3 cm/s to the left all along, it held within 2.5 cm of the line (P 1.2 /s): no need to get
     # back onto it before the turn
     assert abs(tel.position_ned_m[1] - centre[1]) < 0.026 and worst < 0.026
     assert t - 4.36 < 4.0  # 1.2 m at 0.5 m/s, slowing over its last half metre
+    # round at once at the turn rate, flown by the controller too, held where it began
+    assert turning.command.yaw_rate_rad_s == pytest.approx(c.settings.turn_rate_rad_s)
+    _, t2, turned, _ = fly_tracked(c, tel, t)
+    assert c.phase is Phase.ALIGN_EXIT and t2 - t < 3.5  # half round at 90 deg/s, P 2 /s on the last 45 deg
+    assert abs(math.remainder(turned.yaw_rad - tel.yaw_rad - math.pi, 2.0 * math.pi)) < math.radians(2.0)
+    # held on the entry line's point at its depth (2 cm aside when it began: under recentre_off_m, so round
+    # at once, closing on the point meanwhile)
+    assert c.entry.along_and_off(c._turner.point)[1:] == pytest.approx((0.0, 0.0), abs=1e-9)
+    assert math.dist(turned.position_ned_m, c._turner.point) < 0.01
+    assert c._exit_heading == pytest.approx(tel.yaw_rad + math.pi)
+
+
+def test_the_move_into_the_box_is_along_the_heading_when_squared_up_near_else_along_the_bearing():
+    for skew_deg, along_heading in ((4.0, True), (-4.0, True), (12.0, False)):
+        c = started(Phase.ALIGN, 0.0)
+        feed(c, observation(1.6), 3.0, 4.0)
+        assert c.phase is Phase.ENTER
+        bearing = c.entry.axis_rad
+        # the orbit has turned the heading 3 deg; near, the trapezoid says how squarely it faces the entrance
+        # (4 deg: 12 px at 0.7 m, over the paper's 6 px; 12 deg: 36 px)
+        turned = telemetry(4.0, yaw_rad=math.radians(3.0))
+        feed(c, observation(0.7, yaw_rad=math.radians(skew_deg)), 4.0, 4.5, tel=turned)
+        c.step(observation(0.62), turned, 4.5, frame_time_s=4.38)  # close: blind from here
+        assert c.vision == "none" and abs(c.filter.value.psi_px) > CFG.thresholds.psi_t_px
+        assert c.entry.axis_rad == pytest.approx(math.radians(3.0) if along_heading else bearing)
+
+
+def test_the_move_into_the_box_waits_short_of_the_opening_while_pushed_far_off_its_line():
+    c = started(Phase.ALIGN, 0.0)
+    feed(c, observation(1.6), 3.0, 4.0)
+    c.step(None, TEL, 4.0)
+    # blind 1.6 m short of the entrance, 9 cm aside: the clearance is 11.5 cm (the opening's height less
+    # the airframe's, halved), so no way on beyond 8.6 cm off, full speed again within 5.75 cm
+    aside = telemetry(4.5, position_ned_m=(0.0, 0.09, 0.0))
+    d = c.step(None, aside, 4.5)
+    assert c.vision == "none" and d.command.forward_m_s == pytest.approx(0.0, abs=1e-9)
+    assert d.command.right_m_s == pytest.approx(-1.2 * 0.09, abs=2e-3)
+    closer = c.step(None, telemetry(4.6, position_ned_m=(0.2, 0.05, 0.0)), 4.6)
+    assert closer.command.forward_m_s == pytest.approx(c.settings.enter_move_speed_m_s, abs=0.01)
+    turning, _, tel, _ = fly_tracked(c, aside, 4.7)
+    assert c.phase is Phase.TURN and abs(tel.position_ned_m[1]) < 0.01
 
 
 def verdict(obs, confirmed: bool, contradicted: bool = False):
@@ -269,10 +310,10 @@ def walk_to_align_exit() -> PassageController:
     feed(c, observation(1.6), 3.0, 4.0)
     assert c.phase is Phase.ENTER
     c.step(None, TEL, 4.0)  # the entrance out of view at once: blind from here
-    turn, t, _, _ = fly_tracked(c, TEL, 4.5)
-    assert isinstance(turn, Turn) and t < 11.0
-    c.action_done(14.0)
-    assert c.phase is Phase.ALIGN_EXIT
+    turning, t, tel, _ = fly_tracked(c, TEL, 4.5)
+    assert isinstance(turning, Velocity) and c.phase is Phase.TURN
+    _, t, _, _ = fly_tracked(c, tel, t)
+    assert c.phase is Phase.ALIGN_EXIT and t < 14.0  # what follows flies on from 14.1 s
     return c
 
 
@@ -318,9 +359,11 @@ def test_turn_is_half_a_turn_whatever_pnp_says():
     obs = replace(observation(1.6), pose=pose)  # IPPE's ambiguous yaw near square-on views is not trusted
     feed(c, obs, 3.0, 4.0)
     assert isinstance(c.step(None, TEL, 4.0), Velocity)  # one frame without the entrance: keep the line
-    turn, _, _, _ = fly_tracked(c, TEL, 4.5)
-    assert turn.yaw_rad == pytest.approx(math.pi)
-    assert turn.rate_rad_s == pytest.approx(math.radians(90))
+    turning, t, tel, _ = fly_tracked(c, TEL, 4.5)
+    assert c._turner.yaw_rad == pytest.approx(math.pi)
+    assert turning.command.yaw_rate_rad_s == pytest.approx(math.radians(90))
+    _, _, turned, _ = fly_tracked(c, tel, t)
+    assert abs(math.remainder(turned.yaw_rad - tel.yaw_rad - math.pi, 2.0 * math.pi)) < math.radians(2.0)
 
 
 def test_entrance_lost_near_grace_then_hover_then_back_off_and_search():
@@ -507,18 +550,22 @@ def test_exit_not_seen_holds_searches_in_place_then_retraces_the_entry_path():
     assert max(rates) > 0.05 and min(rates) < -0.05                      # search in place: a yaw swing
     assert all(cmd.right_m_s == pytest.approx(0.05, abs=1e-3) for cmd in swing)  # still holding the line
     assert c.phase is Phase.ALIGN_EXIT
-    leg1 = c.step(None, tel, 14.1 + CFG.timeouts.lost_abort_after_s + 0.01)
-    assert c.phase is Phase.RETRACE and isinstance(leg1, Move)
-    # First back onto the entry line (5 cm to the left while facing the exit: 5 cm right in the level frame).
-    assert (leg1.forward_m, leg1.right_m) == pytest.approx((0.0, 0.05), abs=1e-3)
-    c.action_done(21.0)
-    leg2 = c.step(None, inside_telemetry(21.0, c, 0.6), 21.0)
+    t = 14.1 + CFG.timeouts.lost_abort_after_s + 0.01
+    back = c.step(None, tel, t)
+    assert c.phase is Phase.RETRACE and isinstance(back, Velocity)
+    # First back onto the entry line (5 cm to the left while facing the exit: right in the level frame),
+    # slowly on toward the opening meanwhile (the clearance is 11.5 cm: the way slows from full at a quarter
+    # of it off the line to none at half, 5.75 cm) ...
+    assert back.command.right_m_s == pytest.approx(1.2 * 0.05, abs=1e-3)
+    assert back.command.forward_m_s == pytest.approx(0.5 * (0.0575 - 0.05) / 0.02875, abs=1e-3)
+    # ... then out along it to the clearance beyond the entrance plane, flown by the controller
     out = CFG.airframe.radius_m + 0.5
-    assert isinstance(leg2, Move)
-    assert (leg2.forward_m, leg2.right_m, leg2.down_m) == pytest.approx((0.6 + out, 0.0, 0.0), abs=1e-3)
-    c.action_done(26.0)
-    assert c.phase is Phase.LAND and c.outcome.success and c.outcome.exit_by == "retrace"
+    end, t, tel, worst = fly_tracked(c, tel, t)
+    assert isinstance(end, Land) and c.phase is Phase.LAND and c.outcome.success and c.outcome.exit_by == "retrace"
     assert "exit not seen" in c.outcome.reason and "retracing" in c.outcome.reason
+    along, lateral, vertical = c.entry.along_and_off(tel.position_ned_m)
+    assert along == pytest.approx(-out, abs=0.05) and abs(lateral) < 0.01 and abs(vertical) < 0.01
+    assert worst <= 0.05 + 1e-6
 
 
 def test_wandered_off_the_line_after_the_blind_move_gets_back_on_it_before_turning():
@@ -527,15 +574,27 @@ def test_wandered_off_the_line_after_the_blind_move_gets_back_on_it_before_turni
     c.step(None, TEL, 4.0)
     # the move ends at the turning point 6 cm to the east of the entry line (the vehicle faces north, into
     # the box) and 2 cm high: swung aside by the box's turbulence
-    x, y, z = c.entry.point(0.6)
-    back = c.step(None, telemetry(10.0, position_ned_m=(x, y + 0.06, z - 0.02)), 10.0)
-    assert isinstance(back, Move) and c.phase is Phase.TURN
-    assert (back.forward_m, back.right_m, back.down_m) == pytest.approx((0.0, -0.06, 0.02), abs=1e-6)
-    c.action_done(11.0)
-    assert c.phase is Phase.TURN                                          # the correction is not the turn
-    assert isinstance(c.step(None, telemetry(11.0, position_ned_m=(x, y, z)), 11.0), Turn)
-    c.action_done(14.0)
-    assert c.phase is Phase.ALIGN_EXIT
+    point = c.entry.point(0.6)
+    x, y, z = point[0], point[1] + 0.06, point[2] - 0.02
+    back = c.step(None, telemetry(10.0, position_ned_m=(x, y, z)), 10.0)
+    assert isinstance(back, Velocity) and c.phase is Phase.TURN
+    g = c.settings.turn_hold_gain_per_s  # back west and down, not turning yet
+    assert (back.command.right_m_s, back.command.down_m_s) == pytest.approx((-0.06 * g, 0.02 * g), abs=1e-6)
+    assert back.command.yaw_rate_rad_s == 0.0
+    # an ideal vehicle: the turn begins once within 2 cm of the point (two thirds of recentre_off_m)
+    t, yaw, first_turn_off = 10.0, 0.0, None
+    while c.phase is Phase.TURN:
+        d = c.step(None, telemetry(t, position_ned_m=(x, y, z), yaw_rad=yaw), t)
+        cmd = d.command
+        if cmd.yaw_rate_rad_s != 0.0 and first_turn_off is None:
+            first_turn_off = math.dist((x, y, z), point)
+        n, e = rot_z2(yaw, cmd.forward_m_s, cmd.right_m_s)
+        x, y, z, yaw = x + n / 30, y + e / 30, z + cmd.down_m_s / 30, yaw + cmd.yaw_rate_rad_s / 30
+        t += 1 / 30
+    assert 0.015 < first_turn_off <= 0.0201
+    assert c.phase is Phase.ALIGN_EXIT and t - 10.0 < 4.5
+    assert abs(math.remainder(yaw - math.pi, 2.0 * math.pi)) < math.radians(2.0)
+    assert math.dist((x, y, z), point) < 0.01
 
 
 def test_retrace_squares_up_to_the_entry_line_before_leaving():
@@ -543,16 +602,28 @@ def test_retrace_squares_up_to_the_entry_line_before_leaving():
     yawed = c.entry.axis_rad + math.pi + math.radians(15.0)      # the in-place search left it 15 deg off
     tel = inside_telemetry(14.1, c, 0.6, yaw=yawed)
     c.step(None, tel, 14.1)
-    turn = c.step(None, tel, 14.1 + CFG.timeouts.lost_abort_after_s + 0.01)
-    assert c.phase is Phase.RETRACE and isinstance(turn, Turn)
-    assert turn.yaw_rad == pytest.approx(math.radians(-15.0), abs=1e-9)
-    c.action_done(21.0)
-    assert c.phase is Phase.RETRACE                                      # the turn is not the way out
-    leg = c.step(None, inside_telemetry(21.0, c, 0.6), 21.0)
-    assert isinstance(leg, Move) and leg.forward_m == pytest.approx(0.6 + CFG.airframe.radius_m + 0.5, abs=1e-3)
-    assert leg.right_m == pytest.approx(0.0, abs=1e-6)
-    c.action_done(26.0)
-    assert c.phase is Phase.LAND and c.outcome.success and c.outcome.exit_by == "retrace"
+    t = 14.1 + CFG.timeouts.lost_abort_after_s + 0.01
+    turn = c.step(None, tel, t)
+    assert c.phase is Phase.RETRACE and isinstance(turn, Velocity)
+    assert c._turner.yaw_rad == pytest.approx(math.radians(-15.0), abs=1e-9)
+    assert turn.command.yaw_rate_rad_s < 0.0 and turn.command.forward_m_s == pytest.approx(0.0, abs=1e-9)
+    # the turn, then the way out along the line, one after the other in the same phase
+    end, t, tel, _ = fly_tracked(c, tel, t)
+    assert isinstance(end, Land) and c.phase is Phase.LAND and c.outcome.success and c.outcome.exit_by == "retrace"
+    assert abs(math.remainder(tel.yaw_rad - c.entry.axis_rad - math.pi, 2 * math.pi)) < math.radians(2.0)
+    along, lateral, _ = c.entry.along_and_off(tel.position_ned_m)
+    assert along == pytest.approx(-(CFG.airframe.radius_m + 0.5), abs=0.05) and abs(lateral) < 0.01
+
+
+def test_a_retrace_that_cannot_get_out_times_out_into_a_landing():
+    c = walk_to_align_exit()
+    tel = inside_telemetry(14.1, c, 0.6)
+    c.step(None, tel, 14.1)
+    t = 14.1 + CFG.timeouts.lost_abort_after_s + 0.01
+    assert isinstance(c.step(None, tel, t), Velocity) and c.phase is Phase.RETRACE
+    # pinned where it is (against the box, say): the phase's own time-out lands it, inside
+    d = c.step(None, tel, t + CFG.timeouts.retrace_s + 0.1)
+    assert isinstance(d, Land) and not c.outcome.success and "RETRACE took longer" in c.outcome.reason
 
 
 def _across_exit_axis(c, cmd, yaw):
@@ -627,16 +698,18 @@ def test_range_sensor_inside_the_box_corrects_the_odometry_height_for_the_retrac
     tel = replace(inside_telemetry(14.1, c, 0.6), height_m=floor_to_centre + 0.12)
     c.step(None, tel, 14.1)
     assert c.corrected(tel).position_ned_m[2] == pytest.approx(tel.position_ned_m[2] - 0.12, abs=1e-9)
-    # 12 cm of vertical error is more than the opening's 11.5 cm of clearance: the retrace goes down first
-    leg1 = c.step(None, replace(tel, time_s=20.0), 14.1 + CFG.timeouts.lost_abort_after_s + 0.01)
-    assert c.phase is Phase.RETRACE and isinstance(leg1, Move)
-    assert leg1.down_m == pytest.approx(0.12, abs=1e-3) and abs(leg1.right_m) < 1e-3
+    # 12 cm of vertical error is more than the opening's 11.5 cm of clearance: the retrace goes down first,
+    # not on toward the opening
+    t = 14.1 + CFG.timeouts.lost_abort_after_s + 0.01
+    down = c.step(None, replace(tel, time_s=t), t).command
+    assert c.phase is Phase.RETRACE
+    assert down.down_m_s == pytest.approx(1.2 * 0.12, abs=1e-3) and abs(down.right_m_s) < 1e-3
+    assert down.forward_m_s == pytest.approx(0.0, abs=1e-9)
     # once down on the line, the way out is level
-    c.action_done(21.0)
     x, y, z = tel.position_ned_m
-    on_line = replace(tel, time_s=21.0, position_ned_m=(x, y, z + 0.12), height_m=floor_to_centre)
-    leg2 = c.step(None, on_line, 21.0)
-    assert leg2.down_m == pytest.approx(0.0, abs=1e-3)
+    on_line = replace(tel, time_s=t + 1.0, position_ned_m=(x, y, z + 0.12), height_m=floor_to_centre)
+    level = c.step(None, on_line, t + 1.0).command
+    assert level.down_m_s == pytest.approx(0.0, abs=1e-3) and level.forward_m_s > 0.4
 
 
 def test_range_readings_that_cannot_be_the_box_floor_are_ignored():
@@ -661,12 +734,13 @@ def test_retrace_refused_when_the_odometry_may_have_drifted_more_than_the_cleara
 
 def test_align_exit_timeout_inside_retraces_instead_of_landing():
     c = walk_to_align_exit()
+    t0 = c.phase_started_s
     tel = inside_telemetry(14.1, c, 0.6)
     # The exit in view all along but never aligned (5 cm off): the phase times out.
-    d, t = feed(c, observation(0.8, right_m=0.05, source="homography"), 14.1, 14.0 + CFG.timeouts.align_exit_s + 0.5,
+    d, t = feed(c, observation(0.8, right_m=0.05, source="homography"), 14.1, t0 + CFG.timeouts.align_exit_s + 0.5,
                 dt=0.1, tel=tel)
-    assert c.phase is Phase.RETRACE and isinstance(d, Move)
-    assert t == pytest.approx(14.0 + CFG.timeouts.align_exit_s, abs=0.15)
+    assert c.phase is Phase.RETRACE and isinstance(d, Velocity) and c._tracker is not None
+    assert t == pytest.approx(t0 + CFG.timeouts.align_exit_s, abs=0.2)  # the next 0.1 s tick
 
 
 def test_exit_detections_that_disagree_with_the_track_count_as_not_seen():
@@ -679,20 +753,21 @@ def test_exit_detections_that_disagree_with_the_track_count_as_not_seen():
     d, t = feed(c, wrong, 14.1, 14.0 + 10.0, dt=0.1, tel=tel)
     assert c.outliers > 0
     # the lost timer ran: out by the entry path after timeouts.lost_abort_after_s, not after the phase timeout
-    assert c.phase is Phase.RETRACE and isinstance(d, Move)
+    assert c.phase is Phase.RETRACE and isinstance(d, Velocity) and d.command.forward_m_s > 0.4
     assert t == pytest.approx(14.1 + CFG.timeouts.lost_abort_after_s, abs=0.15)
 
 
 def test_align_exit_held_off_the_thresholds_exits_after_the_patience_on_wider_ones():
     c = walk_to_align_exit()
+    t0 = c.phase_started_s
     tel = inside_telemetry(14.1, c, 0.6)
     # 6 fps, the exit held 2.2 cm to the side (gusts against the lateral loop): outside the paper's 1.5 cm
     off = observation(0.83, right_m=0.022, source="homography")
-    feed(c, off, 14.1, 14.0 + 20.0, dt=1 / 6, tel=tel)
+    feed(c, off, 14.1, t0 + 20.0, dt=1 / 6, tel=tel)
     assert c.phase is Phase.ALIGN_EXIT
-    d, t = feed(c, off, 34.0, 14.0 + CFG.timeouts.align_exit_s + 1.0, dt=1 / 6, tel=tel)
+    d, t = feed(c, off, t0 + 20.0, t0 + CFG.timeouts.align_exit_s + 1.0, dt=1 / 6, tel=tel)
     # out by the exit once the limit has grown past 2.2 cm (x 1.47 after 29 s), well before the retrace
-    assert c.phase is Phase.EXIT and isinstance(d, Velocity) and 14.0 + 29.0 < t < 14.0 + 33.0
+    assert c.phase is Phase.EXIT and isinstance(d, Velocity) and t0 + 29.0 < t < t0 + 33.0
 
 
 def test_align_timeout_and_mission_timeout():
@@ -727,14 +802,14 @@ def test_outside_budget_ends_a_flight_that_keeps_losing_the_entrance():
 
 
 def test_failed_action_lands():
-    c = started(Phase.ALIGN)
-    feed(c, observation(1.6), 3.0, 4.0)
-    c.step(None, TEL, 4.0)
-    turn, t, _, _ = fly_tracked(c, TEL, 4.5)
-    assert isinstance(turn, Turn)
-    c.action_failed(t + 1.0, RuntimeError("odometry lost"))
+    c = started(Phase.SEARCH)
+    c.step(observation(1.8, right_m=0.65), TEL, 3.0)  # near, then lost by the side: a back-off
+    c.step(None, TEL, 3.1)
+    back = c.step(None, TEL, 3.1 + 1.51)
+    assert isinstance(back, Move)
+    c.action_failed(5.0, RuntimeError("odometry lost"))
     assert c.phase is Phase.LAND and not c.outcome.success
-    assert "Turn failed: odometry lost" in c.outcome.reason
+    assert "Move failed: odometry lost" in c.outcome.reason
     assert isinstance(c.step(None, TEL, 5.1), Land)
     c.action_failed(6.0, RuntimeError("motor"))
     assert c.finished and not c.outcome.success
@@ -849,3 +924,29 @@ def test_exit_view_keeps_the_back_wall_margin_and_the_camera_offset():
     assert view(0.05) == pytest.approx(0.875, abs=1e-9)  # a camera 5 cm ahead is 5 cm nearer the exit
     # 20 cm ahead: the back wall's margin decides (1.2 m - 1 cm wall - 12 cm airframe radius - 10 cm)
     assert view(0.20) == pytest.approx(1.2 - 0.01 - 0.17 / math.sqrt(2) - 0.1, abs=1e-9)
+
+
+def test_pinned_on_the_way_in_it_lands_and_pinned_in_the_turn_it_leaves_by_the_entry_path():
+    c = started(Phase.ALIGN, 0.0)
+    feed(c, observation(1.6), 3.0, 4.0)
+    c.step(None, TEL, 4.0)
+    t = 4.5
+    while c.phase is Phase.ENTER:  # the odometry never moves: pinned on the entrance's edge
+        d = c.step(None, TEL, t)
+        t += 0.1
+        assert t < 9.0
+    assert isinstance(d, Land) and c.phase is Phase.LAND and "got nowhere for 3 s" in c.outcome.reason
+    assert t - 4.5 == pytest.approx(3.0, abs=0.2)
+    # pinned in the half turn (its heading stays put): out by the entry path
+    c = started(Phase.ALIGN, 0.0)
+    feed(c, observation(1.6), 3.0, 4.0)
+    c.step(None, TEL, 4.0)
+    turning, t, tel, _ = fly_tracked(c, TEL, 4.5)
+    assert c.phase is Phase.TURN and turning.command.yaw_rate_rad_s > 1.0
+    t0 = t
+    while c.phase is Phase.TURN:
+        d = c.step(None, tel, t)
+        t += 0.1
+        assert t < t0 + 5.0
+    assert c.phase is Phase.RETRACE and isinstance(d, Velocity) and t - t0 == pytest.approx(3.0, abs=0.2)
+    assert "the half turn got nowhere" in c._why_retrace

@@ -56,7 +56,7 @@ def test_companion_fly_flies_the_whole_mission_on_the_emulator(tmp_path):
     assert report["vehicle"].startswith(f"tello {EMULATOR_HOST}:{port}")
     assert truth["collisions"] == 0 and truth["passed_through"] is True, truth
     assert truth["flying"] is False and truth["auto_lands"] == 0
-    # every motion once: take off, turn, land; in and out flown on rc (the mission's own tracked moves)
-    assert [m.split()[0] for m in truth["motions"]] in (["takeoff", "cw", "land"], ["takeoff", "ccw", "land"]), \
-        truth["motions"]
+    # every motion once: take off, land; in, the half turn and out flown on rc (the mission's own tracked
+    # moves and turn)
+    assert [m.split()[0] for m in truth["motions"]] == ["takeoff", "land"], truth["motions"]
     assert report["latency_ms_p50"] is not None and report["ticks"] > 100

@@ -5,7 +5,7 @@ import math
 import pytest
 
 from companion.control.entry import rot_z2
-from companion.control.track import MoveTracker, TrackGains, track
+from companion.control.track import RECENTRE_MAX_S, TURN_PAUSE_MAX_S, MoveTracker, TrackGains, TurnInPlace, track
 from companion.errors import InvalidArgument
 
 GAINS = TrackGains(0.5)
@@ -121,3 +121,120 @@ def test_the_move_is_done_near_its_end_or_past_it_wherever_it_is_across_the_line
     turned = MoveTracker((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), GAINS)  # facing east, moving at 0.3 m/s east
     turned.step((0.0, 1.0, 0.0), math.pi / 2, (0.3, 0.0, 0.0))
     assert not turned.done
+
+
+def turn(yaw0=0.0, point=(1.0, 0.0, -1.0), start=(1.0, 0.0, -1.0), stuck=False, dt=1 / 30, lag_s=0.0):
+    """Fly a TurnInPlace on a vehicle that does what it is told (its yaw rate after a first-order lag of
+    ``lag_s``; ``stuck``: pinned where it starts): (the turner, the ticks as (t, distance from the point, yaw
+    rate commanded, heading turned, yaw rate), the end position and heading)."""
+    t_in = TurnInPlace(point, math.pi, math.radians(90), 1.5, 0.3, 0.03, 0.0)
+    p, yaw, rate, t, ticks = list(start), yaw0, 0.0, 0.0, []
+    while not t_in.done:
+        assert t < 20.0, "the turn never ended"
+        cmd = t_in.step(tuple(p), math.remainder(yaw, 2 * math.pi), t)
+        ticks.append((t, math.dist(p, point), cmd.yaw_rate_rad_s, yaw - yaw0, rate))
+        if not stuck:
+            n, e = rot_z2(yaw, cmd.forward_m_s, cmd.right_m_s)
+            p = [p[0] + n * dt, p[1] + e * dt, p[2] + cmd.down_m_s * dt]
+        rate += (cmd.yaw_rate_rad_s - rate) * (1.0 if lag_s == 0 else min(1.0, dt / lag_s))
+        yaw += rate * dt
+        t += dt
+    return t_in, ticks, p, yaw
+
+
+def test_a_turn_in_place_is_half_round_held_on_its_point_whichever_way_the_heading_wraps():
+    for yaw0 in (0.0, math.radians(170.0), -math.radians(100.0)):
+        t_in, ticks, p, yaw = turn(yaw0, start=(1.01, 0.02, -1.0))  # 2.2 cm off: round at once
+        assert ticks[0][2] == pytest.approx(math.radians(90))
+        assert t_in.turned_rad == pytest.approx(math.pi, abs=math.radians(2.0))
+        assert abs(math.remainder(yaw - yaw0 - math.pi, 2 * math.pi)) < math.radians(2.0)
+        assert math.dist(p, (1.0, 0.0, -1.0)) < 0.005  # closed on the point while turning (P 1.5 /s)
+        assert ticks[-1][0] < 3.5  # pi at 90 deg/s, P 2 /s on the last 45 deg
+
+
+def test_a_turn_in_place_gets_back_onto_its_point_first_and_at_most_for_a_while():
+    t_in, ticks, _, _ = turn(start=(1.0, 0.06, -1.02))  # 6.3 cm off (over 3 cm): back first
+    first = next(k for k, r in enumerate(ticks) if r[2] != 0.0)
+    assert ticks[first][1] <= 0.67 * 0.03 + 1e-9 < ticks[first - 1][1]  # round once within 2 cm
+    assert ticks[first][0] < 1.5
+    # pinned 6 cm off (against a wall, say): it turns after RECENTRE_MAX_S and TURN_PAUSE_MAX_S whatever
+    t_in, ticks, _, _ = turn(start=(1.0, 0.06, -1.0), stuck=True)
+    first = next(k for k, r in enumerate(ticks) if r[2] != 0.0)
+    assert ticks[first][0] == pytest.approx(RECENTRE_MAX_S + TURN_PAUSE_MAX_S, abs=2 / 30 + 1e-9)
+    assert t_in.turned_rad == pytest.approx(math.pi, abs=math.radians(2.0))
+
+
+def test_a_turn_in_place_waits_while_pushed_off_its_point():
+    # a gust pushes the vehicle 12 cm/s sideways (east) from 0.5 s to 1.5 s into the turn: the turn stops
+    # beyond 4.5 cm, goes on once back within 3 cm
+    t_in = TurnInPlace((0.0, 0.0, -1.0), math.pi, math.radians(90), 1.5, 0.3, 0.03, 0.0)
+    p, yaw, t, paused_at = [0.0, 0.0, -1.0], 0.0, 0.0, []
+    while not t_in.done:
+        assert t < 20.0
+        cmd = t_in.step(tuple(p), math.remainder(yaw, 2 * math.pi), t)
+        if t_in.paused:
+            paused_at.append((t, math.dist(p, (0.0, 0.0, -1.0))))
+            assert cmd.yaw_rate_rad_s == 0.0
+        gust = 0.12 if 0.5 <= t < 1.5 else 0.0
+        n, e = rot_z2(yaw, cmd.forward_m_s, cmd.right_m_s)
+        p = [p[0] + n / 30, p[1] + (e + gust) / 30, p[2]]
+        yaw += cmd.yaw_rate_rad_s / 30
+        t += 1 / 30
+    assert paused_at and paused_at[0][1] > 0.045 and min(d for _, d in paused_at) > 0.03
+    assert t_in.turned_rad == pytest.approx(math.pi, abs=math.radians(2.0))
+
+
+def test_a_turn_in_place_is_done_only_once_the_heading_has_stopped_there():
+    # a yaw that lags its command by 0.25 s swings past the end: done once slow within 2 deg, not on the
+    # first pass through it
+    t_in, ticks, _, yaw = turn(lag_s=0.25)
+    near = [k for k, tick in enumerate(ticks) if abs(tick[3] - math.pi) < math.radians(2.0)]
+    assert ticks[near[0]][4] > math.radians(20.0) and len(near) > 5  # through the end at 20 deg/s: on
+    assert abs(math.remainder(yaw - math.pi, 2 * math.pi)) < math.radians(2.0)
+    assert abs(ticks[-1][4]) < 0.15
+    with pytest.raises(InvalidArgument):
+        TurnInPlace((0.0, 0.0, 0.0), math.pi, 0.0, 1.5, 0.3, 0.03, 0.0)
+
+
+def test_held_back_short_of_the_opening_while_far_off_the_line():
+    start, end = (0.0, 0.0, -1.0), (2.0, 0.0, -1.0)  # the opening's plane 0.7 m before the end
+    gains = TrackGains(0.5, hold_back_m=(0.06, 0.09), hold_back_left_m=0.7)
+    speeds = [track(start, end, (0.5, y, -1.0), 0.0, gains).forward_m_s for y in (0.03, 0.06, 0.075, 0.09, 0.12)]
+    assert speeds == pytest.approx([0.5, 0.5, 0.25, 0.0, 0.0])
+    side = track(start, end, (0.5, 0.12, -1.0), 0.0, gains)
+    assert side.right_m_s == pytest.approx(-1.2 * 0.12)  # still back onto the line meanwhile
+    # past the plane (under 0.7 m left) it goes on, whatever the offset
+    assert track(start, end, (1.5, 0.12, -1.0), 0.0, gains).forward_m_s == pytest.approx(0.5)
+    with pytest.raises(InvalidArgument):
+        TrackGains(0.5, hold_back_m=(0.09, 0.06))
+
+
+def test_a_move_or_a_turn_that_gets_nowhere_is_stalled_and_one_held_back_is_not():
+    # pinned 1 m short of its end (against the entrance's edge, say): stalled after 3 s of commands
+    m = MoveTracker((0.0, 0.0, -1.0), (2.0, 0.0, -1.0), TrackGains(0.5))
+    t = 0.0
+    while t < 2.9:
+        m.step((1.0, 0.0, -1.0), 0.0, (0.0, 0.0, 0.0), t)
+        assert not m.headway.stalled
+        t += 0.1
+    m.step((1.0, 0.0, -1.0), 0.0, (0.0, 0.0, 0.0), 3.05)
+    assert m.headway.stalled
+    # moving along at 0.2 m/s: never
+    m = MoveTracker((0.0, 0.0, -1.0), (2.0, 0.0, -1.0), TrackGains(0.5))
+    for k in range(60):
+        m.step((0.2 * k * 0.1, 0.0, -1.0), 0.0, (0.2, 0.0, 0.0), k * 0.1)
+    assert not m.headway.stalled
+    # held back short of the opening, far off the line, for 10 s: not commanded along, not stalled
+    held = MoveTracker((0.0, 0.0, -1.0), (2.0, 0.0, -1.0), TrackGains(0.5, hold_back_m=(0.06, 0.09),
+                                                                       hold_back_left_m=0.7))
+    for k in range(100):
+        held.step((0.5, 0.1, -1.0), 0.0, (0.0, 0.0, 0.0), k * 0.1)
+    assert not held.headway.stalled
+    # a turn whose heading stays put while told to turn at 90 deg/s
+    t_in = TurnInPlace((0.0, 0.0, -1.0), math.pi, math.radians(90), 1.5, 0.3, 0.03, 0.0)
+    k = 0
+    while not t_in.headway.stalled:
+        t_in.step((0.0, 0.0, -1.0), 0.0, k * 0.1)
+        k += 1
+        assert k < 40
+    assert 3.0 <= (k - 1) * 0.1 < 3.2

@@ -54,14 +54,6 @@ class Move:
 
 
 @dataclass(frozen=True)
-class Turn:
-    """Turn in place by ``yaw_rad`` (positive clockwise from above)."""
-
-    yaw_rad: float
-    rate_rad_s: float
-
-
-@dataclass(frozen=True)
 class Land:
     pass
 
@@ -71,7 +63,7 @@ class Hold:
     pass
 
 
-Action = Takeoff | Move | Turn | Land | Hold
+Action = Takeoff | Move | Land | Hold
 Decision = Velocity | Action
 
 
@@ -118,6 +110,9 @@ class ControllerSettings:
     exit_clearance_m: float = 0.5
     exit_speed_m_s: float = 0.8
     turn_rate_rad_s: float = math.radians(90.0)
+    #: the half turn's hold on its point (P, 1/s; at most twice ``inside_hold_max_m_s``): the box's
+    #: turbulence slid a vehicle 11 cm toward a side wall in a turn held at 1 /s (rig-24-7)
+    turn_hold_gain_per_s: float = 1.5
     orbit_feedforward: float = 1.0
     gain_boost: float = 2.0
     min_integral_ratio_per_s: float = 0.3
@@ -127,6 +122,9 @@ class ControllerSettings:
     inside_hold_gain_per_s: float = 1.0
     inside_hold_max_m_s: float = 0.15
     recentre_off_m: float = 0.03
+    #: the blind move into the box flies along the heading when the trapezoid says the vehicle faces the
+    #: entrance squarely to within this (else along the bearing ALIGN set off on)
+    squared_up_rad: float = math.radians(8.0)
     retrace_square_up_rad: float = math.radians(3.0)
     odometry_drift_m_s: float = 0.004
     entrance_fix_sightings: int = 15

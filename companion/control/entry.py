@@ -6,11 +6,11 @@ each observation while the vehicle aligns and closes in: ``p_odo + R_z(yaw_odo) 
 of the level-frame errors, averaged.  The entry line runs from where the vehicle stood when it was
 aligned through that centre (horizontal direction ``axis``, at the entrance's height).
 
-:meth:`EntryPath.retrace` plans the way out: back onto the line at the present depth into the box
-(a small correction inside), then straight out along it to ``out_m`` beyond the entrance plane.  It is
-refused (None) when the odometry cannot be trusted to find the opening again: the vehicle's estimated
-distance from the line, plus the drift the odometry may have accumulated since the entrance was last
-seen, exceeds the clearance budget (the gap between the airframe and the opening's edges).
+:meth:`EntryPath.retrace` plans the way out: along the line to ``out_m`` beyond the entrance plane (the
+controller flies it held on the line, back onto it first where it is far off: :mod:`.track`).  It is
+refused (None) when the odometry cannot be trusted to find the opening again: the drift the odometry may
+have accumulated since the entrance was last seen exceeds the clearance budget (the gap between the
+airframe and the opening's edges).
 """
 
 from __future__ import annotations
@@ -39,13 +39,6 @@ def toward(target: Vec3, position: Vec3, yaw_rad: float, gain_per_s: float, max_
     """The level-frame velocity (forward, right, down) that closes on ``target`` from ``position``: P of
     :func:`level_delta`, each axis clipped to ``max_m_s``."""
     return tuple(max(-max_m_s, min(max_m_s, gain_per_s * v)) for v in level_delta(target, position, yaw_rad))
-
-
-@dataclass(frozen=True)
-class Leg:
-    """One straight odometry move of a retrace: displacement (forward, right, down) from where it starts."""
-
-    target: Vec3
 
 
 @dataclass
@@ -101,19 +94,15 @@ class EntryPath:
         along, lateral = rot_z2(-self.axis_rad, dx, dy)
         return along, lateral, position[2] - self.centre[2]
 
-    def retrace(self, position: Vec3, out_m: float, lateral_budget_m: float, vertical_budget_m: float,
-                lateral_drift_m: float, vertical_drift_m: float) -> list[Leg] | None:
-        """The legs out along the entry line, or None when the odometry is not good enough (see module)."""
+    def retrace(self, out_m: float, lateral_budget_m: float, vertical_budget_m: float,
+                lateral_drift_m: float, vertical_drift_m: float) -> Vec3 | None:
+        """Where the way out along the entry line ends, ``out_m`` outside the entrance plane, or None when the
+        odometry is not good enough (see module)."""
         if self.centre is None or self.axis_rad is None:
             return None
         if lateral_drift_m >= lateral_budget_m or vertical_drift_m >= vertical_budget_m:
             return None
-        along, lat, vert = self.along_and_off(position)
-        legs = []
-        if along > 0.0 and max(abs(lat), abs(vert)) > 0.02:  # inside and off the line: back onto it first
-            legs.append(Leg(self.point(along)))
-        legs.append(Leg(self.point(-out_m)))
-        return legs
+        return self.point(-out_m)
 
     def distance_to_centre(self, position: Vec3) -> float:
         assert self.centre is not None

@@ -22,11 +22,12 @@ import math
 from typing import TYPE_CHECKING
 
 from companion.control.approach import approach_speed
-from companion.control.decisions import Decision, Move, Outcome, Phase, TickInfo, Turn, Velocity
-from companion.control.entry import level_delta, rot_z2
+from companion.control.decisions import Decision, Outcome, Phase, TickInfo, Velocity
+from companion.control.entry import rot_z2
 from companion.control.estimate import relaxed
 from companion.control.inside import exit_view_m, from_axis, hold_on_line, odometry_drift_m, to_axis
-from vehicles.base import HOVER, BodyVelocity, Telemetry
+from companion.control.track import TurnInPlace
+from vehicles.base import BodyVelocity, Telemetry
 
 if TYPE_CHECKING:
     from companion.control.passage import PassageController
@@ -115,7 +116,7 @@ class LeavingPhases:
             centre = (p[0] + n, p[1] + e, p[2] + down)
             self._track((centre[0] - u[0], centre[1] - u[1], centre[2]),
                         (centre[0] + out * u[0], centre[1] + out * u[1], centre[2]), self.settings.exit_speed_m_s, tel)
-        command = self._tracked(tel)
+        command = self._tracked(tel, t)
         if command is None:
             self.outcome = Outcome(True, "passed through the entrance and back out", exit_by="exit")
             self._enter(self._end_phase, t)
@@ -130,17 +131,17 @@ class LeavingPhases:
         lateral = 0.5 * (w.width_m - a.size_m)
         vertical = 0.5 * (w.height_m - a.height_m)
         drift_lat, drift_vert = odometry_drift_m(self.entry, self.height_fix, self.settings, tel.position_ned_m, t)
-        legs = self.entry.retrace(tel.position_ned_m, self.settings.exit_clearance_m + a.radius_m,
-                                  lateral, vertical, drift_lat, drift_vert)
-        if legs is None:
+        out = self.entry.retrace(self.settings.exit_clearance_m + a.radius_m, lateral, vertical, drift_lat,
+                                 drift_vert)
+        if out is None:
             self._why_retrace = (f"retracing the entry path is unsafe (odometry drift up to "
                                  f"{drift_lat * 100:.0f} cm sideways, {drift_vert * 100:.0f} cm vertically; "
                                  f"clearance {lateral * 100:.0f} / {vertical * 100:.0f} cm): landing inside")
             return False
-        log.warning("%s: leaving by retracing the entry path (%d legs)", why, len(legs))
+        log.warning("%s: leaving by retracing the entry path", why)
         self._why_retrace = why
-        self._legs = list(legs)
         self._enter(Phase.RETRACE, t)
+        self._turner = self._tracker = None  # whatever TURN or EXIT was flying
         return True
 
     def _start_retrace(self: "PassageController", why: str, t: float, tel: Telemetry) -> Decision:
@@ -150,16 +151,37 @@ class LeavingPhases:
         return self._land(None, tel, t)
 
     def _retrace(self: "PassageController", obs, tel, t) -> Decision:
+        """Face straight out along the entry line first (the in-place search may have left the vehicle yawed
+        15 deg: an airframe crossing the opening at an angle needs more of its width), then out along it to
+        the clearance beyond the entrance plane, held on it and held short of the opening while far off it;
+        both flown by the controller (:mod:`.track`), on the odometry with the height the box's floor
+        gives."""
         tel = self.corrected(tel)
-        if not self._legs:  # pragma: no cover - action_done ends the phase after the last leg
-            return Velocity(HOVER)
+        s, a = self.settings, self.config.airframe
         if not self._squared_up:
-            # face straight out along the entry line first (the in-place search may have left the vehicle
-            # yawed 15 deg): an airframe crossing the opening at an angle needs more of its width
             self._squared_up = True
             err = math.remainder(self.entry.axis_rad + math.pi - tel.yaw_rad, 2.0 * math.pi)
-            if abs(err) > self.settings.retrace_square_up_rad:
-                return Turn(err, self.settings.turn_rate_rad_s)
-        leg = self._legs.pop(0)
-        f, r, d = level_delta(leg.target, tel.position_ned_m, tel.yaw_rad)
-        return Move(f, r, d, self.config.limits.move_speed_m_s)
+            if abs(err) > s.retrace_square_up_rad:
+                self._turner = TurnInPlace(tel.position_ned_m, err, s.turn_rate_rad_s, s.turn_hold_gain_per_s,
+                                           2.0 * s.inside_hold_max_m_s, s.recentre_off_m, t)
+        if self._turner is not None:
+            cmd = self._turner.step(tel.position_ned_m, tel.yaw_rad, t)
+            if self._turner.headway.stalled:
+                self._turner = None
+                return self._stalled("the square-up turn", t, tel)
+            if not self._turner.done:
+                return self._turning(cmd)
+            self._turner = None
+        if self._tracker is None:
+            # back onto the line before the opening from a quarter of the clearance off (no wind inside; the
+            # odometry here is older than on the way in)
+            out = s.exit_clearance_m + a.radius_m
+            self._track(self.entry.point(1.0 - out), self.entry.point(-out), self.config.limits.move_speed_m_s,
+                        tel, self._hold_back_m(0.25, 0.5), out + a.radius_m)
+        command = self._tracked(tel, t)
+        if command is None:
+            self.outcome = Outcome(True, f"passed in and back out by retracing the entry path "
+                                         f"({self._why_retrace})", exit_by="retrace")
+            self._enter(self._end_phase, t)
+            return self._land(obs, tel, t) if self.phase is Phase.LAND else self._hold(obs, tel, t)
+        return command

@@ -20,8 +20,11 @@ TAKEOFF -> SEARCH -> ALIGN -> ENTER -> TURN -> ALIGN_EXIT -> EXIT -> LAND | HOLD
   once the entrance is closer than
   ``enter_blind_depth_m`` or out of view, on by odometry to the turning point inside the box (the middle
   of the box's free depth) along the entry line through the entrance centre estimated in the odometry
-  frame, flown by the controller and held on that line (:mod:`companion.control.track`).
-* TURN: turn by pi on odometry to face the exit (not by solvePnP's normal: IPPE's ambiguity at 1.6 m).
+  frame (along the heading when the trapezoid says it faces the entrance squarely, else along the
+  bearing ALIGN set off on), flown by the controller and held on that line, held short of the opening
+  while pushed far off it (:mod:`companion.control.track`).
+* TURN: turn by pi on odometry to face the exit (not by solvePnP's normal: IPPE's ambiguity at 1.6 m),
+  flown by the controller about the entry line's point (back onto it first, pausing while pushed off it).
 * ALIGN_EXIT, EXIT and RETRACE, the way out (:mod:`companion.control.leaving`): Part 2's alignment on the
   exit, the move out through it, or, exit not seen, out along the entry line by odometry.  Then LAND or
   HOLD (``config.end_action``).
@@ -37,8 +40,9 @@ lost far away, else back off (:mod:`.reacquire`), and search again), per-phase t
 errors: every failure ends in LAND.
 
 The controller is pure: :meth:`PassageController.step` takes (observation, telemetry, time, the frame's
-exposure time) and returns what to do; the caller executes actions (take-off, moves, turns, landing) and
-reports back with :meth:`PassageController.action_done` or :meth:`PassageController.action_failed`.
+exposure time) and returns what to do: a velocity setpoint, or an action the caller executes (take-off,
+the moves outside, landing, hold) and reports back on with :meth:`PassageController.action_done` or
+:meth:`PassageController.action_failed`.
 """
 
 from __future__ import annotations
@@ -50,17 +54,17 @@ from dataclasses import dataclass, field
 from companion.config import MissionConfig, PidGains
 from companion.control.approach import approach_speed, coast
 from companion.control.decisions import (INSIDE, Action, ControllerSettings, Decision, Hold, Land, Move,  # noqa: F401
-                                        Outcome, Phase, Takeoff, TickInfo, Turn, Velocity)
+                                        Outcome, Phase, Takeoff, TickInfo, Velocity)
 from companion.control.entry import EntryPath, level_delta, rot_z2
 from companion.control.inside import FloorHeightFix, to_axis
 from companion.control.leaving import LeavingPhases
 from companion.control.estimate import AlignmentFilter, AttitudeHistory, RateEstimator, Schedule, relaxed, schedule
 from companion.control.pid import Pid
 from companion.control.reacquire import back_off, close_in, how_lost
-from companion.control.track import MoveTracker, TrackedMoves
+from companion.control.track import MoveTracker, TrackedMoves, TurnInPlace
 from companion.control.search import HEIGHTS, HeightWindow, SearchPattern, StartLine, Station, search_plan
 from companion.errors import StateError
-from companion.geometry import LevelErrors, target_errors
+from companion.geometry import LevelErrors, skew_rad, target_errors
 from companion.vision.observation import WindowObservation
 from vehicles.base import HOVER, BodyVelocity, Telemetry
 
@@ -110,12 +114,11 @@ class PassageController(LeavingPhases, TrackedMoves):
         self._blind = False
         self._tracker: MoveTracker | None = None  # the move ENTER or EXIT flies itself, while it is flown
         self._tracker_heading = 0.0
-        self._recentred = False
+        self._turner: TurnInPlace | None = None  # TURN's, while it is flown
         self._squared_up = False
         self._exit: tuple[float, float, float] | None = None
         self._exit_heading: float | None = None
         self._inside_since: float | None = None
-        self._legs: list = []
         self._why_retrace = ""
         self._final_action_sent = False
         self.height_fix = FloorHeightFix()
@@ -213,20 +216,9 @@ class PassageController(LeavingPhases, TrackedMoves):
             raise StateError("action_done() without a pending action")
         if isinstance(action, (Land, Hold)):
             return
-        end = self._end_phase
         if self.phase is Phase.TAKEOFF:
             self.outside_started_s = time_s
             self._enter(Phase.SEARCH, time_s)
-        elif self.phase is Phase.ENTER:
-            self._enter(Phase.TURN, time_s)
-        elif self.phase is Phase.TURN and isinstance(action, Turn):
-            self._inside_since = self._inside_since if self._inside_since is not None else time_s
-            self._enter(Phase.ALIGN_EXIT, time_s)
-        elif self.phase is Phase.RETRACE:
-            if not self._legs and not isinstance(action, Turn):
-                self.outcome = Outcome(True, f"passed in and back out by retracing the entry path "
-                                             f"({self._why_retrace})", exit_by="retrace")
-                self._enter(end, time_s)
         elif self.phase in (Phase.ALIGN, Phase.SEARCH):  # a back-off or an advance finished: search (again)
             self._enter(Phase.SEARCH, time_s)
 
@@ -467,7 +459,7 @@ class PassageController(LeavingPhases, TrackedMoves):
         return min(self.config.thresholds.exit_depth_m, 0.5 * (lo + hi))
 
     def _enter_box(self, obs, tel, t) -> Decision:
-        s, th = self.settings, self.config.thresholds
+        s = self.settings
         if obs is not None and obs.extra.get("contradicted"):
             # the confirmer places this detection away from the entrance it tracked: not steered on (a
             # frame without the entrance); the blind move goes on the estimate ALIGN committed to
@@ -493,34 +485,29 @@ class PassageController(LeavingPhases, TrackedMoves):
             return Velocity(BodyVelocity(max(0.0, self._last_command.forward_m_s)))
         if not self._blind:
             self._blind = True
-            f_psi = self.filter.value.psi_px
-            if f_psi is not None and abs(f_psi) < th.psi_t_px:
-                # squared up: the heading is the entrance normal, the better line into the box
+            f = self.filter.value
+            w = self.config.window
+            if f.psi_px is not None and f.depth_m is not None and abs(skew_rad(
+                    f.psi_px, f.depth_m, self.config.camera.fy, w.width_m, w.height_m)) <= s.squared_up_rad:
+                # squared up by the orbit: the heading is the entrance normal, the better line into the box
+                # than the bearing ALIGN set off on (the paper's psi_t of 6 px leaves 14-17 deg at 1.6 m; near,
+                # 6 px are 2-2.5 deg and may stay: the bearing's line then ran 14 deg across the box, rig-24-1)
                 self.entry.axis_rad = tel.yaw_rad
             # along the entry line to the turning point, held on it, briskly (the odometry drifts with time,
-            # not distance)
-            self._track(self.entry.point(-1.0), self.entry.point(self._turn_point_m()), s.enter_move_speed_m_s, tel)
-        command = self._tracked(tel)
+            # not distance); held short of the opening while pushed off the line by more than half the
+            # clearance (a gust pushed rig-24-86 from 9 to 14 cm off in the last 0.5 m, onto the edge)
+            turn_at = self._turn_point_m()
+            self._track(self.entry.point(-1.0), self.entry.point(turn_at), s.enter_move_speed_m_s, tel,
+                        self._hold_back_m(0.5, 0.75), turn_at + self.config.airframe.radius_m)
+        command = self._tracked(tel, t)
         if command is None:
             self._enter(Phase.TURN, t)
             return self._turn(obs, tel, t)
+        if self.phase is not Phase.ENTER:  # stalled: failed
+            return command
         _, lateral, vertical = self.entry.along_and_off(tel.position_ned_m)
         self.info = TickInfo(Phase.ENTER, lateral, vertical)  # off the entry line
         return command
-
-    def _turn(self, obs, tel, t) -> Decision:
-        if not self._recentred and self.entry.centre is not None and self.entry.axis_rad is not None:
-            # Odometry sees the vehicle wander after the blind move (recirculation, a wall's suction): back
-            # onto the entry line before turning, so that the turning airframe keeps its clearance.
-            self._recentred = True
-            along, lat, vert = self.entry.along_and_off(tel.position_ned_m)
-            if max(abs(lat), abs(vert)) > self.settings.recentre_off_m:
-                f, r, d = level_delta(self.entry.point(min(along, self._turn_point_m())), tel.position_ned_m,
-                                      tel.yaw_rad)
-                self.info = TickInfo(Phase.TURN, lat, vert)
-                return Move(f, r, d, self.settings.inside_hold_max_m_s * 2.0)
-        self._exit_heading = tel.yaw_rad + math.pi
-        return Turn(math.pi, self.settings.turn_rate_rad_s)
 
     # -- the end ---------------------------------------------------------------------------------------
     def _land(self, obs, tel, t) -> Decision:
@@ -572,7 +559,7 @@ class PassageController(LeavingPhases, TrackedMoves):
         to = self.config.timeouts
         limit = {Phase.TAKEOFF: to.takeoff_s, Phase.SEARCH: to.search_s, Phase.ALIGN: to.align_s,
                  Phase.ENTER: to.enter_s, Phase.TURN: to.turn_s, Phase.ALIGN_EXIT: to.align_exit_s,
-                 Phase.EXIT: to.exit_s}.get(self.phase)
+                 Phase.EXIT: to.exit_s, Phase.RETRACE: to.retrace_s}.get(self.phase)
         if self.phase is Phase.SEARCH and self.search is not None and self.search.flying_heights:
             return False  # its height steps are flown whatever the vehicle's pace (outside_s bounds them)
         return limit is not None and t - self.phase_started_s > limit

@@ -1,4 +1,4 @@
-"""A straight odometry move flown by the controller itself: along a line to its end, held on the line.
+"""Odometry moves flown by the controller itself: along a line to its end, held on the line; a turn in place.
 
 A vehicle's own move (``Vehicle.move_relative``) is its autopilot's, and it may steer at the end point
 alone (pursuit: the SITL's autopilot and our MAVLink backend's loop do), so that a gust pushes it off the
@@ -7,8 +7,12 @@ line and only a fraction of the push is taken back while the end is still far (m
 one through the opening's centre, with a few centimetres to spare on either side, so :func:`track`
 steers back onto the line in proportion to the offset itself (``TrackGains.cross_gain_per_s``) while
 moving along it, slowing in proportion to what is left near the end, and :class:`MoveTracker` says when
-the move is done.  Positions are the odometry's (NED), the command is level-frame (forward, right, down)
-at the vehicle's heading.  Pure.
+the move is done.  The half turn inside the box is flown the same way (:class:`TurnInPlace`): back onto
+its point first, then round at the turn rate while holding the point, done on the odometry's heading
+(the vehicle's own turn held its position with its autopilot's gentle hold and took 5-16 s to finish
+beside a side wall; a vehicle whose odometry drifts 2.5 cm/s sideways drifts into the wall meanwhile).
+Positions are the odometry's (NED), the command is level-frame (forward, right, down) at the vehicle's
+heading.  Pure.
 """
 
 from __future__ import annotations
@@ -17,8 +21,8 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from companion.control.decisions import Velocity
-from companion.control.entry import Vec3, rot_z2
+from companion.control.decisions import Decision, Phase, TickInfo, Velocity
+from companion.control.entry import Vec3, rot_z2, toward
 from companion.errors import InvalidArgument
 from vehicles.base import BodyVelocity, Telemetry
 
@@ -32,28 +36,87 @@ DONE_ALONG_M = 0.05
 #: ... and moving along it slower than this (a landing begun at 0.38 m/s out of the exit move never
 #: touched down in the SITL)
 DONE_SPEED_M_S = 0.15
+#: a turn in place begins once within this share of its recentring distance of its point, or after
+#: RECENTRE_MAX_S whatever the turbulence does (it swings the vehicle 1-3 cm: within 1.5 cm took the whole
+#: 2 s on rig-24-7) ...
+RECENTRE_DONE_RATIO = 0.67
+RECENTRE_MAX_S = 1.5
+#: ... pauses (its yaw rate zero, the hold on) while pushed farther than this share of the recentring
+#: distance off its point, until back within it (the box's turbulence slid a turning vehicle 11-13 cm
+#: toward a side wall at 90 deg/s, rig-24-7, rig-24-65), for TURN_PAUSE_MAX_S in all at most (a vehicle
+#: pinned off its point turns all the same) ...
+TURN_PAUSE_RATIO = 1.5
+TURN_PAUSE_MAX_S = 3.0
+#: ... and is done within this of its angle, turning slower than this (the exit's alignment holds the exit
+#: heading to within a few degrees from there on)
+TURN_DONE_RAD = math.radians(2.0)
+TURN_DONE_RATE_RAD_S = 0.15
+#: P gain on the angle left to turn (the yaw-rate command, at most the turn rate)
+TURN_GAIN_PER_S = 2.0
+#: A move or a turn that gets nowhere while told to is stalled (pinned against the box or the entrance's
+#: edge: a tracked retrace pushed rig-24-85 against the edge for 20 s, 6 contacts, and a turn stood at 84 deg
+#: against a side wall for 7 s): over STALL_WINDOW_S of commands of at least STALL_MOVE_M_S along the line
+#: (STALL_TURN_RAD_S round) what is left shrank by less than STALL_MOVE_M (STALL_TURN_RAD)
+STALL_WINDOW_S = 3.0
+STALL_MOVE_M_S = 0.05
+STALL_MOVE_M = 0.03
+STALL_TURN_RAD_S = 0.3
+STALL_TURN_RAD = math.radians(6.0)
 
 
 @dataclass(frozen=True)
 class TrackGains:
     """Along the line: at most ``speed_m_s``, P ``along_gain_per_s`` near the end; across it (horizontal
-    and vertical): P ``cross_gain_per_s``, at most ``cross_max_m_s``."""
+    and vertical): P ``cross_gain_per_s``, at most ``cross_max_m_s``.  ``hold_back_m`` (low, high): while
+    more than ``hold_back_left_m`` from the end, the speed along falls from full at an offset of ``low``
+    to none at ``high`` (into the box: held short of the opening while pushed far off its line)."""
 
     speed_m_s: float
     along_gain_per_s: float = 1.0
     cross_gain_per_s: float = 1.2
     cross_max_m_s: float = 0.2
+    hold_back_m: tuple[float, float] | None = None
+    hold_back_left_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.hold_back_m is not None and not 0.0 <= self.hold_back_m[0] < self.hold_back_m[1]:
+            raise InvalidArgument(f"TrackGains.hold_back_m {self.hold_back_m!r}: give (low, high) with "
+                                  f"0 <= low < high, metres")
 
 
 @dataclass(frozen=True)
 class TrackStep:
-    """One step of a tracked move: the command, the distance left along the line, the offset from it."""
+    """One step of a tracked move: the command, the distance left along the line, the offset from it, the
+    command's speed along the line."""
 
     forward_m_s: float
     right_m_s: float
     down_m_s: float
     left_m: float
     off_m: float
+    along_m_s: float
+
+
+@dataclass
+class Headway:
+    """Whether a commanded motion gets anywhere: :attr:`stalled` once commanded at ``min_rate`` or more for
+    ``window_s`` while what is left of it shrank by less than ``min_gain`` (see ``STALL_*``)."""
+
+    min_rate: float
+    min_gain: float
+    window_s: float = STALL_WINDOW_S
+    stalled: bool = False
+    _since: tuple[float, float] | None = None
+
+    def update(self, t: float, left: float, rate: float) -> None:
+        """At ``t``, ``left`` to go, commanded at ``rate``."""
+        if abs(rate) < self.min_rate:
+            self._since = None
+        elif self._since is None:
+            self._since = (t, left)
+        elif t - self._since[0] >= self.window_s:
+            self.stalled = self.stalled or abs(self._since[1]) - abs(left) < self.min_gain
+            self._since = (t, left)
 
 
 def _direction(start: Vec3, end: Vec3) -> list[float]:
@@ -79,15 +142,19 @@ def _along(u: list[float], end: Vec3, position: Vec3, yaw_rad: float, gains: Tra
     off = math.sqrt(sum(c * c for c in cross))
     g = gains
     speed = math.copysign(min(g.speed_m_s, g.along_gain_per_s * abs(left)), left)
+    if g.hold_back_m is not None and left > g.hold_back_left_m:
+        lo, hi = g.hold_back_m
+        speed *= min(1.0, max(0.0, (hi - off) / (hi - lo)))
     k = 0.0 if off <= 1e-9 else min(g.cross_gain_per_s * off, g.cross_max_m_s) / off
     v = [speed * uu - k * c for uu, c in zip(u, cross)]
     f, r = rot_z2(-yaw_rad, v[0], v[1])
-    return TrackStep(f, r, v[2], left, off)
+    return TrackStep(f, r, v[2], left, off, speed)
 
 
 @dataclass
 class MoveTracker:
-    """A tracked move from ``start`` to ``end``: :meth:`step` each tick until :attr:`done`."""
+    """A tracked move from ``start`` to ``end``: :meth:`step` each tick until :attr:`done` (``headway``:
+    whether it gets anywhere, :class:`Headway`)."""
 
     start: Vec3
     end: Vec3
@@ -96,11 +163,16 @@ class MoveTracker:
 
     def __post_init__(self) -> None:
         self._u = _direction(self.start, self.end)  # the line's direction, once
+        self.headway = Headway(STALL_MOVE_M_S, STALL_MOVE_M)
 
-    def step(self, position: Vec3, yaw_rad: float, velocity_level_m_s: tuple[float, float, float]) -> TrackStep:
+    def step(self, position: Vec3, yaw_rad: float, velocity_level_m_s: tuple[float, float, float],
+             t: float | None = None) -> TrackStep:
         """The command from ``position`` at heading ``yaw_rad``, moving at ``velocity_level_m_s`` (forward,
-        right, down; the body FRD velocity taken as level will do); :attr:`done` once the end is reached."""
+        right, down; the body FRD velocity taken as level will do); :attr:`done` once the end is reached;
+        with the time ``t``, ``headway.stalled`` once it gets nowhere (:class:`Headway`)."""
         s = _along(self._u, self.end, position, yaw_rad, self.gains)
+        if t is not None:
+            self.headway.update(t, s.left_m, s.along_m_s)
         n, e = rot_z2(yaw_rad, velocity_level_m_s[0], velocity_level_m_s[1])
         along = n * self._u[0] + e * self._u[1] + velocity_level_m_s[2] * self._u[2]
         if s.left_m < DONE_ALONG_M and abs(along) < DONE_SPEED_M_S:
@@ -108,20 +180,131 @@ class MoveTracker:
         return s
 
 
+@dataclass
+class TurnInPlace:
+    """A turn by ``yaw_rad`` (positive clockwise from above) flown about ``point`` (odometry NED): while
+    farther than ``recentre_m`` from it, back onto it first (see ``RECENTRE_*``); then round at up to
+    ``rate_rad_s``, held on the point (P ``hold_gain_per_s``, at most ``hold_max_m_s`` per axis), pausing
+    while pushed off it (``TURN_PAUSE_RATIO``).  :meth:`step` each tick until :attr:`done`
+    (``headway.stalled``: it got nowhere, :class:`Headway`); the angle turned is counted on the odometry's
+    heading, so a half turn is one whichever way the heading wraps."""
+
+    point: Vec3
+    yaw_rad: float
+    rate_rad_s: float
+    hold_gain_per_s: float
+    hold_max_m_s: float
+    recentre_m: float
+    started_s: float
+    done: bool = False
+    recentring: bool | None = None
+    turning: bool = False
+    paused: bool = False
+    paused_s: float = 0.0
+    turned_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.rate_rad_s > 0.0 or not self.hold_gain_per_s > 0.0 or not self.hold_max_m_s > 0.0:
+            raise InvalidArgument(f"TurnInPlace: the turn rate, hold gain and hold speed must be > 0 (got "
+                                  f"{self.rate_rad_s}, {self.hold_gain_per_s}, {self.hold_max_m_s})")
+        self._last: tuple[float, float] | None = None  # (time, heading) of the last step while turning
+        self.headway = Headway(STALL_TURN_RAD_S, STALL_TURN_RAD)
+
+    def step(self, position: Vec3, yaw_rad: float, t: float) -> BodyVelocity:
+        """The command at ``t`` from ``position`` at heading ``yaw_rad``; :attr:`done` once turned."""
+        f, r, d = toward(self.point, position, yaw_rad, self.hold_gain_per_s, self.hold_max_m_s)
+        if not self.turning:
+            off = math.dist(self.point, position)
+            if self.recentring is None:  # decided once, on the first step
+                self.recentring = off > self.recentre_m
+            if self.recentring and off > self.recentre_m * RECENTRE_DONE_RATIO \
+                    and t - self.started_s < RECENTRE_MAX_S:
+                return BodyVelocity(f, r, d, 0.0)  # back onto the point first, the heading held
+            self.turning = True
+            self._last = (t, yaw_rad)
+        last_t, last_yaw = self._last  # type: ignore[misc]
+        step = math.remainder(yaw_rad - last_yaw, 2.0 * math.pi)
+        rate = step / (t - last_t) if t - last_t > 1e-3 else math.inf
+        self.turned_rad += step
+        self._last = (t, yaw_rad)
+        left = self.yaw_rad - self.turned_rad
+        if abs(left) < TURN_DONE_RAD and abs(rate) < TURN_DONE_RATE_RAD_S:
+            self.done = True
+            return BodyVelocity(f, r, d, 0.0)
+        if self.paused:
+            self.paused_s += t - last_t
+        off = math.dist(self.point, position)
+        self.paused = off > self.recentre_m * (1.0 if self.paused else TURN_PAUSE_RATIO) \
+            and self.paused_s < TURN_PAUSE_MAX_S
+        wz = 0.0 if self.paused else max(-self.rate_rad_s, min(self.rate_rad_s, TURN_GAIN_PER_S * left))
+        self.headway.update(t, left, wz)
+        return BodyVelocity(f, r, d, wz)
+
+
 class TrackedMoves:
     """The tracked moves of :class:`companion.control.passage.PassageController` (ENTER's into the box,
-    EXIT's out of it): one at a time, in its ``_tracker``."""
+    EXIT's and RETRACE's out of it): one at a time, in its ``_tracker``; and its turns in place (TURN, the
+    half turn in between, and RETRACE's square-up) in its ``_turner``."""
 
-    def _track(self: "PassageController", start: Vec3, end: Vec3, speed_m_s: float, tel: Telemetry) -> None:
+    def _turn(self: "PassageController", obs, tel: Telemetry, t: float) -> Decision:
+        """TURN: half round about the entry line's point at the vehicle's depth along it (at most the turning
+        point), back onto it first when the odometry sees the vehicle wander off it after the move in
+        (recirculation, a wall's suction), so that the turning airframe keeps its clearance; then ALIGN_EXIT."""
+        s = self.settings
+        if self._turner is None:
+            point = tel.position_ned_m
+            if self.entry.centre is not None and self.entry.axis_rad is not None:
+                along = self.entry.along_and_off(point)[0]
+                point = self.entry.point(min(along, self._turn_point_m()))
+            self._turner = TurnInPlace(point, math.pi, s.turn_rate_rad_s, s.turn_hold_gain_per_s,
+                                       2.0 * s.inside_hold_max_m_s, s.recentre_off_m, t)
+            self._exit_heading = tel.yaw_rad + math.pi
+        cmd = self._turner.step(tel.position_ned_m, tel.yaw_rad, t)
+        if self._turner.headway.stalled:
+            return self._stalled("the half turn", t, tel)
+        if self.entry.centre is not None and self.entry.axis_rad is not None:
+            _, lateral, vertical = self.entry.along_and_off(tel.position_ned_m)
+            self.info = TickInfo(Phase.TURN, lateral, vertical)  # off the entry line
+        if self._turner.done:
+            self._inside_since = self._inside_since if self._inside_since is not None else t
+            self._enter(Phase.ALIGN_EXIT, t)
+        return self._turning(cmd)
+
+    def _turning(self: "PassageController", cmd: BodyVelocity) -> Velocity:
+        """A turn in place's command, within the limits but for its own rate (as the vehicle's turn had it)."""
+        lim = self.config.limits
+        return Velocity(cmd.clamped(lim.max_lateral_m_s, lim.max_vertical_m_s,
+                                    max(self.settings.turn_rate_rad_s, lim.max_yaw_rate_rad_s)))
+
+    def _hold_back_m(self: "PassageController", low: float, high: float) -> tuple[float, float]:
+        """The offsets from the line through the opening between which a move through it slows to a stop
+        short of it: ``low`` and ``high`` times the clearance (the opening less the airframe, halved, the
+        smaller of sideways and vertical)."""
+        w, a = self.config.window, self.config.airframe
+        room = 0.5 * min(w.width_m - a.size_m, w.height_m - a.height_m)
+        return low * room, high * room
+
+    def _track(self: "PassageController", start: Vec3, end: Vec3, speed_m_s: float, tel: Telemetry,
+               hold_back_m: tuple[float, float] | None = None, hold_back_left_m: float = 0.0) -> None:
         """Fly from here along the line ``start`` -> ``end`` (odometry) to its end, held on the line, at the
-        present heading."""
-        self._tracker = MoveTracker(start, end, TrackGains(speed_m_s))
+        present heading (``hold_back_m``, ``hold_back_left_m``: see :class:`TrackGains`)."""
+        self._tracker = MoveTracker(start, end, TrackGains(speed_m_s, hold_back_m=hold_back_m,
+                                                           hold_back_left_m=hold_back_left_m))
         self._tracker_heading = tel.yaw_rad
 
-    def _tracked(self: "PassageController", tel: Telemetry) -> Velocity | None:
-        """The tracked move's command now; None (and the move forgotten) once it is done."""
+    def _stalled(self: "PassageController", what: str, t: float, tel: Telemetry) -> Decision:
+        """A move or turn of the controller's own that got nowhere: the phase fails (:meth:`_fail`)."""
+        self._fail(f"{what} got nowhere for {STALL_WINDOW_S:g} s (pinned against the box?)", t, tel)
+        return self._retrace(None, tel, t) if self.phase is Phase.RETRACE else self._land(None, tel, t)
+
+    def _tracked(self: "PassageController", tel: Telemetry, t: float) -> Decision | None:
+        """The tracked move's command now; None (and the move forgotten) once it is done; a landing (or the
+        retrace) once it is stalled (:meth:`_stalled`)."""
         assert self._tracker is not None
-        step = self._tracker.step(tel.position_ned_m, tel.yaw_rad, tel.velocity_body_m_s)
+        step = self._tracker.step(tel.position_ned_m, tel.yaw_rad, tel.velocity_body_m_s, t)
+        if self._tracker.headway.stalled:
+            self._tracker = None
+            return self._stalled(f"the move in {self.phase.value}", t, tel)
         if self._tracker.done:
             self._tracker = None
             return None
