@@ -28,15 +28,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: Target phase -> (the log shows a row of this phase, then ``cond``; the extra random delay range in s).
 #: Phase ``None``: the log file exists (the mission has started: the take-off is under way).  ``cond``:
-#: ``"quiet"`` then no new row for :data:`QUIET_S` (an action is under way: the turn after ENTER's ticks,
-#: the landing after EXIT's), ``None`` the row itself.
+#: ``"quiet"`` then no new row for :data:`QUIET_S` (an action is under way: the landing after EXIT's
+#: ticks), ``None`` the row itself (the half turn is ticks of its own, flown by the mission).
 TRIGGERS: dict[str, tuple[str | None, str | None, tuple[float, float]]] = {
     "TAKEOFF": (None, None, (0.0, 0.1)),
     "SEARCH": ("TAKEOFF", None, (0.0, 0.6)),
     "ALIGN": ("ALIGN", None, (0.0, 0.8)),
     "ENTER": ("ENTER", None, (0.0, 0.5)),
-    "TURN": ("ENTER", "quiet", (0.0, 0.3)),
-    "ALIGN_EXIT": ("TURN", None, (0.0, 0.3)),
+    "TURN": ("TURN", None, (0.0, 0.3)),
+    "ALIGN_EXIT": ("ALIGN_EXIT", None, (0.0, 0.3)),
     "EXIT": ("EXIT", None, (0.0, 0.4)),
     "LAND": ("EXIT", "quiet", (0.0, 0.4)),
 }
