@@ -26,7 +26,6 @@ from companion.control.decisions import Decision, Outcome, Phase, TickInfo, Velo
 from companion.control.entry import rot_z2
 from companion.control.estimate import relaxed
 from companion.control.inside import exit_view_m, from_axis, hold_on_line, odometry_drift_m, to_axis
-from companion.control.track import TurnInPlace
 from vehicles.base import BodyVelocity, Telemetry
 
 if TYPE_CHECKING:
@@ -50,6 +49,12 @@ class LeavingPhases:
     def _end_phase(self: "PassageController") -> Phase:
         """Where a flight out of the box ends: LAND or HOLD (``config.end_action``)."""
         return Phase.LAND if self.config.end_action == "land" else Phase.HOLD
+
+    def _out(self: "PassageController", reason: str, exit_by: str, tel: Telemetry, t: float) -> Decision:
+        """Out of the box (by ``exit_by``): the mission succeeded, it ends in LAND or HOLD."""
+        self.outcome = Outcome(True, reason, exit_by=exit_by)
+        self._enter(self._end_phase, t)
+        return self._land(None, tel, t) if self.phase is Phase.LAND else self._hold(None, tel, t)
 
     def _exit_axis(self: "PassageController", tel: Telemetry) -> float:
         """The exit heading (odometry), or the present heading when no turn set one."""
@@ -118,18 +123,15 @@ class LeavingPhases:
                         (centre[0] + out * u[0], centre[1] + out * u[1], centre[2]), self.settings.exit_speed_m_s, tel)
         command = self._tracked(tel, t)
         if command is None:
-            self.outcome = Outcome(True, "passed through the entrance and back out", exit_by="exit")
-            self._enter(self._end_phase, t)
-            return self._land(obs, tel, t) if self.phase is Phase.LAND else self._hold(obs, tel, t)
+            return self._out("passed through the entrance and back out", "exit", tel, t)
         return command
 
     # -- the way out without the exit in view ------------------------------------------------------------
     def _plan_retrace(self: "PassageController", why: str, t: float, tel: Telemetry) -> bool:
         """Switch to RETRACE when the entry path can be flown back safely; False (nothing changed) if not."""
         tel = self.corrected(tel)
-        w, a = self.config.window, self.config.airframe
-        lateral = 0.5 * (w.width_m - a.size_m)
-        vertical = 0.5 * (w.height_m - a.height_m)
+        a = self.config.airframe
+        lateral, vertical = self._clearance_m
         drift_lat, drift_vert = odometry_drift_m(self.entry, self.height_fix, self.settings, tel.position_ned_m, t)
         out = self.entry.retrace(self.settings.exit_clearance_m + a.radius_m, lateral, vertical, drift_lat,
                                  drift_vert)
@@ -162,8 +164,7 @@ class LeavingPhases:
             self._squared_up = True
             err = math.remainder(self.entry.axis_rad + math.pi - tel.yaw_rad, 2.0 * math.pi)
             if abs(err) > s.retrace_square_up_rad:
-                self._turner = TurnInPlace(tel.position_ned_m, err, s.turn_rate_rad_s, s.turn_hold_gain_per_s,
-                                           2.0 * s.inside_hold_max_m_s, s.recentre_off_m, t)
+                self._turner = self._turn_in_place(tel.position_ned_m, err, t)
         if self._turner is not None:
             cmd = self._turner.step(tel.position_ned_m, tel.yaw_rad, t)
             if self._turner.headway.stalled:
@@ -180,8 +181,6 @@ class LeavingPhases:
                         tel, self._hold_back_m(0.25, 0.5), out + a.radius_m)
         command = self._tracked(tel, t)
         if command is None:
-            self.outcome = Outcome(True, f"passed in and back out by retracing the entry path "
-                                         f"({self._why_retrace})", exit_by="retrace")
-            self._enter(self._end_phase, t)
-            return self._land(obs, tel, t) if self.phase is Phase.LAND else self._hold(obs, tel, t)
+            return self._out(f"passed in and back out by retracing the entry path ({self._why_retrace})",
+                             "retrace", tel, t)
         return command

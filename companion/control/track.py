@@ -213,8 +213,8 @@ class TurnInPlace:
     def step(self, position: Vec3, yaw_rad: float, t: float) -> BodyVelocity:
         """The command at ``t`` from ``position`` at heading ``yaw_rad``; :attr:`done` once turned."""
         f, r, d = toward(self.point, position, yaw_rad, self.hold_gain_per_s, self.hold_max_m_s)
+        off = math.dist(self.point, position)
         if not self.turning:
-            off = math.dist(self.point, position)
             if self.recentring is None:  # decided once, on the first step
                 self.recentring = off > self.recentre_m
             if self.recentring and off > self.recentre_m * RECENTRE_DONE_RATIO \
@@ -233,7 +233,6 @@ class TurnInPlace:
             return BodyVelocity(f, r, d, 0.0)
         if self.paused:
             self.paused_s += t - last_t
-        off = math.dist(self.point, position)
         self.paused = off > self.recentre_m * (1.0 if self.paused else TURN_PAUSE_RATIO) \
             and self.paused_s < TURN_PAUSE_MAX_S
         wz = 0.0 if self.paused else max(-self.rate_rad_s, min(self.rate_rad_s, TURN_GAIN_PER_S * left))
@@ -250,14 +249,12 @@ class TrackedMoves:
         """TURN: half round about the entry line's point at the vehicle's depth along it (at most the turning
         point), back onto it first when the odometry sees the vehicle wander off it after the move in
         (recirculation, a wall's suction), so that the turning airframe keeps its clearance; then ALIGN_EXIT."""
-        s = self.settings
         if self._turner is None:
             point = tel.position_ned_m
             if self.entry.centre is not None and self.entry.axis_rad is not None:
                 along = self.entry.along_and_off(point)[0]
                 point = self.entry.point(min(along, self._turn_point_m()))
-            self._turner = TurnInPlace(point, math.pi, s.turn_rate_rad_s, s.turn_hold_gain_per_s,
-                                       2.0 * s.inside_hold_max_m_s, s.recentre_off_m, t)
+            self._turner = self._turn_in_place(point, math.pi, t)
             self._exit_heading = tel.yaw_rad + math.pi
         cmd = self._turner.step(tel.position_ned_m, tel.yaw_rad, t)
         if self._turner.headway.stalled:
@@ -270,18 +267,29 @@ class TrackedMoves:
             self._enter(Phase.ALIGN_EXIT, t)
         return self._turning(cmd)
 
+    def _turn_in_place(self: "PassageController", point: Vec3, yaw_rad: float, t: float) -> TurnInPlace:
+        """A turn by ``yaw_rad`` about ``point`` from ``t``, at the settings' rate, hold and recentring."""
+        s = self.settings
+        return TurnInPlace(point, yaw_rad, s.turn_rate_rad_s, s.turn_hold_gain_per_s, 2.0 * s.inside_hold_max_m_s,
+                           s.recentre_off_m, t)
+
     def _turning(self: "PassageController", cmd: BodyVelocity) -> Velocity:
         """A turn in place's command, within the limits but for its own rate (as the vehicle's turn had it)."""
         lim = self.config.limits
         return Velocity(cmd.clamped(lim.max_lateral_m_s, lim.max_vertical_m_s,
                                     max(self.settings.turn_rate_rad_s, lim.max_yaw_rate_rad_s)))
 
+    @property
+    def _clearance_m(self: "PassageController") -> tuple[float, float]:
+        """The opening's clearance around the airframe on its line, sideways and vertically: the opening less
+        the airframe, halved."""
+        w, a = self.config.window, self.config.airframe
+        return 0.5 * (w.width_m - a.size_m), 0.5 * (w.height_m - a.height_m)
+
     def _hold_back_m(self: "PassageController", low: float, high: float) -> tuple[float, float]:
         """The offsets from the line through the opening between which a move through it slows to a stop
-        short of it: ``low`` and ``high`` times the clearance (the opening less the airframe, halved, the
-        smaller of sideways and vertical)."""
-        w, a = self.config.window, self.config.airframe
-        room = 0.5 * min(w.width_m - a.size_m, w.height_m - a.height_m)
+        short of it: ``low`` and ``high`` times the clearance (the smaller of sideways and vertical)."""
+        room = min(self._clearance_m)
         return low * room, high * room
 
     def _track(self: "PassageController", start: Vec3, end: Vec3, speed_m_s: float, tel: Telemetry,
