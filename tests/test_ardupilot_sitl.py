@@ -35,7 +35,9 @@ def _defaults(binary: Path) -> Path:
     pytest.fail(f"no Tools/autotest/default_params/copter.parm above {binary}")
 
 
-async def test_companion_fly_passes_through_on_a_real_arducopter_sitl(tmp_path):
+async def test_companion_fly_passes_through_twice_on_one_real_arducopter_sitl(tmp_path):
+    """Two flights on one autopilot, one after the other: the second arms from where the first left it
+    (LAND or BRAKE, which ArduCopter does not arm in) and starts at its scenario's start."""
     binary = Path(BINARY)
     port = 5760 + 10 * INSTANCE
     with socket.socket() as s:
@@ -45,24 +47,27 @@ async def test_companion_fly_passes_through_on_a_real_arducopter_sitl(tmp_path):
         str(binary), "--model", "quad", "--home", "35.363261,149.165230,584,0", "-w", "-I", str(INSTANCE),
         "--defaults", str(_defaults(binary)), cwd=tmp_path, stdout=asyncio.subprocess.DEVNULL,
         stderr=asyncio.subprocess.DEVNULL)
+    reports = []
     try:
         await asyncio.sleep(2.0)
         env = dict(os.environ, PYTHONPATH=str(ROOT), MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
-        proc = await asyncio.create_subprocess_exec(
-            sys.executable, "-m", "companion", "fly", "--vehicle", f"tcpout://127.0.0.1:{port}",
-            "--camera", "sim:paper-1", "--json", "--no-video", "--out", str(tmp_path / "flight"),
-            stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, env=env)
-        try:
-            out, err = await asyncio.wait_for(proc.communicate(), 400)
-        finally:
-            if proc.returncode is None:
-                proc.kill()
-                await proc.wait()
+        for scenario in ("paper-1", "paper-5"):
+            proc = await asyncio.create_subprocess_exec(
+                sys.executable, "-m", "companion", "fly", "--vehicle", f"tcpout://127.0.0.1:{port}",
+                "--camera", f"sim:{scenario}", "--json", "--no-video", "--out", str(tmp_path / scenario),
+                stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, env=env)
+            try:
+                out, err = await asyncio.wait_for(proc.communicate(), 400)
+            finally:
+                if proc.returncode is None:
+                    proc.kill()
+                    await proc.wait()
+            assert proc.returncode == 0, err.decode()[-2000:]
+            reports.append(json.loads(out.decode().strip().splitlines()[-1]))
     finally:
         ap.terminate()
         await ap.wait()
-    assert proc.returncode == 0, err.decode()[-2000:]
-    report = json.loads(out.decode().strip().splitlines()[-1])
-    assert report["vehicle"].startswith("mavlink ardupilot")
-    assert report["success"] and report["passed_through"] and report["collisions"] == 0, report
-    assert report["min_clearance_m"] > 0.03, report
+    for report in reports:
+        assert report["vehicle"].startswith("mavlink ardupilot")
+        assert report["success"] and report["passed_through"] and report["collisions"] == 0, report
+        assert report["min_clearance_m"] > 0.03, report

@@ -78,6 +78,12 @@ async def test_arm_takeoff_fly_move_turn_land(flight):
     await v.land()
     assert not v.telemetry().flying and not v.state.armed
     assert server.runner.state().collisions == 0
+    # and again: the landing left ArduCopter in LAND, where it does not arm (the backend asks for GUIDED)
+    assert ap.mode == ap.flavour.land_mode
+    await v.takeoff(1.0)
+    assert v.telemetry().flying and ap.mode == ap.flavour.offboard_mode
+    assert not [e for e in ap.summary()["events"] if "arming denied" in e[1]]
+    await v.land()
 
 
 async def test_deadman_hovers_when_the_mission_stops_sending(flight):

@@ -78,8 +78,9 @@ def test_the_exit_is_predicted_at_the_height_the_box_floor_gives(tmp_path):
     off as the vehicle enters, more by the half turn.  Predicted from the odometry alone, the exit was never
     found (no answer for 5 s, then a retrace into the box's wall, 2 contacts).  Inside the box the range
     sensor reads the box's floor, a known height below the opening: predicted at that height, the exit is
-    a median of 14 px from the answer over the first four frames (the first, exposed as the turn ended,
-    35 px), and the flight leaves by the exit."""
+    a median of 14-16 px from the answer over the first four frames (16 px since the half turn holds that
+    height too, and ALIGN_EXIT takes 0.8 s instead of 4.4; the first frame, exposed as the turn ended,
+    35 px before), and the flight leaves by the exit."""
     base = resolve("paper-1")[0]
     scenario = base.replace(odometry=dataclasses.replace(base.odometry, vertical_bias_std_m_s=0.025))
     summary = asyncio.run(fly_scenario(scenario, tmp_path / "f", MissionConfig(), video=False, mcap=False))
@@ -87,7 +88,7 @@ def test_the_exit_is_predicted_at_the_height_the_box_floor_gives(tmp_path):
     assert summary["exit_by"] == "exit" and summary["collisions"] == 0
     rows = [r for r in read_log(tmp_path / "f" / "log.jsonl") if r["phase"] == "ALIGN_EXIT" and r.get("obs")]
     offsets = sorted(r["obs"]["prior_offset_px"] for r in rows[:4])
-    assert (offsets[1] + offsets[2]) / 2 < 16.0 and offsets[-1] < 40.0
+    assert (offsets[1] + offsets[2]) / 2 < 20.0 and offsets[-1] < 40.0
 
 
 class FailingOnTheWayIn(SimVehicle):

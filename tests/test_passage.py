@@ -581,13 +581,13 @@ def test_wandered_off_the_line_after_the_blind_move_gets_back_on_it_before_turni
     g = c.settings.turn_hold_gain_per_s  # back west and down, not turning yet
     assert (back.command.right_m_s, back.command.down_m_s) == pytest.approx((-0.06 * g, 0.02 * g), abs=1e-6)
     assert back.command.yaw_rate_rad_s == 0.0
-    # an ideal vehicle: the turn begins once within 2 cm of the point (two thirds of recentre_off_m)
+    # an ideal vehicle: the turn begins once within 2 cm of the point sideways (two thirds of recentre_off_m)
     t, yaw, first_turn_off = 10.0, 0.0, None
     while c.phase is Phase.TURN:
         d = c.step(None, telemetry(t, position_ned_m=(x, y, z), yaw_rad=yaw), t)
         cmd = d.command
         if cmd.yaw_rate_rad_s != 0.0 and first_turn_off is None:
-            first_turn_off = math.dist((x, y, z), point)
+            first_turn_off = math.hypot(x - point[0], y - point[1])
         n, e = rot_z2(yaw, cmd.forward_m_s, cmd.right_m_s)
         x, y, z, yaw = x + n / 30, y + e / 30, z + cmd.down_m_s / 30, yaw + cmd.yaw_rate_rad_s / 30
         t += 1 / 30
@@ -673,6 +673,24 @@ def test_align_exit_acts_on_the_error_of_now_not_on_the_frame_of_a_latency_ago()
     assert abs(c2.info.y_error_m) < 1e-6 and abs(d2.command.right_m_s) < 1e-6
 
 
+def test_held_short_of_the_exit_moves_end_it_is_out_once_past_the_plane_and_pinned_before_it():
+    out = 0.5 + CFG.airframe.radius_m  # the exit move's end beyond the entrance plane
+    # the plane 0.3 m ahead (pinned in the box) and 0.11 - out ahead (past it: 11 cm from the end, held
+    # there by a head wind)
+    for plane_m, success in ((0.3, False), (0.11 - out, True)):
+        c = PassageController(CFG)
+        c.step(None, TEL, 0.0)
+        c.action_done(1.0)
+        c.phase, c._exit = Phase.EXIT, (plane_m, 0.0, 0.0)
+        t = 5.0
+        while c.phase is Phase.EXIT:  # the odometry never moves
+            d = c.step(None, TEL, t)
+            t += 0.1
+            assert t < 10.0
+        assert t - 5.0 == pytest.approx(3.0, abs=0.2) and isinstance(d, Land) and c.outcome.success is success
+        assert ("got nowhere" in c.outcome.reason) is not success
+
+
 def test_exit_move_runs_along_the_exit_axis():
     c = walk_to_align_exit()
     dyaw = math.radians(4.0)                                  # within the 5 deg heading tolerance
@@ -710,6 +728,33 @@ def test_range_sensor_inside_the_box_corrects_the_odometry_height_for_the_retrac
     on_line = replace(tel, time_s=t + 1.0, position_ned_m=(x, y, z + 0.12), height_m=floor_to_centre)
     level = c.step(None, on_line, t + 1.0).command
     assert level.down_m_s == pytest.approx(0.0, abs=1e-3) and level.forward_m_s > 0.4
+
+
+def test_the_hold_inside_is_at_the_height_the_box_floor_gives_not_the_odometrys():
+    from dataclasses import replace
+    c = walk_to_align_exit()
+    floor_to_centre = 0.5 * CFG.box.height_m - CFG.box.wall_thickness_m
+    # the odometry says: on the entry line; the range sensor: 9 cm low (sunk with its odometry: rig-26-28)
+    tel = replace(inside_telemetry(14.1, c, 0.6), height_m=floor_to_centre - 0.09)
+    c.step(None, tel, 14.1)
+    hold = c.step(None, replace(tel, time_s=14.8), 14.8).command  # the exit not seen: hold on the line
+    assert c.phase is Phase.ALIGN_EXIT
+    assert hold.down_m_s == pytest.approx(-c.settings.inside_hold_gain_per_s * 0.09, abs=1e-3)  # up 9 cm
+
+
+def test_backing_away_from_a_near_exit_stops_short_of_the_back_wall():
+    from companion.control.inside import deepest_hold_m
+
+    deepest = deepest_hold_m(CFG.box, CFG.airframe)  # the back wall's margin, past the entrance plane
+    for along_m in (deepest - 0.05, deepest + 0.05):
+        c = walk_to_align_exit()
+        # the exit seen 0.45 m ahead, nearer than Part 2's band (0.70-0.95 m): back off, at the approach's speed
+        d, t = feed(c, observation(0.45, source="homography"), 14.1, 14.6, tel=inside_telemetry(14.1, c, 0.45))
+        assert c.phase is Phase.ALIGN_EXIT and d.command.forward_m_s < -0.3
+        # lost while backing (rig-26-42): the coast backs on only as far as the odometry leaves room for
+        coast = c.step(None, inside_telemetry(t, c, along_m), t).command
+        room = max(0.0, deepest - along_m)
+        assert coast.forward_m_s == pytest.approx(-c.settings.inside_hold_gain_per_s * room, abs=1e-6)
 
 
 def test_range_readings_that_cannot_be_the_box_floor_are_ignored():

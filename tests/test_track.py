@@ -128,12 +128,13 @@ def turn(yaw0=0.0, point=(1.0, 0.0, -1.0), start=(1.0, 0.0, -1.0), stuck=False, 
     ``lag_s``; ``stuck``: pinned where it starts): (the turner, the ticks as (t, distance from the point, yaw
     rate commanded, heading turned, yaw rate), the end position and heading)."""
     t_in = TurnInPlace(point, math.pi, math.radians(90), 1.5, 0.3, 0.03, 0.0)
-    p, yaw, rate, t, ticks = list(start), yaw0, 0.0, 0.0, []
+    p, yaw, rate, t, ticks, v = list(start), yaw0, 0.0, 0.0, [], (0.0, 0.0, 0.0)
     while not t_in.done:
         assert t < 20.0, "the turn never ended"
-        cmd = t_in.step(tuple(p), math.remainder(yaw, 2 * math.pi), t)
+        cmd = t_in.step(tuple(p), math.remainder(yaw, 2 * math.pi), v, t)
         ticks.append((t, math.dist(p, point), cmd.yaw_rate_rad_s, yaw - yaw0, rate))
         if not stuck:
+            v = (cmd.forward_m_s, cmd.right_m_s, cmd.down_m_s)
             n, e = rot_z2(yaw, cmd.forward_m_s, cmd.right_m_s)
             p = [p[0] + n * dt, p[1] + e * dt, p[2] + cmd.down_m_s * dt]
         rate += (cmd.yaw_rate_rad_s - rate) * (1.0 if lag_s == 0 else min(1.0, dt / lag_s))
@@ -168,20 +169,44 @@ def test_a_turn_in_place_waits_while_pushed_off_its_point():
     # a gust pushes the vehicle 12 cm/s sideways (east) from 0.5 s to 1.5 s into the turn: the turn stops
     # beyond 4.5 cm, goes on once back within 3 cm
     t_in = TurnInPlace((0.0, 0.0, -1.0), math.pi, math.radians(90), 1.5, 0.3, 0.03, 0.0)
-    p, yaw, t, paused_at = [0.0, 0.0, -1.0], 0.0, 0.0, []
+    p, yaw, t, paused_at, v = [0.0, 0.0, -1.0], 0.0, 0.0, [], (0.0, 0.0, 0.0)
     while not t_in.done:
         assert t < 20.0
-        cmd = t_in.step(tuple(p), math.remainder(yaw, 2 * math.pi), t)
+        cmd = t_in.step(tuple(p), math.remainder(yaw, 2 * math.pi), v, t)
         if t_in.paused:
             paused_at.append((t, math.dist(p, (0.0, 0.0, -1.0))))
             assert cmd.yaw_rate_rad_s == 0.0
         gust = 0.12 if 0.5 <= t < 1.5 else 0.0
         n, e = rot_z2(yaw, cmd.forward_m_s, cmd.right_m_s)
-        p = [p[0] + n / 30, p[1] + (e + gust) / 30, p[2]]
+        e += gust
+        v = (*rot_z2(-yaw, n, e), 0.0)  # measured: what it was told and the gust
+        p = [p[0] + n / 30, p[1] + e / 30, p[2]]
         yaw += cmd.yaw_rate_rad_s / 30
         t += 1 / 30
     assert paused_at and paused_at[0][1] > 0.045 and min(d for _, d in paused_at) > 0.03
     assert t_in.turned_rad == pytest.approx(math.pi, abs=math.radians(2.0))
+
+
+def test_a_turn_in_place_holds_its_point_damped_on_the_measured_velocity(monkeypatch):
+    # a 0.62 s velocity loop, 6.5 cm off the point and coming back at 10 cm/s (rig-25-61): P alone swings it
+    # 1.7 cm past the point, the hold damped on the measured velocity 0.3 cm
+    def swing_past_m() -> float:
+        t_in = TurnInPlace((0.0, 0.0, -1.0), math.pi, math.radians(90), 1.5, 0.3, 0.03, 0.0)
+        p, vel, yaw, t, least = [0.0, 0.065, -1.0], [0.0, -0.10], 0.0, 0.0, 0.0
+        while not t_in.done:
+            assert t < 15.0
+            cmd = t_in.step(tuple(p), math.remainder(yaw, 2 * math.pi), (*rot_z2(-yaw, *vel), 0.0), t)
+            n, e = rot_z2(yaw, cmd.forward_m_s, cmd.right_m_s)
+            vel = [vel[0] + (n - vel[0]) / (30 * 0.62), vel[1] + (e - vel[1]) / (30 * 0.62)]
+            p = [p[0] + vel[0] / 30, p[1] + vel[1] / 30, p[2]]
+            yaw += cmd.yaw_rate_rad_s / 30
+            t += 1 / 30
+            least = min(least, p[1])
+        return -least
+
+    assert swing_past_m() == pytest.approx(0.003, abs=0.001)
+    monkeypatch.setattr("companion.control.track.HOLD_DAMPING", 0.0)
+    assert swing_past_m() == pytest.approx(0.017, abs=0.001)
 
 
 def test_a_turn_in_place_is_done_only_once_the_heading_has_stopped_there():
@@ -230,11 +255,20 @@ def test_a_move_or_a_turn_that_gets_nowhere_is_stalled_and_one_held_back_is_not(
     for k in range(100):
         held.step((0.5, 0.1, -1.0), 0.0, (0.0, 0.0, 0.0), k * 0.1)
     assert not held.headway.stalled
+    # held 11 cm short of its end by a head wind (0.11 m/s commanded) after the airframe is out of the box
+    # (less than ``arrive_left_m`` left): arrived, not stalled; without it, stalled
+    for arrive, done in ((0.5, True), (0.0, False)):
+        m = MoveTracker((0.0, 0.0, -1.0), (2.0, 0.0, -1.0), TrackGains(0.5), arrive_left_m=arrive)
+        k = 0
+        while not (m.done or m.headway.stalled):
+            m.step((1.89, 0.0, -1.0), 0.0, (0.0, 0.0, 0.0), k * 0.1)
+            k += 1
+        assert (m.done, m.headway.stalled) == (done, not done) and 3.0 <= (k - 1) * 0.1 < 3.2
     # a turn whose heading stays put while told to turn at 90 deg/s
     t_in = TurnInPlace((0.0, 0.0, -1.0), math.pi, math.radians(90), 1.5, 0.3, 0.03, 0.0)
     k = 0
     while not t_in.headway.stalled:
-        t_in.step((0.0, 0.0, -1.0), 0.0, k * 0.1)
+        t_in.step((0.0, 0.0, -1.0), 0.0, (0.0, 0.0, 0.0), k * 0.1)
         k += 1
         assert k < 40
     assert 3.0 <= (k - 1) * 0.1 < 3.2

@@ -19,13 +19,14 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from companion.control.approach import approach_speed
 from companion.control.decisions import Decision, Outcome, Phase, TickInfo, Velocity
 from companion.control.entry import rot_z2
 from companion.control.estimate import relaxed
-from companion.control.inside import exit_view_m, from_axis, hold_on_line, odometry_drift_m, to_axis
+from companion.control.inside import deepest_hold_m, exit_view_m, from_axis, hold_on_line, odometry_drift_m, to_axis
 from vehicles.base import BodyVelocity, Telemetry
 
 if TYPE_CHECKING:
@@ -40,10 +41,23 @@ class LeavingPhases:
     def _hold_inside(self: "PassageController", tel: Telemetry, yaw_rate_rad_s: float = 0.0) -> BodyVelocity:
         """Hold on the entry line where the exit is all in view (:func:`.inside.exit_view_m`): holding where
         the vehicle happened to be let it drift along the line toward the exit, 0.6 -> 0.3 m by odometry in 5 s in a
-        tuning world with a 9 fps camera and 220 ms latency (hard-11-21), the opening ever larger in view."""
+        tuning world with a 9 fps camera and 220 ms latency (hard-11-21), the opening ever larger in view.
+        At the height the box's floor gives (:meth:`corrected`): held on the odometry's, rig-26-28's vehicle
+        sank 9-12 cm below the line with its odometry, the opening's top out of view, and never saw it."""
         c = self.config
-        return hold_on_line(self.entry, tel, c.box, c.airframe, self.settings, yaw_rate_rad_s,
+        return hold_on_line(self.entry, self.corrected(tel), c.box, c.airframe, self.settings, yaw_rate_rad_s,
                             exit_view_m(c.box, c.airframe, c.thresholds, c.camera_mount))
+
+    def _backing_limit_m_s(self: "PassageController", tel: Telemetry) -> float:
+        """How fast the vehicle may back away from the exit: P on what is left to the deepest hold point (the
+        back wall's margin, :func:`.inside.deepest_hold_m`) by the odometry (rig-26-42 backed from 0.57 m
+        at 0.46 m/s, lost the exit, coasted on backwards and touched the back wall); unlimited with no
+        entry line."""
+        if self.entry.centre is None or self.entry.axis_rad is None:
+            return math.inf
+        c = self.config
+        along = self.entry.along_and_off(self.corrected(tel).position_ned_m)[0]
+        return self.settings.inside_hold_gain_per_s * max(0.0, deepest_hold_m(c.box, c.airframe) - along)
 
     @property
     def _end_phase(self: "PassageController") -> Phase:
@@ -80,7 +94,8 @@ class LeavingPhases:
                                                                                           2.0 * math.pi))))
             if lost >= self.config.timeouts.lost_hold_after_s:
                 return Velocity(self._hold_inside(tel))
-            return Velocity(self._coast(lost, tel, inside=True))
+            coast = self._coast(lost, tel, inside=True)
+            return Velocity(replace(coast, forward_m_s=max(coast.forward_m_s, -self._backing_limit_m_s(tel))))
         seen = self._observe(obs, tel, t, axis_rad=axis)
         if seen is None:  # disagrees with the track: not the exit, the lost timer runs on
             return self._align_exit(None, tel, t)
@@ -92,6 +107,7 @@ class LeavingPhases:
         z = now.down_m
         vx = approach_speed(f.depth_m, (th.d_t3_m, th.d_t4_m), abs(f.y_m), abs(f.z_m), sched.approach_gain_per_s,
                             self.config.limits.forward_speed_m_s, s)
+        vx = max(vx, -self._backing_limit_m_s(tel))
         fwd, right = from_axis(vx, self.pid_y.update(y, t), tel.yaw_rad, axis)
         heading_err = math.remainder(axis - tel.yaw_rad, 2.0 * math.pi)
         cmd = BodyVelocity(fwd, right, self.pid_z.update(z, t), self._toward_heading(heading_err))
@@ -120,7 +136,8 @@ class LeavingPhases:
             u = (math.cos(axis), math.sin(axis))
             centre = (p[0] + n, p[1] + e, p[2] + down)
             self._track((centre[0] - u[0], centre[1] - u[1], centre[2]),
-                        (centre[0] + out * u[0], centre[1] + out * u[1], centre[2]), self.settings.exit_speed_m_s, tel)
+                        (centre[0] + out * u[0], centre[1] + out * u[1], centre[2]), self.settings.exit_speed_m_s, tel,
+                        arrive_left_m=self.settings.exit_clearance_m)  # a stall with the airframe out: out
         command = self._tracked(tel, t)
         if command is None:
             return self._out("passed through the entrance and back out", "exit", tel, t)
@@ -166,7 +183,7 @@ class LeavingPhases:
             if abs(err) > s.retrace_square_up_rad:
                 self._turner = self._turn_in_place(tel.position_ned_m, err, t)
         if self._turner is not None:
-            cmd = self._turner.step(tel.position_ned_m, tel.yaw_rad, t)
+            cmd = self._turner.step(tel.position_ned_m, tel.yaw_rad, tel.velocity_body_m_s, t)
             if self._turner.headway.stalled:
                 self._turner = None
                 return self._stalled("the square-up turn", t, tel)
@@ -178,7 +195,7 @@ class LeavingPhases:
             # odometry here is older than on the way in)
             out = s.exit_clearance_m + a.radius_m
             self._track(self.entry.point(1.0 - out), self.entry.point(-out), self.config.limits.move_speed_m_s,
-                        tel, self._hold_back_m(0.25, 0.5), out + a.radius_m)
+                        tel, self._hold_back_m(0.25, 0.5), out + a.radius_m, arrive_left_m=s.exit_clearance_m)
         command = self._tracked(tel, t)
         if command is None:
             return self._out(f"passed in and back out by retracing the entry path ({self._why_retrace})",

@@ -200,8 +200,9 @@ class PassageController(LeavingPhases, TrackedMoves):
         """``telemetry`` with the odometry's height corrected by the box's floor
         (:class:`companion.control.inside.FloorHeightFix`): what the retrace is planned and flown on, and
         what the exit is predicted from (the odometry's vertical drift since the entrance was last seen put
-        the prediction 25-54 px above the opening after the half turn on SITL flights).  The hold and the
-        approach to the exit keep the odometry: they move on the exit's observations."""
+        the prediction 25-54 px above the opening after the half turn on SITL flights), and what the half
+        turn and the hold while the exit is not seen hold on.  The approach to the exit keeps the odometry:
+        it moves on the exit's observations."""
         return self.height_fix.corrected(telemetry)
 
     def seen_from(self, telemetry: Telemetry, vision: str) -> Telemetry:

@@ -53,6 +53,11 @@ TURN_DONE_RAD = math.radians(2.0)
 TURN_DONE_RATE_RAD_S = 0.15
 #: P gain on the angle left to turn (the yaw-rate command, at most the turn rate)
 TURN_GAIN_PER_S = 2.0
+#: The hold on the turn's point is damped on the measured horizontal velocity, this much of it taken off
+#: the command: P alone on a 0.6 s velocity loop swung rig-25-61's vehicle, coming in at 10 cm/s, from
+#: 6.5 cm on one side of its point to 8.5 cm on the other, into the side wall (damping ratio about
+#: 0.5 -> 0.8 at the hold's 1.5 /s; a velocity bias of 2.5 cm/s costs a centimetre of offset)
+HOLD_DAMPING = 0.5
 #: A move or a turn that gets nowhere while told to is stalled (pinned against the box or the entrance's
 #: edge: a tracked retrace pushed rig-24-85 against the edge for 20 s, 6 contacts, and a turn stood at 84 deg
 #: against a side wall for 7 s): over STALL_WINDOW_S of commands of at least STALL_MOVE_M_S along the line
@@ -154,11 +159,15 @@ def _along(u: list[float], end: Vec3, position: Vec3, yaw_rad: float, gains: Tra
 @dataclass
 class MoveTracker:
     """A tracked move from ``start`` to ``end``: :meth:`step` each tick until :attr:`done` (``headway``:
-    whether it gets anywhere, :class:`Headway`)."""
+    whether it gets anywhere, :class:`Headway`).  ``arrive_left_m``: a move that gets nowhere with less than
+    this left has arrived, as near its end as the air lets it (out of the box, the whole airframe past the
+    entrance plane: rig-24-69's exit move, 0.45 m out, held 11 cm short of its end by the wind, had landed
+    as a failure)."""
 
     start: Vec3
     end: Vec3
     gains: TrackGains
+    arrive_left_m: float = 0.0
     done: bool = False
 
     def __post_init__(self) -> None:
@@ -173,6 +182,9 @@ class MoveTracker:
         s = _along(self._u, self.end, position, yaw_rad, self.gains)
         if t is not None:
             self.headway.update(t, s.left_m, s.along_m_s)
+            if self.headway.stalled and s.left_m < self.arrive_left_m:
+                self.headway.stalled, self.done = False, True
+                return s
         n, e = rot_z2(yaw_rad, velocity_level_m_s[0], velocity_level_m_s[1])
         along = n * self._u[0] + e * self._u[1] + velocity_level_m_s[2] * self._u[2]
         if s.left_m < DONE_ALONG_M and abs(along) < DONE_SPEED_M_S:
@@ -183,8 +195,9 @@ class MoveTracker:
 @dataclass
 class TurnInPlace:
     """A turn by ``yaw_rad`` (positive clockwise from above) flown about ``point`` (odometry NED): while
-    farther than ``recentre_m`` from it, back onto it first (see ``RECENTRE_*``); then round at up to
-    ``rate_rad_s``, held on the point (P ``hold_gain_per_s``, at most ``hold_max_m_s`` per axis), pausing
+    farther than ``recentre_m`` from it horizontally, back onto it first (see ``RECENTRE_*``); then round at up to
+    ``rate_rad_s``, held on the point (P ``hold_gain_per_s`` damped by ``HOLD_DAMPING``, at most
+    ``hold_max_m_s`` per axis), pausing
     while pushed off it (``TURN_PAUSE_RATIO``).  :meth:`step` each tick until :attr:`done`
     (``headway.stalled``: it got nowhere, :class:`Headway`); the angle turned is counted on the odometry's
     heading, so a half turn is one whichever way the heading wraps."""
@@ -210,10 +223,14 @@ class TurnInPlace:
         self._last: tuple[float, float] | None = None  # (time, heading) of the last step while turning
         self.headway = Headway(STALL_TURN_RAD_S, STALL_TURN_RAD)
 
-    def step(self, position: Vec3, yaw_rad: float, t: float) -> BodyVelocity:
-        """The command at ``t`` from ``position`` at heading ``yaw_rad``; :attr:`done` once turned."""
+    def step(self, position: Vec3, yaw_rad: float, velocity_level_m_s: Vec3, t: float) -> BodyVelocity:
+        """The command at ``t`` from ``position`` at heading ``yaw_rad``, moving at ``velocity_level_m_s``
+        (forward, right, down; the body FRD velocity taken as level will do); :attr:`done` once turned."""
         f, r, d = toward(self.point, position, yaw_rad, self.hold_gain_per_s, self.hold_max_m_s)
-        off = math.dist(self.point, position)
+        lim = self.hold_max_m_s
+        f = max(-lim, min(lim, f - HOLD_DAMPING * velocity_level_m_s[0]))
+        r = max(-lim, min(lim, r - HOLD_DAMPING * velocity_level_m_s[1]))
+        off = math.hypot(self.point[0] - position[0], self.point[1] - position[1])  # toward a side wall
         if not self.turning:
             if self.recentring is None:  # decided once, on the first step
                 self.recentring = off > self.recentre_m
@@ -248,7 +265,9 @@ class TrackedMoves:
     def _turn(self: "PassageController", obs, tel: Telemetry, t: float) -> Decision:
         """TURN: half round about the entry line's point at the vehicle's depth along it (at most the turning
         point), back onto it first when the odometry sees the vehicle wander off it after the move in
-        (recirculation, a wall's suction), so that the turning airframe keeps its clearance; then ALIGN_EXIT."""
+        (recirculation, a wall's suction), so that the turning airframe keeps its clearance; then ALIGN_EXIT.
+        At the height the box's floor gives (:meth:`corrected`), as the hold that follows."""
+        tel = self.corrected(tel)
         if self._turner is None:
             point = tel.position_ned_m
             if self.entry.centre is not None and self.entry.axis_rad is not None:
@@ -256,7 +275,7 @@ class TrackedMoves:
                 point = self.entry.point(min(along, self._turn_point_m()))
             self._turner = self._turn_in_place(point, math.pi, t)
             self._exit_heading = tel.yaw_rad + math.pi
-        cmd = self._turner.step(tel.position_ned_m, tel.yaw_rad, t)
+        cmd = self._turner.step(tel.position_ned_m, tel.yaw_rad, tel.velocity_body_m_s, t)
         if self._turner.headway.stalled:
             return self._stalled("the half turn", t, tel)
         if self.entry.centre is not None and self.entry.axis_rad is not None:
@@ -293,11 +312,13 @@ class TrackedMoves:
         return low * room, high * room
 
     def _track(self: "PassageController", start: Vec3, end: Vec3, speed_m_s: float, tel: Telemetry,
-               hold_back_m: tuple[float, float] | None = None, hold_back_left_m: float = 0.0) -> None:
+               hold_back_m: tuple[float, float] | None = None, hold_back_left_m: float = 0.0,
+               arrive_left_m: float = 0.0) -> None:
         """Fly from here along the line ``start`` -> ``end`` (odometry) to its end, held on the line, at the
-        present heading (``hold_back_m``, ``hold_back_left_m``: see :class:`TrackGains`)."""
+        present heading (``hold_back_m``, ``hold_back_left_m``: see :class:`TrackGains`; ``arrive_left_m``:
+        see :class:`MoveTracker`)."""
         self._tracker = MoveTracker(start, end, TrackGains(speed_m_s, hold_back_m=hold_back_m,
-                                                           hold_back_left_m=hold_back_left_m))
+                                                           hold_back_left_m=hold_back_left_m), arrive_left_m)
         self._tracker_heading = tel.yaw_rad
 
     def _stalled(self: "PassageController", what: str, t: float, tel: Telemetry) -> Decision:

@@ -190,6 +190,9 @@ class ScriptedAutopilot:
             if not self.armed and self.now() < self.prearm_s:
                 self._event("arming denied: pre-arm checks failing")
                 return DENIED
+            if not self.armed and self.mode in self.flavour.unarmable_modes:
+                self._event(f"arming denied: {self.mode} mode not armable")
+                return DENIED
             if not self.armed:
                 self.armed = True
                 self._event("armed")

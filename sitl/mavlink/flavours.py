@@ -61,6 +61,7 @@ class Flavour:
     offboard_needs_stream: bool         # PX4 refuses OFFBOARD without a recent setpoint stream
     takeoff_needs_offboard_mode: bool   # ArduCopter takes off only in GUIDED
     offboard_takeoff: bool              # PX4 lifts off in OFFBOARD when the setpoint climbs
+    unarmable_modes: tuple[str, ...] = ()  # ArduCopter arms in neither LAND nor BRAKE (mode.h allows_arming)
     default_rates_hz: dict[int, float] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)
 
@@ -106,7 +107,7 @@ ARDUPILOT = Flavour(
     name="ardupilot", autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, boot_mode="STABILIZE",
     hold_mode="LOITER", offboard_mode="GUIDED", takeoff_mode="GUIDED", land_mode="LAND", offboard_loss_s=3.0,
     leaves_offboard_on_loss=False, offboard_needs_stream=False, takeoff_needs_offboard_mode=True,
-    offboard_takeoff=False,
+    offboard_takeoff=False, unarmable_modes=("LAND", "BRAKE", "RTL", "SMART_RTL"),
     default_rates_hz={}, params={"GUID_TIMEOUT": 3.0, "DISARM_DELAY": 2.0},
 )
 

@@ -2,9 +2,12 @@
 
 With it the mission flies against any simulated autopilot (the scripted one of ``sitl.mavlink``, a PX4
 or ArduPilot SITL): the scenario's room and box are built here too, and each exposure places the camera
-where the autopilot says the vehicle is.  The autopilot's local NED origin is taken to be the scenario's
-start position (where a PX4/ArduPilot EKF puts it at boot when the vehicle stands there) and its heading
-the world's (x is north).  Exposure at the scenario's frame rate, delivery after its latency, its sensor
+where the autopilot says the vehicle is.  The vehicle's pose when the camera opens (its connection) is
+taken to be the scenario's start pose, and its motion from there is the motion in the world: at boot a
+PX4/ArduPilot EKF's origin is where the vehicle stands, and a second flight on the same autopilot starts
+at the scenario's start again wherever the first one landed, facing the way the scenario faces (it ended
+0.5 m out of the exit, facing away from the box: its 180 deg turned the room round, and the search found
+no entrance).  Exposure at the scenario's frame rate, delivery after its latency, its sensor
 noise and blur; stamps on the vehicle clock.  Each exposed pose is also scored against the box
 (:attr:`truth`: clearance, penetrations of the box and room walls as collisions, entered/passed
 through; touching the floor is not judged, the autopilot lands by itself), so a flight on an
@@ -44,7 +47,8 @@ class SimCamera(CameraSource):
         self.model: CameraModel = scenario.camera.model
         self._exec = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="sim-camera")
         self._world = None
-        self._origin = (0.0, 0.0, 0.0)
+        self._start: tuple[tuple[float, float, float], float] = ((0.0, 0.0, 0.0), 0.0)  # the world's
+        self._anchor: tuple[tuple[float, float, float], float] = ((0.0, 0.0, 0.0), 0.0)  # the vehicle's
         self._vehicle = None
         self._task: asyncio.Task | None = None
         self._delivered: collections.deque[Frame] = collections.deque(maxlen=4)
@@ -57,7 +61,8 @@ class SimCamera(CameraSource):
         from sitl.world import World
 
         self._world = World(self.scenario, render=True)
-        self._origin = tuple(float(v) for v in self._world.pose().position_ned_m)
+        pose = self._world.pose()
+        self._start = (tuple(float(v) for v in pose.position_ned_m), float(pose.yaw_rad))
         self._world.render_clean()  # the GL context and textures now, not in the first exposure
 
     async def open(self, vehicle: Any) -> None:
@@ -65,16 +70,31 @@ class SimCamera(CameraSource):
             raise VehicleConnectionError("this camera is closed")
         self._vehicle = vehicle
         await asyncio.get_running_loop().run_in_executor(self._exec, self._build)
+        self.anchor(vehicle.telemetry())
         self._task = asyncio.create_task(self._run(), name="sim-camera")
+
+    def anchor(self, tel: Any) -> None:
+        """Take the vehicle's pose in ``tel`` (its telemetry) for the scenario's start pose."""
+        self._anchor = (tuple(float(v) for v in tel.position_ned_m), float(tel.yaw_rad))
+
+    def world_pose(self, tel: Any) -> tuple[tuple[float, float, float], float]:
+        """Where the vehicle reported in ``tel`` is in the world: (NED position, yaw), its motion since
+        :meth:`anchor` from the scenario's start pose."""
+        (n0, e0, d0), yaw0 = self._anchor
+        (sn, se, sd), start_yaw = self._start
+        turn = start_yaw - yaw0
+        c, s = math.cos(turn), math.sin(turn)
+        n, e, d = tel.position_ned_m
+        dn, de = n - n0, e - e0
+        return (sn + c * dn - s * de, se + s * dn + c * de, sd + d - d0), math.remainder(tel.yaw_rad + turn,
+                                                                                           2.0 * math.pi)
 
     def _render(self, tel: Any, t: float):
         w = self._world
-        n, e, d = tel.position_ned_m
-        ox, oy, oz = self._origin
-        c, s = math.cos(tel.yaw_rad), math.sin(tel.yaw_rad)
+        position, yaw = self.world_pose(tel)
+        c, s = math.cos(yaw), math.sin(yaw)
         vf, vr, vd = tel.velocity_body_m_s
-        w.set_pose((n + ox, e + oy, d + oz), tel.yaw_rad, tel.roll_rad, tel.pitch_rad,
-                   (c * vf - s * vr, s * vf + c * vr, vd))
+        w.set_pose(position, yaw, tel.roll_rad, tel.pitch_rad, (c * vf - s * vr, s * vf + c * vr, vd))
         w.score_pose(t, airborne=False)  # floor contacts not judged: the autopilot lands on its own
         return w.render_frame(t)
 

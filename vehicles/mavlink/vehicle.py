@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 import math
 import threading
@@ -218,9 +219,11 @@ class MavlinkVehicle(Vehicle):
 
     async def _arm(self) -> None:
         """Arm, retrying every 2 s while the autopilot refuses (its pre-arm checks still failing: a real
-        autopilot's EKF settles 30-90 s after boot), up to ``ready_timeout_s``; then its refusal is raised."""
+        autopilot's EKF settles 30-90 s after boot), up to ``ready_timeout_s``; then its refusal is raised.
+        In the profile's arming mode (:meth:`_to_arm_mode`), asked for before each try."""
         t0 = time.monotonic()
         while True:
+            await self._to_arm_mode()
             try:
                 await self._action_call("arm", self._action.arm())
                 return
@@ -231,6 +234,28 @@ class MavlinkVehicle(Vehicle):
                     log.warning("%s: retrying for up to %.0f s while the autopilot's pre-arm checks settle",
                              exc, self.ready_timeout_s)
                 await asyncio.sleep(2.0)
+
+    async def _to_arm_mode(self) -> None:
+        """The profile's arming mode (``AutopilotProfile.arm_mode``: ArduPilot's GUIDED) when the autopilot is
+        in another, by ``MAV_CMD_DO_SET_MODE``; a refusal is left to the arming to report."""
+        want = self.profile.arm_mode
+        if want is None or self.state.mode_name == "OFFBOARD":
+            return
+        from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkMessage
+
+        was, sysid = self.state.mode_name, await self._system.get_system_id()
+        fields = {"target_system": sysid, "target_component": 1, "command": 176, "confirmation": 0,
+                  "param1": want[0], "param2": want[1], "param3": 0, "param4": 0, "param5": 0, "param6": 0,
+                  "param7": 0}
+        try:
+            ack = await asyncio.wait_for(MavlinkDirectAsync(self._system).send_command(MavlinkMessage(
+                message_name="COMMAND_LONG", system_id=0, component_id=0, target_system_id=sysid,
+                target_component_id=1, fields_json=json.dumps(fields))), 5.0)
+            result = json.loads(ack.fields_json or "{}").get("result")
+        except Exception as exc:  # noqa: BLE001 - MavlinkDirectError, a time-out: the arming says the rest
+            result = f"no answer ({exc})"
+        log.info("%s: mode %s -> the arming mode (DO_SET_MODE %g, %g): %s", self.url, was, *want,
+                 "accepted" if result == 0 else f"refused ({result})")
 
     async def _request_rates(self) -> None:
         failed = []
