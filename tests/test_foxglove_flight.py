@@ -127,7 +127,10 @@ def test_replay_of_the_mcap_reproduces_the_flights_detections(flight, tmp_path):
         result = replay(source, MissionConfig(), recorder=rec)
     recorded = sum(1 for r in read_log(out / "log.jsonl") if r.get("obs"))
     assert result["compared"] == recorded and result["only_in_flight"] == 0 and result["only_in_replay"] == 0
-    assert result["center_diff_px_max"] < 0.5, result
+    # the recorded frames are JPEG-compressed: the answers move by a fraction of a pixel (a homography's by
+    # 0.2-0.5 px), never by more than a pixel, and nearly all by less than half a pixel
+    assert result["center_diff_px_median"] < 0.05 and result["within_0_5_px"] >= 0.99, result
+    assert result["center_diff_px_max"] < 1.0, result
     assert result["reference_captured"]
     rows = read_log(tmp_path / "replay" / "log.jsonl")
     assert sum(1 for r in rows if r.get("cmd")) > 100

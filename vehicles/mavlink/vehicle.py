@@ -256,6 +256,11 @@ class MavlinkVehicle(Vehicle):
             result = f"no answer ({exc})"
         log.info("%s: mode %s -> the arming mode (DO_SET_MODE %g, %g): %s", self.url, was, *want,
                  "accepted" if result == 0 else f"refused ({result})")
+        # until the heartbeat says so, MAVSDK's arm() still sees the old mode, and from LAND it switches to
+        # BRAKE (not armable either) before arming
+        t_end = time.monotonic() + 2.0
+        while result == 0 and self.state.mode_name != "OFFBOARD" and time.monotonic() < t_end:
+            await asyncio.sleep(0.05)
 
     async def _request_rates(self) -> None:
         failed = []
