@@ -258,9 +258,9 @@ class MavlinkVehicle(Vehicle):
                  "accepted" if result == 0 else f"refused ({result})")
         # until the heartbeat says so, MAVSDK's arm() still sees the old mode, and from LAND it switches to
         # BRAKE (not armable either) before arming
-        t_end = time.monotonic() + 2.0
-        while result == 0 and self.state.mode_name != "OFFBOARD" and time.monotonic() < t_end:
-            await asyncio.sleep(0.05)
+        if result == 0:
+            with contextlib.suppress(VehicleTimeout):
+                await self._wait("the arming mode", lambda: self.state.mode_name == "OFFBOARD", 2.0)
 
     async def _request_rates(self) -> None:
         failed = []
