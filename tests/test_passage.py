@@ -7,10 +7,13 @@ import pytest
 
 from companion.config import MissionConfig
 from companion.control.entry import rot_z2
-from companion.control.track import track
+from companion.control.track import TrackGains, track
 from companion.control.passage import Hold, Land, Move, PassageController, Phase, Takeoff, Velocity
 from tests.scripted import observation, telemetry
 from vehicles.base import HOVER
+
+#: the tracked moves' P back onto their line, and the most it commands
+CROSS_GAIN_PER_S, CROSS_MAX_M_S = TrackGains(1.0).cross_gain_per_s, TrackGains(1.0).cross_max_m_s
 
 CFG = MissionConfig()
 TEL = telemetry(0.0)
@@ -148,7 +151,7 @@ def test_enter_servo_then_blind_move_to_the_middle_of_the_box():
     assert centre[0] == pytest.approx(1.6, abs=0.02) and abs(centre[1]) < 0.03
     assert d.command.forward_m_s == pytest.approx(c.settings.enter_move_speed_m_s, abs=0.01)
     aside = c.step(None, at(1.0, centre[1] - 0.02), 4.33)
-    assert aside.command.right_m_s == pytest.approx(1.2 * 0.02, abs=2e-3)
+    assert aside.command.right_m_s == pytest.approx(CROSS_GAIN_PER_S * 0.02, abs=2e-3)
     turning, t, tel, worst = fly_tracked(c, at(1.0, centre[1] - 0.02), 4.36, gust_right_m_s=-0.03)
     assert isinstance(turning, Velocity) and c.phase is Phase.TURN
     assert tel.position_ned_m[0] == pytest.approx(centre[0] + turn_at, abs=0.05)
@@ -192,9 +195,10 @@ def test_the_move_into_the_box_waits_short_of_the_opening_while_pushed_far_off_i
     aside = telemetry(4.5, position_ned_m=(0.0, 0.09, 0.0))
     d = c.step(None, aside, 4.5)
     assert c.vision == "none" and d.command.forward_m_s == pytest.approx(0.0, abs=1e-9)
-    assert d.command.right_m_s == pytest.approx(-1.2 * 0.09, abs=2e-3)
+    assert d.command.right_m_s == pytest.approx(-min(CROSS_GAIN_PER_S * 0.09, CROSS_MAX_M_S), abs=2e-3)
     closer = c.step(None, telemetry(4.6, position_ned_m=(0.2, 0.05, 0.0)), 4.6)
-    assert closer.command.forward_m_s == pytest.approx(c.settings.enter_move_speed_m_s, abs=0.01)
+    full = math.sqrt(c.settings.enter_move_speed_m_s ** 2 - (CROSS_GAIN_PER_S * 0.05) ** 2)  # the speed limit
+    assert closer.command.forward_m_s == pytest.approx(full, abs=0.01)
     turning, _, tel, _ = fly_tracked(c, aside, 4.7)
     assert c.phase is Phase.TURN and abs(tel.position_ned_m[1]) < 0.01
 
@@ -556,7 +560,7 @@ def test_exit_not_seen_holds_searches_in_place_then_retraces_the_entry_path():
     # First back onto the entry line (5 cm to the left while facing the exit: right in the level frame),
     # slowly on toward the opening meanwhile (the clearance is 11.5 cm: the way slows from full at a quarter
     # of it off the line to none at half, 5.75 cm) ...
-    assert back.command.right_m_s == pytest.approx(1.2 * 0.05, abs=1e-3)
+    assert back.command.right_m_s == pytest.approx(CROSS_GAIN_PER_S * 0.05, abs=1e-3)
     assert back.command.forward_m_s == pytest.approx(0.5 * (0.0575 - 0.05) / 0.02875, abs=1e-3)
     # ... then out along it to the clearance beyond the entrance plane, flown by the controller
     out = CFG.airframe.radius_m + 0.5
@@ -721,7 +725,8 @@ def test_range_sensor_inside_the_box_corrects_the_odometry_height_for_the_retrac
     t = 14.1 + CFG.timeouts.lost_abort_after_s + 0.01
     down = c.step(None, replace(tel, time_s=t), t).command
     assert c.phase is Phase.RETRACE
-    assert down.down_m_s == pytest.approx(1.2 * 0.12, abs=1e-3) and abs(down.right_m_s) < 1e-3
+    assert down.down_m_s == pytest.approx(min(CROSS_GAIN_PER_S * 0.12, CROSS_MAX_M_S), abs=1e-3)
+    assert abs(down.right_m_s) < 1e-3
     assert down.forward_m_s == pytest.approx(0.0, abs=1e-9)
     # once down on the line, the way out is level
     x, y, z = tel.position_ned_m

@@ -30,13 +30,25 @@ def test_off_the_line_it_steers_back_in_proportion_clipped_at_any_heading():
     s = track(start, end, (-0.05, 1.0, -0.03), math.pi / 2, GAINS)
     assert s.off_m == pytest.approx(math.hypot(0.05, 0.03))
     assert s.forward_m_s == pytest.approx(0.5)
-    assert s.right_m_s == pytest.approx(-1.2 * 0.05)  # back north: to the vehicle's left, facing east
+    assert s.right_m_s == pytest.approx(-2.4 * 0.05)  # back north: to the vehicle's left, facing east
     north, east = rot_z2(math.pi / 2, s.forward_m_s, s.right_m_s)
-    assert north == pytest.approx(0.06) and east == pytest.approx(0.5)
-    assert s.down_m_s == pytest.approx(1.2 * 0.03)
+    assert north == pytest.approx(0.12) and east == pytest.approx(0.5)
+    assert s.down_m_s == pytest.approx(2.4 * 0.03)
+    # damped on the measured velocity across the line (not along it): drifting on south at 4 cm/s while
+    # moving east at 0.5 m/s, half of the 4 cm/s more back north
+    moving = track(start, end, (-0.05, 1.0, -0.03), math.pi / 2, GAINS, (-0.04, 0.5, 0.0))
+    north, east = rot_z2(math.pi / 2, moving.forward_m_s, moving.right_m_s)
+    assert north == pytest.approx(0.12 + 0.5 * 0.04) and east == pytest.approx(0.5)
+    assert moving.down_m_s == pytest.approx(2.4 * 0.03)
     far = track(start, end, (-0.5, 1.0, 0.0), math.pi / 2, GAINS)  # 50 cm off: at most 0.2 m/s back
     north, _ = rot_z2(math.pi / 2, far.forward_m_s, far.right_m_s)
     assert north == pytest.approx(0.2)
+    both = track(start, end, (-0.08, 1.0, -0.06), math.pi / 2, GAINS)  # the clip on the whole of it
+    north, _ = rot_z2(math.pi / 2, both.forward_m_s, both.right_m_s)
+    assert math.hypot(north, both.down_m_s) == pytest.approx(0.2)
+    assert north / both.down_m_s == pytest.approx(0.08 / 0.06)
+    with pytest.raises(InvalidArgument):
+        TrackGains(0.5, cross_damping=-0.1)
 
 
 def fly(steer, gust, tau_s=0.62, dt=0.02, t_end=12.0):
@@ -87,24 +99,25 @@ def tracked():
 def test_a_gust_across_the_line_pushes_a_tracked_move_off_less_than_a_move_to_the_end_point():
     """A 1.25 m move at 0.5 m/s on a 0.62 s velocity loop, 0.35 m/s of gust across it for its first 2 s
     (rig-23-15's swing into the entrance's side was 13 cm): steering at the end point, the vehicle crosses
-    the plane 0.65 m ahead 15.8 cm off the line; tracked, 11.7 cm, and it is back on the line sooner."""
+    the plane 0.65 m ahead 15.8 cm off the line; tracked, 6.0 cm (11.7 cm with the undamped 1.2 /s of
+    before), and it is back on the line sooner."""
     gust = lambda t: 0.35 if t < 2.0 else 0.0  # noqa: E731
     worst_p, plane_p, _, t_p = fly(pursuit, gust)
     worst_t, plane_t, p, t_t = fly(tracked(), gust)
     assert plane_p == pytest.approx(0.158, abs=0.005) and worst_p == pytest.approx(0.159, abs=0.005)
-    assert plane_t == pytest.approx(0.117, abs=0.005) and worst_t == pytest.approx(0.122, abs=0.005)
+    assert plane_t == pytest.approx(0.060, abs=0.005) and worst_t == pytest.approx(0.071, abs=0.005)
     assert abs(p[0] - 1.25) <= 0.05 and abs(p[1]) < 0.01 and t_t < t_p
 
 
 def test_in_a_steady_cross_wind_a_tracked_move_ends_where_a_move_to_the_end_point_never_does():
     """0.2 m/s of wind across the line all along (a velocity loop without integral action): the move to
-    the end point circles 10 cm beside it and is not done after 12 s; the tracked one holds 8 cm off the
-    line and is done in 5 s."""
+    the end point circles 10 cm beside it and is not done after 12 s; the tracked one holds 4 cm off the
+    line (8 cm with the undamped 1.2 /s of before) and is done in 5 s."""
     wind = lambda t: 0.2  # noqa: E731
     _, _, p_p, t_p = fly(pursuit, wind)
     worst_t, _, p_t, t_t = fly(tracked(), wind)
     assert t_p >= 12.0 and abs(p_p[1]) > 0.09
-    assert t_t < 5.5 and worst_t < 0.09 and p_t[0] > 1.2
+    assert t_t < 5.5 and worst_t < 0.045 and p_t[0] > 1.2
 
 
 def test_the_move_is_done_near_its_end_or_past_it_wherever_it_is_across_the_line_once_slow_along_it():
@@ -227,7 +240,7 @@ def test_held_back_short_of_the_opening_while_far_off_the_line():
     speeds = [track(start, end, (0.5, y, -1.0), 0.0, gains).forward_m_s for y in (0.03, 0.06, 0.075, 0.09, 0.12)]
     assert speeds == pytest.approx([0.5, 0.5, 0.25, 0.0, 0.0])
     side = track(start, end, (0.5, 0.12, -1.0), 0.0, gains)
-    assert side.right_m_s == pytest.approx(-1.2 * 0.12)  # still back onto the line meanwhile
+    assert side.right_m_s == pytest.approx(-0.2)  # still back onto the line meanwhile, at most 0.2 m/s
     # past the plane (under 0.7 m left) it goes on, whatever the offset
     assert track(start, end, (1.5, 0.12, -1.0), 0.0, gains).forward_m_s == pytest.approx(0.5)
     with pytest.raises(InvalidArgument):
@@ -272,3 +285,31 @@ def test_a_move_or_a_turn_that_gets_nowhere_is_stalled_and_one_held_back_is_not(
         k += 1
         assert k < 40
     assert 3.0 <= (k - 1) * 0.1 < 3.2
+
+
+def test_a_turn_pinned_short_of_its_heading_is_stalled_or_has_arrived():
+    """rig-28-31: the retrace's square-up turn, pinned in the box's back corner 2.7 deg short of its heading,
+    told about 0.09 rad/s by the turn's P (under the 0.3 rad/s a stall once had to be told) for 28 s until the
+    retrace timed out.  Now stalled by the end of the first 3 s window after it stopped (6 s from the start,
+    the first window saw it turn 16.5 deg); with less than ``arrive_left_rad`` left, arrived instead."""
+    for arrive, done in ((math.radians(3.0), True), (0.0, False)):
+        t_in = TurnInPlace((0.0, 0.0, -1.0), math.radians(19.2), math.radians(90), 1.5, 0.3, 0.03, 0.0,
+                           arrive_left_rad=arrive)
+        yaw, k = 0.0, 0
+        while not (t_in.done or t_in.headway.stalled):
+            cmd = t_in.step((0.0, 0.0, -1.0), yaw, (0.0, 0.0, 0.0), k * 0.1)
+            yaw = min(math.radians(16.5), yaw + cmd.yaw_rate_rad_s * 0.1)  # the corner stops it at 16.5 deg
+            k += 1
+            assert k < 100
+        assert (t_in.done, t_in.headway.stalled) == (done, not done)
+        assert 6.0 <= (k - 1) * 0.1 <= 6.2
+    # a turn finishing freely on its P is neither
+    t_in = TurnInPlace((0.0, 0.0, -1.0), math.radians(19.2), math.radians(90), 1.5, 0.3, 0.03, 0.0,
+                       arrive_left_rad=math.radians(3.0))
+    yaw, k = 0.0, 0
+    while not t_in.done:
+        cmd = t_in.step((0.0, 0.0, -1.0), yaw, (0.0, 0.0, 0.0), k * 0.1)
+        yaw += cmd.yaw_rate_rad_s * 0.1
+        k += 1
+        assert k < 100 and not t_in.headway.stalled
+    assert abs(yaw - math.radians(19.2)) < math.radians(2.0)

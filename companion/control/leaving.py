@@ -181,7 +181,8 @@ class LeavingPhases:
             self._squared_up = True
             err = math.remainder(self.entry.axis_rad + math.pi - tel.yaw_rad, 2.0 * math.pi)
             if abs(err) > s.retrace_square_up_rad:
-                self._turner = self._turn_in_place(tel.position_ned_m, err, t)
+                # pinned short of the entry heading by less than what needs no square-up: squared up
+                self._turner = self._turn_in_place(tel.position_ned_m, err, t, s.retrace_square_up_rad)
         if self._turner is not None:
             cmd = self._turner.step(tel.position_ned_m, tel.yaw_rad, tel.velocity_body_m_s, t)
             if self._turner.headway.stalled:

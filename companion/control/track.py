@@ -5,14 +5,14 @@ alone (pursuit: the SITL's autopilot and our MAVLink backend's loop do), so that
 line and only a fraction of the push is taken back while the end is still far (moving at 0.5 m/s with
 1.2 m to go, a 13 cm offset is corrected at about 5 cm/s).  Into the box and out of it the line is the
 one through the opening's centre, with a few centimetres to spare on either side, so :func:`track`
-steers back onto the line in proportion to the offset itself (``TrackGains.cross_gain_per_s``) while
-moving along it, slowing in proportion to what is left near the end, and :class:`MoveTracker` says when
-the move is done.  The half turn inside the box is flown the same way (:class:`TurnInPlace`): back onto
-its point first, then round at the turn rate while holding the point, done on the odometry's heading
-(the vehicle's own turn held its position with its autopilot's gentle hold and took 5-16 s to finish
-beside a side wall; a vehicle whose odometry drifts 2.5 cm/s sideways drifts into the wall meanwhile).
-Positions are the odometry's (NED), the command is level-frame (forward, right, down) at the vehicle's
-heading.  Pure.
+steers back onto the line in proportion to the offset itself (``TrackGains.cross_gain_per_s``), damped on
+the measured velocity across it (``TrackGains.cross_damping``), while moving along it, slowing in
+proportion to what is left near the end, and :class:`MoveTracker` says when the move is done.  The half
+turn inside the box is flown the same way (:class:`TurnInPlace`): back onto its point first, then round
+at the turn rate while holding the point, done on the odometry's heading (the vehicle's own turn held its
+position with its autopilot's gentle hold and took 5-16 s to finish beside a side wall; a vehicle whose
+odometry drifts 2.5 cm/s sideways drifts into the wall meanwhile).  Positions are the odometry's (NED),
+the command is level-frame (forward, right, down) at the vehicle's heading.  Pure.
 """
 
 from __future__ import annotations
@@ -61,29 +61,46 @@ HOLD_DAMPING = 0.5
 #: A move or a turn that gets nowhere while told to is stalled (pinned against the box or the entrance's
 #: edge: a tracked retrace pushed rig-24-85 against the edge for 20 s, 6 contacts, and a turn stood at 84 deg
 #: against a side wall for 7 s): over STALL_WINDOW_S of commands of at least STALL_MOVE_M_S along the line
-#: (STALL_TURN_RAD_S round) what is left shrank by less than STALL_MOVE_M (STALL_TURN_RAD)
+#: (STALL_TURN_RAD_S round) what is left shrank by less than STALL_MOVE_M (STALL_TURN_RAD, or half of what
+#: was left, whichever is less: the turn's P commands under 0.3 rad/s on its last 8.6 deg, and rig-28-31's
+#: square-up turn, pinned in the box's back corner 2.7 deg short, was told 0.09 rad/s for 28 s, never
+#: counted as stalled, until the retrace timed out and it landed inside)
 STALL_WINDOW_S = 3.0
 STALL_MOVE_M_S = 0.05
 STALL_MOVE_M = 0.03
-STALL_TURN_RAD_S = 0.3
+STALL_TURN_RAD_S = 0.05
 STALL_TURN_RAD = math.radians(6.0)
+STALL_TURN_SHARE = 0.5
 
 
 @dataclass(frozen=True)
 class TrackGains:
     """Along the line: at most ``speed_m_s``, P ``along_gain_per_s`` near the end; across it (horizontal
-    and vertical): P ``cross_gain_per_s``, at most ``cross_max_m_s``.  ``hold_back_m`` (low, high): while
-    more than ``hold_back_left_m`` from the end, the speed along falls from full at an offset of ``low``
-    to none at ``high`` (into the box: held short of the opening while pushed far off its line)."""
+    and vertical): P ``cross_gain_per_s`` less ``cross_damping`` times the measured velocity across it, at
+    most ``cross_max_m_s``.  ``hold_back_m`` (low, high): while more than ``hold_back_left_m`` from the
+    end, the speed along falls from full at an offset of ``low`` to none at ``high`` (into the box: held
+    short of the opening while pushed far off its line).
+
+    The cross gain and the damping: on a velocity loop of time constant tau (0.4-0.62 s in the SITL's
+    airframes) the offset obeys tau x'' + (1 + D) x' + K x = 0, so that 2.4 /s damped by 0.5 has the damping
+    ratio of 1.2 /s undamped (0.77 against 0.72 at 0.4 s, 0.61 against 0.58 at 0.62 s) at twice the
+    stiffness: a gust the velocity loop lets through pushes the move off half as far.  With 1.2 /s alone,
+    dark-7-47's exit move slid 5 cm sideways in 1.3 s, its command across still at 0.07 m/s; over hard seed
+    7's 100 flights the exit plane was crossed at most 10.6 cm off centre sideways (6.2 cm with the damped
+    2.4 /s), the least clearance 4.3 cm (8.1 cm)."""
 
     speed_m_s: float
     along_gain_per_s: float = 1.0
-    cross_gain_per_s: float = 1.2
+    cross_gain_per_s: float = 2.4
     cross_max_m_s: float = 0.2
+    cross_damping: float = 0.5
     hold_back_m: tuple[float, float] | None = None
     hold_back_left_m: float = 0.0
 
     def __post_init__(self) -> None:
+        if not self.cross_gain_per_s > 0.0 or not self.cross_max_m_s > 0.0 or not self.cross_damping >= 0.0:
+            raise InvalidArgument(f"TrackGains: the cross gain and speed must be > 0 and the damping >= 0 (got "
+                                  f"{self.cross_gain_per_s}, {self.cross_max_m_s}, {self.cross_damping})")
         if self.hold_back_m is not None and not 0.0 <= self.hold_back_m[0] < self.hold_back_m[1]:
             raise InvalidArgument(f"TrackGains.hold_back_m {self.hold_back_m!r}: give (low, high) with "
                                   f"0 <= low < high, metres")
@@ -105,10 +122,12 @@ class TrackStep:
 @dataclass
 class Headway:
     """Whether a commanded motion gets anywhere: :attr:`stalled` once commanded at ``min_rate`` or more for
-    ``window_s`` while what is left of it shrank by less than ``min_gain`` (see ``STALL_*``)."""
+    ``window_s`` while what is left of it shrank by less than ``min_gain``, or than ``min_share`` of what
+    was left, whichever is less (see ``STALL_*``)."""
 
     min_rate: float
     min_gain: float
+    min_share: float = 1.0
     window_s: float = STALL_WINDOW_S
     stalled: bool = False
     _since: tuple[float, float] | None = None
@@ -120,7 +139,8 @@ class Headway:
         elif self._since is None:
             self._since = (t, left)
         elif t - self._since[0] >= self.window_s:
-            self.stalled = self.stalled or abs(self._since[1]) - abs(left) < self.min_gain
+            need = min(self.min_gain, self.min_share * abs(self._since[1]))
+            self.stalled = self.stalled or abs(self._since[1]) - abs(left) < need
             self._since = (t, left)
 
 
@@ -133,13 +153,16 @@ def _direction(start: Vec3, end: Vec3) -> list[float]:
     return [c / length for c in d]
 
 
-def track(start: Vec3, end: Vec3, position: Vec3, yaw_rad: float, gains: TrackGains) -> TrackStep:
+def track(start: Vec3, end: Vec3, position: Vec3, yaw_rad: float, gains: TrackGains,
+          velocity_ned_m_s: Vec3 | None = None) -> TrackStep:
     """The level-frame velocity that flies ``position`` along the line ``start`` -> ``end`` toward ``end``
-    and back onto the line (see the module)."""
-    return _along(_direction(start, end), end, position, yaw_rad, gains)
+    and back onto the line (see the module), damped on ``velocity_ned_m_s`` (the measured velocity, NED)
+    when given."""
+    return _along(_direction(start, end), end, position, yaw_rad, gains, velocity_ned_m_s)
 
 
-def _along(u: list[float], end: Vec3, position: Vec3, yaw_rad: float, gains: TrackGains) -> TrackStep:
+def _along(u: list[float], end: Vec3, position: Vec3, yaw_rad: float, gains: TrackGains,
+           velocity_ned_m_s: Vec3 | None = None) -> TrackStep:
     """:func:`track` on the line through ``end`` along the unit vector ``u``."""
     to_end = [b - p for p, b in zip(position, end)]
     left = sum(a * b for a, b in zip(to_end, u))  # negative: past the end
@@ -150,8 +173,13 @@ def _along(u: list[float], end: Vec3, position: Vec3, yaw_rad: float, gains: Tra
     if g.hold_back_m is not None and left > g.hold_back_left_m:
         lo, hi = g.hold_back_m
         speed *= min(1.0, max(0.0, (hi - off) / (hi - lo)))
-    k = 0.0 if off <= 1e-9 else min(g.cross_gain_per_s * off, g.cross_max_m_s) / off
-    v = [speed * uu - k * c for uu, c in zip(u, cross)]
+    back = [-g.cross_gain_per_s * c for c in cross]  # back onto the line ...
+    if velocity_ned_m_s is not None:  # ... damped on the velocity across it
+        va = sum(a * b for a, b in zip(velocity_ned_m_s, u))
+        back = [b - g.cross_damping * (vv - va * uu) for b, vv, uu in zip(back, velocity_ned_m_s, u)]
+    n = math.sqrt(sum(b * b for b in back))
+    k = 1.0 if n <= g.cross_max_m_s else g.cross_max_m_s / n
+    v = [speed * uu + k * b for uu, b in zip(u, back)]
     f, r = rot_z2(-yaw_rad, v[0], v[1])
     return TrackStep(f, r, v[2], left, off, speed)
 
@@ -179,13 +207,13 @@ class MoveTracker:
         """The command from ``position`` at heading ``yaw_rad``, moving at ``velocity_level_m_s`` (forward,
         right, down; the body FRD velocity taken as level will do); :attr:`done` once the end is reached;
         with the time ``t``, ``headway.stalled`` once it gets nowhere (:class:`Headway`)."""
-        s = _along(self._u, self.end, position, yaw_rad, self.gains)
+        n, e = rot_z2(yaw_rad, velocity_level_m_s[0], velocity_level_m_s[1])
+        s = _along(self._u, self.end, position, yaw_rad, self.gains, (n, e, velocity_level_m_s[2]))
         if t is not None:
             self.headway.update(t, s.left_m, s.along_m_s)
             if self.headway.stalled and s.left_m < self.arrive_left_m:
                 self.headway.stalled, self.done = False, True
                 return s
-        n, e = rot_z2(yaw_rad, velocity_level_m_s[0], velocity_level_m_s[1])
         along = n * self._u[0] + e * self._u[1] + velocity_level_m_s[2] * self._u[2]
         if s.left_m < DONE_ALONG_M and abs(along) < DONE_SPEED_M_S:
             self.done = True
@@ -199,8 +227,9 @@ class TurnInPlace:
     ``rate_rad_s``, held on the point (P ``hold_gain_per_s`` damped by ``HOLD_DAMPING``, at most
     ``hold_max_m_s`` per axis), pausing
     while pushed off it (``TURN_PAUSE_RATIO``).  :meth:`step` each tick until :attr:`done`
-    (``headway.stalled``: it got nowhere, :class:`Headway`); the angle turned is counted on the odometry's
-    heading, so a half turn is one whichever way the heading wraps."""
+    (``headway.stalled``: it got nowhere, :class:`Headway`; with less than ``arrive_left_rad`` left, it
+    has arrived instead, as near its heading as the box lets it); the angle turned is counted on the
+    odometry's heading, so a half turn is one whichever way the heading wraps."""
 
     point: Vec3
     yaw_rad: float
@@ -209,6 +238,7 @@ class TurnInPlace:
     hold_max_m_s: float
     recentre_m: float
     started_s: float
+    arrive_left_rad: float = 0.0
     done: bool = False
     recentring: bool | None = None
     turning: bool = False
@@ -221,7 +251,7 @@ class TurnInPlace:
             raise InvalidArgument(f"TurnInPlace: the turn rate, hold gain and hold speed must be > 0 (got "
                                   f"{self.rate_rad_s}, {self.hold_gain_per_s}, {self.hold_max_m_s})")
         self._last: tuple[float, float] | None = None  # (time, heading) of the last step while turning
-        self.headway = Headway(STALL_TURN_RAD_S, STALL_TURN_RAD)
+        self.headway = Headway(STALL_TURN_RAD_S, STALL_TURN_RAD, STALL_TURN_SHARE)
 
     def step(self, position: Vec3, yaw_rad: float, velocity_level_m_s: Vec3, t: float) -> BodyVelocity:
         """The command at ``t`` from ``position`` at heading ``yaw_rad``, moving at ``velocity_level_m_s``
@@ -254,6 +284,9 @@ class TurnInPlace:
             and self.paused_s < TURN_PAUSE_MAX_S
         wz = 0.0 if self.paused else max(-self.rate_rad_s, min(self.rate_rad_s, TURN_GAIN_PER_S * left))
         self.headway.update(t, left, wz)
+        if self.headway.stalled and abs(left) < self.arrive_left_rad:
+            self.headway.stalled, self.done = False, True
+            return BodyVelocity(f, r, d, 0.0)
         return BodyVelocity(f, r, d, wz)
 
 
@@ -273,7 +306,8 @@ class TrackedMoves:
             if self.entry.centre is not None and self.entry.axis_rad is not None:
                 along = self.entry.along_and_off(point)[0]
                 point = self.entry.point(min(along, self._turn_point_m()))
-            self._turner = self._turn_in_place(point, math.pi, t)
+            # pinned short of the exit heading by less than ALIGN_EXIT's tolerance on it: turned
+            self._turner = self._turn_in_place(point, math.pi, t, self.settings.exit_heading_tol_rad)
             self._exit_heading = tel.yaw_rad + math.pi
         cmd = self._turner.step(tel.position_ned_m, tel.yaw_rad, tel.velocity_body_m_s, t)
         if self._turner.headway.stalled:
@@ -286,11 +320,13 @@ class TrackedMoves:
             self._enter(Phase.ALIGN_EXIT, t)
         return self._turning(cmd)
 
-    def _turn_in_place(self: "PassageController", point: Vec3, yaw_rad: float, t: float) -> TurnInPlace:
-        """A turn by ``yaw_rad`` about ``point`` from ``t``, at the settings' rate, hold and recentring."""
+    def _turn_in_place(self: "PassageController", point: Vec3, yaw_rad: float, t: float,
+                       arrive_left_rad: float) -> TurnInPlace:
+        """A turn by ``yaw_rad`` about ``point`` from ``t``, at the settings' rate, hold and recentring
+        (``arrive_left_rad``: see :class:`TurnInPlace`)."""
         s = self.settings
         return TurnInPlace(point, yaw_rad, s.turn_rate_rad_s, s.turn_hold_gain_per_s, 2.0 * s.inside_hold_max_m_s,
-                           s.recentre_off_m, t)
+                           s.recentre_off_m, t, arrive_left_rad)
 
     def _turning(self: "PassageController", cmd: BodyVelocity) -> Velocity:
         """A turn in place's command, within the limits but for its own rate (as the vehicle's turn had it)."""
