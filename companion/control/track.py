@@ -123,13 +123,16 @@ class TrackStep:
 class Headway:
     """Whether a commanded motion gets anywhere: :attr:`stalled` once commanded at ``min_rate`` or more for
     ``window_s`` while what is left of it shrank by less than ``min_gain``, or than ``min_share`` of what
-    was left, whichever is less (see ``STALL_*``)."""
+    was left, whichever is less (see ``STALL_*``); :attr:`arrived` instead when what is left is then under
+    ``arrive_left`` (as near its end as the box or the air lets it)."""
 
     min_rate: float
     min_gain: float
     min_share: float = 1.0
+    arrive_left: float = 0.0
     window_s: float = STALL_WINDOW_S
     stalled: bool = False
+    arrived: bool = False
     _since: tuple[float, float] | None = None
 
     def update(self, t: float, left: float, rate: float) -> None:
@@ -140,7 +143,11 @@ class Headway:
             self._since = (t, left)
         elif t - self._since[0] >= self.window_s:
             need = min(self.min_gain, self.min_share * abs(self._since[1]))
-            self.stalled = self.stalled or abs(self._since[1]) - abs(left) < need
+            if abs(self._since[1]) - abs(left) < need:
+                if left < self.arrive_left:
+                    self.arrived = True
+                else:
+                    self.stalled = True
             self._since = (t, left)
 
 
@@ -200,7 +207,7 @@ class MoveTracker:
 
     def __post_init__(self) -> None:
         self._u = _direction(self.start, self.end)  # the line's direction, once
-        self.headway = Headway(STALL_MOVE_M_S, STALL_MOVE_M)
+        self.headway = Headway(STALL_MOVE_M_S, STALL_MOVE_M, arrive_left=self.arrive_left_m)
 
     def step(self, position: Vec3, yaw_rad: float, velocity_level_m_s: tuple[float, float, float],
              t: float | None = None) -> TrackStep:
@@ -211,8 +218,8 @@ class MoveTracker:
         s = _along(self._u, self.end, position, yaw_rad, self.gains, (n, e, velocity_level_m_s[2]))
         if t is not None:
             self.headway.update(t, s.left_m, s.along_m_s)
-            if self.headway.stalled and s.left_m < self.arrive_left_m:
-                self.headway.stalled, self.done = False, True
+            if self.headway.arrived:
+                self.done = True
                 return s
         along = n * self._u[0] + e * self._u[1] + velocity_level_m_s[2] * self._u[2]
         if s.left_m < DONE_ALONG_M and abs(along) < DONE_SPEED_M_S:
@@ -251,7 +258,7 @@ class TurnInPlace:
             raise InvalidArgument(f"TurnInPlace: the turn rate, hold gain and hold speed must be > 0 (got "
                                   f"{self.rate_rad_s}, {self.hold_gain_per_s}, {self.hold_max_m_s})")
         self._last: tuple[float, float] | None = None  # (time, heading) of the last step while turning
-        self.headway = Headway(STALL_TURN_RAD_S, STALL_TURN_RAD, STALL_TURN_SHARE)
+        self.headway = Headway(STALL_TURN_RAD_S, STALL_TURN_RAD, STALL_TURN_SHARE, self.arrive_left_rad)
 
     def step(self, position: Vec3, yaw_rad: float, velocity_level_m_s: Vec3, t: float) -> BodyVelocity:
         """The command at ``t`` from ``position`` at heading ``yaw_rad``, moving at ``velocity_level_m_s``
@@ -283,9 +290,9 @@ class TurnInPlace:
         self.paused = off > self.recentre_m * (1.0 if self.paused else TURN_PAUSE_RATIO) \
             and self.paused_s < TURN_PAUSE_MAX_S
         wz = 0.0 if self.paused else max(-self.rate_rad_s, min(self.rate_rad_s, TURN_GAIN_PER_S * left))
-        self.headway.update(t, left, wz)
-        if self.headway.stalled and abs(left) < self.arrive_left_rad:
-            self.headway.stalled, self.done = False, True
+        self.headway.update(t, abs(left), wz)  # within its arrival either way
+        if self.headway.arrived:
+            self.done = True
             return BodyVelocity(f, r, d, 0.0)
         return BodyVelocity(f, r, d, wz)
 
