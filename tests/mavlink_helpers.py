@@ -1,10 +1,13 @@
-"""Shared pieces of the MAVLink tests: free loopback ports and a pymavlink ground-station client."""
+"""Shared pieces of the MAVLink tests: free loopback ports, a pymavlink ground-station client and
+``companion fly`` in a process of its own."""
 
 from __future__ import annotations
 
 import asyncio
 import os
+import sys
 import time
+from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -12,6 +15,24 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from tests.ports import free_udp_port  # noqa: E402,F401  (the MAVLink tests import it from here)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+async def companion_fly(*args: str, timeout_s: float) -> tuple[int, bytes, bytes]:
+    """``python -m companion fly ARGS`` from this checkout (rendering headless unless told), killed after
+    ``timeout_s`` (the time-out raised): its return code, standard output and standard error."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    proc = await asyncio.create_subprocess_exec(sys.executable, "-m", "companion", "fly", *args,
+                                                stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
+                                                env=env)
+    try:
+        out, err = await asyncio.wait_for(proc.communicate(), timeout_s)
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+            await proc.wait()
+    return proc.returncode, out, err
 
 
 class Client:

@@ -13,12 +13,12 @@ import asyncio
 import json
 import os
 import socket
-import sys
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from tests.mavlink_helpers import companion_fly
+
 BINARY = os.environ.get("ARDUPILOT_SITL", "")
 INSTANCE = 7  # serves MAVLink on tcp 5760 + 10 * INSTANCE
 
@@ -50,19 +50,11 @@ async def test_companion_fly_passes_through_twice_on_one_real_arducopter_sitl(tm
     reports = []
     try:
         await asyncio.sleep(2.0)
-        env = dict(os.environ, PYTHONPATH=str(ROOT), MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
         for scenario in ("paper-1", "paper-5"):
-            proc = await asyncio.create_subprocess_exec(
-                sys.executable, "-m", "companion", "fly", "--vehicle", f"tcpout://127.0.0.1:{port}",
-                "--camera", f"sim:{scenario}", "--json", "--no-video", "--out", str(tmp_path / scenario),
-                stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, env=env)
-            try:
-                out, err = await asyncio.wait_for(proc.communicate(), 400)
-            finally:
-                if proc.returncode is None:
-                    proc.kill()
-                    await proc.wait()
-            assert proc.returncode == 0, err.decode()[-2000:]
+            rc, out, err = await companion_fly("--vehicle", f"tcpout://127.0.0.1:{port}", "--camera",
+                                               f"sim:{scenario}", "--json", "--no-video", "--out",
+                                               str(tmp_path / scenario), timeout_s=400)
+            assert rc == 0, err.decode()[-2000:]
             reports.append(json.loads(out.decode().strip().splitlines()[-1]))
     finally:
         ap.terminate()
