@@ -149,3 +149,16 @@ def test_part2_flights_on_held_out_dark_and_lighter_rooms():
     darker = E.eval_part2_flight(V.flight_part2_set(3, 30, BASE + 3000, "darker"))
     assert lighter["ours"]["found"] >= 80 and lighter["ours"]["wrong"] == 0 and lighter["captured"] == 3, lighter
     assert darker["ours"]["found"] >= 28 and darker["ours"]["wrong"] <= 1 and darker["captured"] >= 1, darker
+
+
+def test_the_report_draws_only_the_sets_asked_for_from_the_seeds_given():
+    """``python -m tests.vision_eval --base SEED --only SET``: a report on seeds never drawn before, only the
+    sets named, the same frames as the sets drawn on their own from those seeds."""
+    sets = E.build("heldout", 3, sitl=False, base=7_000_000, only=("synthetic/part1", "synthetic/empty"))
+    assert sorted(sets) == ["synthetic/empty", "synthetic/part1"]
+    assert [f.seed for f in sets["synthetic/part1"]] == [7_000_000, 7_000_001, 7_000_002]
+    assert [f.seed for f in sets["synthetic/empty"]] == [7_100_000, 7_100_001, 7_100_002]
+    alone = V.synthetic_set("part1", 3, 7_000_000)
+    assert all((a.image == b.image).all() for a, b in zip(alone, sets["synthetic/part1"]))
+    with pytest.raises(SystemExit):
+        E.main(["--base", "-1", "--only", "synthetic/part1"])

@@ -73,3 +73,31 @@ def test_corner_order_from_any_start_and_direction():
     for pts in ([br, tl, bl, tr], [tr, br, bl, tl], [bl, br, tr, tl]):
         assert Q.order_corner_list(list(pts)) == [tl, tr, br, bl]
         assert Q.order_corners(np.array(pts)).tolist() == [list(p) for p in (tl, tr, br, bl)]
+
+
+
+def _pushed(window: Window, yaw_deg: float, distance_m: float, push_px: float) -> np.ndarray:
+    """The window's image, facing the camera ``distance_m`` away turned ``yaw_deg``, with its bottom-right
+    corner ``push_px`` further right: a quad no rectangle's pose fits exactly (a homography's corners
+    extrapolated beyond a close, partial view are off like this)."""
+    c = _project(window, (0.0, math.radians(yaw_deg), 0.0), (0.0, 0.0, distance_m))
+    c[2, 0] += push_px
+    return c
+
+
+def test_depth_is_the_pose_s_on_a_large_quad_it_fits_within_its_size_and_eq7_on_a_small_one():
+    w = Window()
+    # 0.6 m inside, 25 deg of yaw, 420 px across: the pose fits within 3.4 px, 0.8 % of the diagonal, and
+    # is 2 mm off where Eq. 7 (which takes the opening as facing the camera) is 29 mm long
+    big = _pushed(w, 25.0, 0.6, 12.0)
+    obs = Q.make_observation(big, PAPER_CAMERA, w, source="homography", confidence=1.0)
+    assert 3.0 < obs.pose.reprojection_px < 0.015 * float(np.hypot(*(big[2] - big[0])))
+    assert obs.depth_m == pytest.approx(obs.extra["depth_pnp_m"])
+    assert abs(obs.depth_m - 0.6) < 0.005 and obs.extra["depth_width_m"] - 0.6 > 0.02
+    # a far quad (2.5 m, 100 px across) pushed 16 px: its pose fits within 3.4 px, 3 % of its size, and is
+    # 7 % short: Eq. 7, as before
+    small = _pushed(w, 25.0, 2.5, 16.0)
+    far = Q.make_observation(small, PAPER_CAMERA, w, source="contour", confidence=1.0)
+    assert far.pose.reprojection_px > max(3.0, 0.015 * float(np.hypot(*(small[2] - small[0]))))
+    assert far.depth_m == pytest.approx(far.extra["depth_width_m"])
+    assert far.extra["depth_pnp_m"] < 2.35

@@ -181,6 +181,48 @@ def test_a_side_with_a_rival_edge_beyond_it_and_nothing_to_decide_gives_no_answe
     assert "rival edge" in why
 
 
+def test_three_sides_whose_fourth_would_lie_where_nothing_changes_are_refused_with_matches_the_fit_drops():
+    """A bright region wider than the opening, its top, left and bottom edges the opening's, its right edge
+    beyond the frame: the fit of the three puts the right side 13 px from the frame's right border, where
+    the bright region goes on (nothing changes across it) and too little of the top goes on past its corner
+    to tell: refused.  Two matches near the prediction that the fit does not explain (9 and 12 px off) take
+    no part in it, and the fit is refused as without them (before, matches offered at all spared a fit the
+    check)."""
+    corners = T.OpeningPrior((0.0, 0.0, 0.0), (0.0, 0.0, 0.80)).corners_px(CAM, WIN) + [80.0, 0.0]
+    wide = corners.copy()
+    wide[[1, 2], 0] += 200.0
+    img = np.full((CAM.height, CAM.width), 90, np.uint8)
+    cv2.fillPoly(img, [np.round(wide * 16).astype(np.int32)], 190, lineType=cv2.LINE_AA, shift=4)
+    img = cv2.GaussianBlur(img, (0, 0), 0.8)
+    truth = Q.solve_pose(corners, CAM, WIN)
+    prior = T.OpeningPrior(tuple(truth.rvec), tuple(truth.center_cam_m))
+    fit, why = T.refine_on_edges(img, prior, CAM, WIN)
+    assert fit is None and "right side, not found, would lie where nothing changes" in why, why
+    p3 = np.array([[0.3, 0.0, 0.0], [0.32, 0.05, 0.0]])
+    pp = edge_sides.project(np.array([*truth.rvec, *truth.center_cam_m]), p3, CAM) + [9.0, -7.0]
+    fit, why = T.refine_on_edges(img, prior, CAM, WIN, points3=p3, points_px=pp)
+    assert fit is None and "nothing changes" in why, (why, None if fit is None else fit.matches)
+
+
+def test_matches_none_of_which_lie_near_the_prediction_are_no_matches():
+    """The bright region wider than the opening with the right side in view: the top runs on past the fit's
+    top-right corner, so the fit of three is refused; matches from elsewhere on the frame (beyond the search
+    range) change nothing (they spared the fit that check before: 2 of 3 wrong answers on 600 fresh SITL
+    frames from inside, a side on the box's inner corner, 88-93 px off)."""
+    corners = T.OpeningPrior((0.0, 0.0, 0.0), (0.0, 0.0, 0.80)).corners_px(CAM, WIN)
+    wide = corners.copy()
+    wide[[1, 2], 0] += 0.45 * (corners[1, 0] - corners[0, 0])
+    img = np.full((CAM.height, CAM.width), 90, np.uint8)
+    cv2.fillPoly(img, [np.round(wide * 16).astype(np.int32)], 190, lineType=cv2.LINE_AA, shift=4)
+    img = cv2.GaussianBlur(img, (0, 0), 0.8)
+    truth = Q.solve_pose(corners, CAM, WIN)
+    prior = T.OpeningPrior(tuple(truth.rvec), tuple(truth.center_cam_m))
+    far3, far_px = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]]), np.array([[5.0, 5.0], [470.0, 350.0]])
+    for kw in ({}, {"points3": far3, "points_px": far_px}):
+        fit, why = T.refine_on_edges(img, prior, CAM, WIN, **kw)
+        assert fit is None and "runs on past a corner" in why, (kw, why)
+
+
 _WALL_BGR = (150, 110, 120)  # a pinkish wall, grey 118
 
 

@@ -1,6 +1,7 @@
 """The vision's acceptance figures (issue 9) on broadened image sets, beside the paper's plain pipeline.
 
     PYTHONPATH=. MUJOCO_GL=egl python -m tests.vision_eval [--split heldout|tuning] [--n 300] [--json]
+        [--base SEED] [--only SET ...]
 
 Sets (:mod:`tests.vision_sets`): synthetic (broadened warper) and SITL (broadened MuJoCo world), each
 with ``part1`` frames (whole entrance in view, 1.0-2.6 m, +-15 deg), ``empty`` frames (no entrance) and
@@ -18,8 +19,9 @@ with ``part1`` frames (whole entrance in view, 1.0-2.6 m, +-15 deg), ``empty`` f
 * median ms per frame on one core (``cv2.setNumThreads(1)``; the thread's CPU time, so other load on the
   machine does not count), Part 2 also the mean.
 
-``--split heldout`` (default) uses seeds from :data:`companion.vision.broad.HELDOUT_BASE`, never used in
-tuning; ``--split tuning`` the seeds below it.
+``--split heldout`` (default) uses seeds from :data:`sitl.broad.HELDOUT_BASE`, never used in tuning;
+``--split tuning`` the seeds below it; ``--base SEED`` sets drawn from seeds never drawn before (a report on
+frames nothing was tuned on), ``--only SET`` (repeatable) just those sets.
 """
 
 from __future__ import annotations
@@ -199,21 +201,33 @@ def eval_part2_flight(frames, frame_rate_hz: float = 10.0, prior_seed: int = 0) 
             "partial_frames": sum(f.partial for f in frames)}
 
 
-def build(split: str, n: int, sitl: bool = True) -> dict[str, list]:
+def build(split: str, n: int, sitl: bool = True, base: int | None = None,
+          only: tuple[str, ...] = ()) -> dict[str, list]:
+    """The sets of ``split`` (or from seeds ``base`` ... when given), ``n`` frames each; ``only``: just the
+    sets so named (e.g. ``sitl/part2``), the others not drawn."""
     from tests import vision_sets as V
 
-    base = B.HELDOUT_BASE if split == "heldout" else 0
+    if base is None:
+        base = B.HELDOUT_BASE if split == "heldout" else 0
+    want = (lambda name: not only or name in only)
     sets = {f"synthetic/{k}": V.synthetic_set(k, n, base + off)
-            for k, off in (("part1", 0), ("empty", 100_000), ("part2", 200_000))}
+            for k, off in (("part1", 0), ("empty", 100_000), ("part2", 200_000)) if want(f"synthetic/{k}")}
     if sitl:
         per = 10
         worlds = max(1, (n + per - 1) // per)
         for k, off in (("part1", 0), ("empty", 5000), ("part2", 10_000)):
-            sets[f"sitl/{k}"] = V.sitl_set(k, worlds, per, base + off)[:n]
+            if want(f"sitl/{k}"):
+                sets[f"sitl/{k}"] = V.sitl_set(k, worlds, per, base + off)[:n]
     flights = max(1, n // 30)
     for name, beyond in (("flight", "lighter"), ("flight_dark_room", "darker")):
-        sets[f"synthetic/{name}"] = V.flight_part2_set(flights, 30, base + 300_000, beyond)
+        if want(f"synthetic/{name}"):
+            sets[f"synthetic/{name}"] = V.flight_part2_set(flights, 30, base + 300_000, beyond)
     return sets
+
+
+#: The sets :func:`build` draws, by name.
+SET_NAMES = ("synthetic/part1", "synthetic/empty", "synthetic/part2", "sitl/part1", "sitl/empty", "sitl/part2",
+             "synthetic/flight", "synthetic/flight_dark_room")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -221,10 +235,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--split", choices=("heldout", "tuning"), default="heldout")
     ap.add_argument("--n", type=int, default=300, help="frames per set (default 300)")
     ap.add_argument("--no-sitl", action="store_true", help="synthetic sets only")
+    ap.add_argument("--base", type=int, default=None,
+                    help="draw the sets from these seeds on instead of the split's (fresh seeds for a report)")
+    ap.add_argument("--only", action="append", default=[], choices=SET_NAMES, metavar="SET",
+                    help=f"evaluate only this set (repeatable): {', '.join(SET_NAMES)}")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
+    if args.base is not None and args.base < 0:
+        ap.error("--base must be >= 0")
     cv2.setNumThreads(1)
-    sets = build(args.split, args.n, sitl=not args.no_sitl)
+    sets = build(args.split, args.n, sitl=not args.no_sitl, base=args.base, only=tuple(args.only))
     report: dict[str, dict] = {}
     for name, frames in sets.items():
         src, kind = name.split("/")
@@ -235,9 +255,10 @@ def main(argv: list[str] | None = None) -> int:
         else:
             report[name] = eval_part1(frames)
     if args.json:
-        print(json.dumps({"split": args.split, "n": args.n, "sets": report}))
+        print(json.dumps({"split": args.split, "base": args.base, "n": args.n, "sets": report}))
         return 0
-    print(f"vision eval, split {args.split}, up to {args.n} frames per set, 1 thread")
+    seeds = f"seeds from {args.base}" if args.base is not None else f"split {args.split}"
+    print(f"vision eval, {seeds}, up to {args.n} frames per set, 1 thread")
     for name, r in report.items():
         for who in ("ours", "ours_hint", "locator", "ours_prior", "locator_prior", "plain"):
             if who not in r:

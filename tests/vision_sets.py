@@ -2,11 +2,11 @@
 
 Two sources, each a pure function of its seeds:
 
-* the synthetic warper, broadened (:mod:`companion.vision.broad`);
+* the synthetic warper, broadened (:mod:`sitl.broad`);
 * the MuJoCo SITL world (``World.set_pose`` / ``render_clean``, the true corners from
   ``project_entrance``), with the scenario's lighting and textures drawn over the broadened ranges
   (interior lit 0.3-1 x the room, plain interiors, entrance-aspect decoys where the world supports them)
-  and the sensor conditions of :func:`companion.vision.broad.broad_degrade` applied to the clean render.
+  and the sensor conditions of :func:`sitl.broad.broad_degrade` applied to the clean render.
 
 Frames: ``part1`` (the whole entrance in view, 1.0-2.6 m, +-15 deg off its axis), ``empty`` (no
 entrance in view: room walls with posters and decoys), ``part2`` (from inside, 0.55-1.0 m from the exit,

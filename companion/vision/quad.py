@@ -308,14 +308,19 @@ def undistort_px(points: np.ndarray, camera: CameraModel) -> np.ndarray:
 def make_observation(corners: np.ndarray, camera: CameraModel, window: Window, *, source: str,
                      confidence: float, partial: bool | None = None, inliers: int | None = None,
                      extra: dict[str, float] | None = None, max_pose_error_px: float = 3.0,
+                     max_pose_error_frac: float = 0.015,
                      moments_center_px: tuple[float, float] | None = None) -> WindowObservation:
     """Build the observation from four ordered corners (TL, TR, BR, BL) in full-resolution pixels.
 
     ``depth_m`` is the PnP distance along the optical axis (z of the entrance centre) when the pose fits
-    the corners within ``max_pose_error_px`` (RMS); otherwise the paper's Eq. 7 with the mean of the top
-    and bottom edges.  Both are kept in ``extra`` (``depth_width_m``, ``depth_pnp_m``).  Eq. 7 assumes
-    the entrance faces the camera: it over-estimates the distance by 1/cos(yaw) (+6 % at 20 deg), which
-    PnP does not.
+    the corners within ``max_pose_error_px`` or ``max_pose_error_frac`` of the quad's diagonal, whichever
+    is larger (RMS); otherwise the paper's Eq. 7 with the mean of the top and bottom edges.  Both are kept
+    in ``extra`` (``depth_width_m``, ``depth_pnp_m``).  Eq. 7 assumes the entrance faces the camera: it
+    over-estimates the distance by 1/cos(yaw) (+6 % at 20 deg), which PnP does not.  The bound grows with
+    the quad: a Part 2 homography's corners, extrapolated beyond the frame from a close, partial view
+    (diagonals of 330-530 px), fit a rectangle's pose within 3-5 px; of 1089 Part 2 answers on
+    frames drawn from seeds below the held-out ones, the 10 so fitted had the pose's depth within 4.6 % of
+    the truth, Eq. 7's up to 13 % off (2 wrong answers).
 
     With a distorted camera (``camera.dist``, e.g. from ``companion calibrate``) ``corners_px`` stay as
     measured in the image (they are drawn on it and a Part 2 reference is cut from it) while the centre,
@@ -332,7 +337,8 @@ def make_observation(corners: np.ndarray, camera: CameraModel, window: Window, *
     depth = d_width
     if pose is not None:
         ex["depth_pnp_m"] = pose.center_cam_m[2]
-        if pose.reprojection_px <= max_pose_error_px:
+        diag = float(np.hypot(*(c[2] - c[0])))
+        if pose.reprojection_px <= max(max_pose_error_px, max_pose_error_frac * diag):
             depth = pose.center_cam_m[2]
     if extra:
         ex.update(extra)

@@ -335,7 +335,7 @@ def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window:
     if points3 is not None and points_px is not None and len(points3):
         p3, pp = np.asarray(points3, np.float64).reshape(-1, 3), np.asarray(points_px, np.float64).reshape(-1, 2)
         gate = np.hypot(*(project(x0, p3, camera) - pp).T) <= search
-        p3, pp = p3[gate], pp[gate]
+        p3, pp = (p3[gate], pp[gate]) if gate.any() else (None, None)  # none near: no matches at all
     checks = dict(grayf=grayf, max_prior_sigmas=max_prior_sigmas, max_center_sigma_px=max_center_sigma_px,
                   max_depth_sigma=max_depth_sigma, max_rms_px=max_rms_px, min_matches=min_matches)
     # the second looks: in colour where there is one (the lit floor seen through the opening against a brown
@@ -394,7 +394,7 @@ def _refine(grayf: np.ndarray, prior: OpeningPrior, camera: CameraModel, window:
         missing = _left_out(sides)
         fit, sides = _with_fourth(grayf, x0, prior_sig, sides, fit, missing, camera, window, p3, pp, relook,
                                   checks, rival_px, rival_depth)
-        if (len(sides) == 3 and p3 is None
+        if (len(sides) == 3 and fit.matches == 0
                 and region_step(region, fit.params, missing, window, camera) < min_region_step):
             # the side not found lies where nothing changes: the same wall on both sides of it, where the
             # opening cannot end (its sides fitted with the horizon seen through it for its top or bottom)
