@@ -209,7 +209,10 @@ def build(split: str, n: int, sitl: bool = True, base: int | None = None,
 
     if base is None:
         base = B.HELDOUT_BASE if split == "heldout" else 0
-    want = (lambda name: not only or name in only)
+
+    def want(name: str) -> bool:
+        return not only or name in only
+
     sets = {f"synthetic/{k}": V.synthetic_set(k, n, base + off)
             for k, off in (("part1", 0), ("empty", 100_000), ("part2", 200_000)) if want(f"synthetic/{k}")}
     if sitl:
