@@ -201,6 +201,16 @@ def eval_part2_flight(frames, frame_rate_hz: float = 10.0, prior_seed: int = 0) 
             "partial_frames": sum(f.partial for f in frames)}
 
 
+#: The sets :func:`build` draws: synthetic and SITL frames (kind, seed offset), synthetic flights (name, the
+#: room beyond the opening).
+_SYNTHETIC = (("part1", 0), ("empty", 100_000), ("part2", 200_000))
+_SITL = (("part1", 0), ("empty", 5000), ("part2", 10_000))
+_FLIGHTS = (("flight", "lighter"), ("flight_dark_room", "darker"))
+#: Their names, as :func:`build` keys them.
+SET_NAMES = (tuple(f"synthetic/{k}" for k, _ in _SYNTHETIC) + tuple(f"sitl/{k}" for k, _ in _SITL)
+             + tuple(f"synthetic/{name}" for name, _ in _FLIGHTS))
+
+
 def build(split: str, n: int, sitl: bool = True, base: int | None = None,
           only: tuple[str, ...] = ()) -> dict[str, list]:
     """The sets of ``split`` (or from seeds ``base`` ... when given), ``n`` frames each; ``only``: just the
@@ -213,24 +223,18 @@ def build(split: str, n: int, sitl: bool = True, base: int | None = None,
     def want(name: str) -> bool:
         return not only or name in only
 
-    sets = {f"synthetic/{k}": V.synthetic_set(k, n, base + off)
-            for k, off in (("part1", 0), ("empty", 100_000), ("part2", 200_000)) if want(f"synthetic/{k}")}
+    sets = {f"synthetic/{k}": V.synthetic_set(k, n, base + off) for k, off in _SYNTHETIC if want(f"synthetic/{k}")}
     if sitl:
         per = 10
         worlds = max(1, (n + per - 1) // per)
-        for k, off in (("part1", 0), ("empty", 5000), ("part2", 10_000)):
+        for k, off in _SITL:
             if want(f"sitl/{k}"):
                 sets[f"sitl/{k}"] = V.sitl_set(k, worlds, per, base + off)[:n]
     flights = max(1, n // 30)
-    for name, beyond in (("flight", "lighter"), ("flight_dark_room", "darker")):
+    for name, beyond in _FLIGHTS:
         if want(f"synthetic/{name}"):
             sets[f"synthetic/{name}"] = V.flight_part2_set(flights, 30, base + 300_000, beyond)
     return sets
-
-
-#: The sets :func:`build` draws, by name.
-SET_NAMES = ("synthetic/part1", "synthetic/empty", "synthetic/part2", "sitl/part1", "sitl/empty", "sitl/part2",
-             "synthetic/flight", "synthetic/flight_dark_room")
 
 
 def main(argv: list[str] | None = None) -> int:
