@@ -76,7 +76,9 @@ def draw_face(rng: np.random.Generator, wall: np.ndarray, px_per_m: float, windo
     little lighter or darker than the wall, with a few printed marks clear of the opening."""
     th, tw = wall.shape[:2]
     fw, fh = int(face_m[0] * px_per_m), int(face_m[1] * px_per_m)
-    x0, y0 = tw // 2 - fw // 2, th // 2 - fh // 2
+    # where :class:`~sitl.synthetic.WallWorld` put its own panel, which this face covers whole (a texel of
+    # that panel left at the top and the left outlined those two sides in another shade)
+    x0, y0 = int(tw // 2 - face_m[0] * px_per_m / 2), int(th // 2 - face_m[1] * px_per_m / 2)
     base = float(np.median(wall)) * float(rng.choice([rng.uniform(0.55, 0.85), rng.uniform(1.15, 1.45)]))
     face = np.clip(S._surface(rng, fh, fw, min(base, 225.0), "cardboard"), 0, 255).astype(np.uint8)
     ww, wh = window.width_m * px_per_m, window.height_m * px_per_m

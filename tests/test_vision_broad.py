@@ -38,7 +38,9 @@ def synthetic_part2():
 def test_part1_found_and_never_wrong_on_broadened_synthetic_frames(synthetic_part1):
     ours, plain = synthetic_part1["ours"], synthetic_part1["plain"]
     assert ours["frames"] == 50
-    assert ours["found_rate"] >= 0.94  # 48 of 50 (47 before the face-first pass)
+    # 41 of 50 (48 while sitl.broad.draw_face left a texel of the world's own panel outlining the face's top
+    # and left sides in another shade)
+    assert ours["found_rate"] >= 0.8
     assert ours["wrong"] <= 1
     assert ours["found_rate"] > plain["found_rate"] and ours["wrong"] < plain["wrong"]
     # hinted where the mission would expect it (the truth moved by odometry's error): nothing lost, no wrong
