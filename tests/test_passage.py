@@ -976,6 +976,43 @@ def test_exit_view_keeps_the_back_wall_margin_and_the_camera_offset():
     assert view(0.20) == pytest.approx(1.2 - 0.01 - 0.17 / math.sqrt(2) - 0.1, abs=1e-9)
 
 
+def test_exit_view_backs_off_where_the_camera_would_not_have_all_of_the_opening_in_view():
+    from companion.config import Box, CameraModel, CameraMount, Window
+    from companion.control.inside import VIEW_MARGIN_FRAC, exit_in_view_m, exit_view_m
+
+    # the paper's camera (466 px, principal point 7 px left of the middle: the right side is the nearest the
+    # frame's edge) has the 48 cm opening in view with 8 % of the frame clear from 0.57 m: the band's middle
+    # (0.825 m) decides, as before
+    paper = exit_in_view_m(CFG.camera, CFG.window, CameraMount())
+    assert paper == pytest.approx(466.0 * 0.24 / (480 - 247.0 - VIEW_MARGIN_FRAC * 480), rel=1e-9)
+    assert 0.57 < paper < 0.58
+    assert exit_view_m(CFG.box, CFG.airframe, CFG.thresholds, CameraMount(), CFG.camera, CFG.window) == 0.825
+    # a rig's camera (rig-31-0: 564 px, tilted down 7.5 deg, 1 cm above the body origin) and a 52 x 27 cm
+    # opening: seen level from its height the opening's centre is 75 px above the principal point, so its
+    # top is the nearest the frame's edge, and all of it is in view only from 0.96 m (at 0.825 m its top is
+    # out: the flight never saw the whole exit, captured no reference and retraced into the box's edge)
+    cam = CameraModel(fx=564.0, fy=566.74, cx=257.59, cy=177.93, width=480, height=360)
+    mount = CameraMount(tilt_rad=math.radians(-7.5), offset_frd_m=(0.029, 0.0, -0.01))
+    rig = Window(0.516, 0.273)
+    need = exit_in_view_m(cam, rig, mount)
+    v0 = 177.93 + 566.74 * math.tan(math.radians(-7.5))
+    assert need == pytest.approx(566.74 * (0.1365 - 0.01) / (v0 - VIEW_MARGIN_FRAC * 360), rel=1e-9)
+    assert 0.95 < need < 0.97
+    top_px = v0 - 566.74 * (0.1365 - 0.01) / need  # where the opening's top lies from there
+    assert top_px == pytest.approx(VIEW_MARGIN_FRAC * 360, abs=1e-6)
+    big = Box(0.806, 0.806, 1.29)
+    deepest = 1.29 - 0.01 - CFG.airframe.radius_m - 0.1
+    assert exit_view_m(big, CFG.airframe, CFG.thresholds, mount, cam, rig) == pytest.approx(need + 0.029, abs=1e-9)
+    assert need + 0.029 < deepest
+    # never deeper than the back wall's margin; without the camera, the band's middle as before
+    assert exit_view_m(CFG.box, CFG.airframe, CFG.thresholds, mount, cam, rig) == pytest.approx(
+        1.2 - 0.01 - CFG.airframe.radius_m - 0.1, abs=1e-9)
+    assert exit_view_m(big, CFG.airframe, CFG.thresholds, mount) == pytest.approx(0.825 + 0.029, abs=1e-9)
+    # a camera tilted so far down that the opening's centre lies within the margin of the frame's top: no
+    # distance fits it
+    assert exit_in_view_m(cam, rig, CameraMount(tilt_rad=math.radians(-15.0))) == math.inf
+
+
 def test_pinned_on_the_way_in_it_lands_and_pinned_in_the_turn_it_leaves_by_the_entry_path():
     c = started(Phase.ALIGN, 0.0)
     feed(c, observation(1.6), 3.0, 4.0)

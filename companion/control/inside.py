@@ -15,7 +15,7 @@ import logging
 import math
 from dataclasses import dataclass, replace
 
-from companion.config import Airframe, Box, Thresholds
+from companion.config import Airframe, Box, CameraModel, Thresholds, Window
 from companion.geometry import CameraMount
 from companion.control.decisions import ControllerSettings
 from companion.control.entry import EntryPath, toward
@@ -86,12 +86,51 @@ def deepest_hold_m(box: Box, airframe: Airframe) -> float:
     return box.depth_m - box.wall_thickness_m - airframe.radius_m - BACK_WALL_MARGIN_M
 
 
-def exit_view_m(box: Box, airframe: Airframe, thresholds: Thresholds, mount: CameraMount) -> float:
+#: The share of the frame's width (height) kept clear beside (above and below) the opening where the exit is
+#: waited for in view: the odometry's drift and the half turn's heading error move it by a few per cent.
+VIEW_MARGIN_FRAC = 0.08
+
+
+def exit_in_view_m(camera: CameraModel, window: Window, mount: CameraMount,
+                   margin_frac: float = VIEW_MARGIN_FRAC) -> float:
+    """The least distance (m) from the camera to the exit's plane at which all of the opening is in view,
+    with ``margin_frac`` of the frame clear on every side, for a vehicle level on the entry line (its body
+    origin on the opening's axis, facing out): the opening's centre lies where the camera's mount puts it,
+    off the principal point by ``fy tan(tilt)`` and by the camera's offset from the body origin.  ``inf``
+    when no distance fits it (a camera tilted so far that the opening's centre is within the margin of
+    the frame's edge).  A narrow camera, a wide opening or a tilted mount need it farther than the
+    paper's rig (466 px, 48 x 28 cm, level: 0.57 m; a camera of 564 px tilted down 7.5 deg, 1 cm above
+    the body origin, and a 52 x 27 cm opening, rig-31-0: 0.96 m, its top the nearest the frame's edge)."""
+    u0 = camera.cx
+    v0 = camera.cy + camera.fy * math.tan(mount.tilt_rad)
+    _, off_r, off_d = mount.offset_frd_m
+    mx, my = margin_frac * camera.width, margin_frac * camera.height
+    hw, hh = 0.5 * window.width_m, 0.5 * window.height_m
+    # each side of the opening: its offset from the camera across the axis (m, toward that side) and the
+    # pixels there are between where the centre lies and the frame's margin on that side
+    sides = ((camera.fx, hw + off_r, u0 - mx), (camera.fx, hw - off_r, camera.width - mx - u0),
+             (camera.fy, hh + off_d, v0 - my), (camera.fy, hh - off_d, camera.height - my - v0))
+    need = 0.0
+    for f, half_m, room_px in sides:
+        if half_m <= 0.0:
+            continue
+        if room_px <= 0.0:
+            return math.inf
+        need = max(need, f * half_m / room_px)
+    return need
+
+
+def exit_view_m(box: Box, airframe: Airframe, thresholds: Thresholds, mount: CameraMount,
+                camera: CameraModel | None = None, window: Window | None = None) -> float:
     """Where to wait for the exit, past the entrance plane: the camera, turned round, has it at the middle
-    of Part 2's band (D_t3, D_t4), all of the opening in view with room for the odometry's drift (from the
-    box's middle, 0.60 m, it fills 420-460 of the frame's 480 px, and a few centimetres of drift take a side
-    out of view); never deeper than :func:`deepest_hold_m`."""
-    return min(thresholds.exit_depth_m + mount.offset_frd_m[0], deepest_hold_m(box, airframe))
+    of Part 2's band (D_t3, D_t4), or, with ``camera`` and ``window``, farther where the opening would not
+    all be in view there (:func:`exit_in_view_m`: from the paper's box middle, 0.60 m, it fills 420-460 of
+    the frame's 480 px, and a few centimetres of drift take a side out of view); never deeper than
+    :func:`deepest_hold_m`."""
+    at = thresholds.exit_depth_m
+    if camera is not None and window is not None:
+        at = max(at, exit_in_view_m(camera, window, mount))
+    return min(at + mount.offset_frd_m[0], deepest_hold_m(box, airframe))
 
 
 def hold_on_line(entry: EntryPath, tel: Telemetry, box: Box, airframe: Airframe, s: ControllerSettings,

@@ -6,8 +6,9 @@
   entry heading turned round, by odometry) and Y_e measured across that axis, not across the heading: a
   vehicle the in-place search left yawed 15 deg would otherwise centre the opening in its view, 0.8 m x
   sin 15 deg = 20 cm off the axis, at the side wall (random-3-43).  ALIGN's patience.  Exit not seen:
-  hold on the entry line where the exit is all in view (backing to the middle of the band), then search in
-  place (a small yaw swing about the exit heading), then RETRACE.
+  hold on the entry line where the exit is all in view (backing to the middle of the band, or farther where
+  this camera has all of the opening in view only from farther, :func:`.inside.exit_in_view_m`), then
+  search in place (a small yaw swing about the exit heading), then RETRACE.
 * EXIT: out through the centre along the exit axis, to ``exit_clearance_m`` beyond the entrance plane, by
   odometry, flown by the controller and held on that line (:mod:`.track`).
 * RETRACE (:mod:`companion.control.entry`): square up to the entry line, then out along it by odometry
@@ -43,10 +44,13 @@ class LeavingPhases:
         the vehicle happened to be let it drift along the line toward the exit, 0.6 -> 0.3 m by odometry in 5 s in a
         tuning world with a 9 fps camera and 220 ms latency (hard-11-21), the opening ever larger in view.
         At the height the box's floor gives (:meth:`corrected`): held on the odometry's, rig-26-28's vehicle
-        sank 9-12 cm below the line with its odometry, the opening's top out of view, and never saw it."""
+        sank 9-12 cm below the line with its odometry, the opening's top out of view, and never saw it.  As far
+        back as this camera needs (:func:`.inside.exit_in_view_m`): rig-31-0's, narrower than the paper's and
+        tilted down 7.5 deg, had the top of its 52 cm opening out of view at the band's middle, never saw all
+        of it, captured no reference, and retraced onto the box's edge; from 0.99 m it left by the exit."""
         c = self.config
         return hold_on_line(self.entry, self.corrected(tel), c.box, c.airframe, self.settings, yaw_rate_rad_s,
-                            exit_view_m(c.box, c.airframe, c.thresholds, c.camera_mount))
+                            exit_view_m(c.box, c.airframe, c.thresholds, c.camera_mount, c.camera, c.window))
 
     def _backing_limit_m_s(self: "PassageController", tel: Telemetry) -> float:
         """How fast the vehicle may back away from the exit: P on what is left to the deepest hold point (the
