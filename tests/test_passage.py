@@ -980,7 +980,7 @@ def test_exit_view_backs_off_where_the_camera_would_not_have_all_of_the_opening_
     from companion.config import Box, CameraModel, CameraMount, Window
     from companion.control.inside import VIEW_MARGIN_FRAC, exit_in_view_m, exit_view_m
 
-    # the paper's camera (466 px, principal point 7 px left of the middle: the right side is the nearest the
+    # the paper's camera (466 px, principal point 7 px right of the middle: the right side is the nearest the
     # frame's edge) has the 48 cm opening in view with 8 % of the frame clear from 0.57 m: the band's middle
     # (0.825 m) decides, as before
     paper = exit_in_view_m(CFG.camera, CFG.window, CameraMount())

@@ -123,10 +123,10 @@ def exit_in_view_m(camera: CameraModel, window: Window, mount: CameraMount,
 def exit_view_m(box: Box, airframe: Airframe, thresholds: Thresholds, mount: CameraMount,
                 camera: CameraModel | None = None, window: Window | None = None) -> float:
     """Where to wait for the exit, past the entrance plane: the camera, turned round, has it at the middle
-    of Part 2's band (D_t3, D_t4), or, with ``camera`` and ``window``, farther where the opening would not
-    all be in view there (:func:`exit_in_view_m`: from the paper's box middle, 0.60 m, it fills 420-460 of
-    the frame's 480 px, and a few centimetres of drift take a side out of view); never deeper than
-    :func:`deepest_hold_m`."""
+    of Part 2's band (D_t3, D_t4), all of the opening in view with room for the odometry's drift (from the
+    box's middle, 0.60 m, it fills 420-460 of the paper's 480 px, and a few centimetres of drift take a side
+    out of view), or, with ``camera`` and ``window``, farther where this camera has all of it in view only
+    from farther (:func:`exit_in_view_m`); never deeper than :func:`deepest_hold_m`."""
     at = thresholds.exit_depth_m
     if camera is not None and window is not None:
         at = max(at, exit_in_view_m(camera, window, mount))
