@@ -816,8 +816,12 @@ def test_align_exit_held_off_the_thresholds_exits_after_the_patience_on_wider_on
     feed(c, off, 14.1, t0 + 20.0, dt=1 / 6, tel=tel)
     assert c.phase is Phase.ALIGN_EXIT
     d, t = feed(c, off, t0 + 20.0, t0 + CFG.timeouts.align_exit_s + 1.0, dt=1 / 6, tel=tel)
-    # out by the exit once the limit has grown past 2.2 cm (x 1.47 after 29 s), well before the retrace
-    assert c.phase is Phase.EXIT and isinstance(d, Velocity) and t0 + 29.0 < t < t0 + 33.0
+    # out by the exit once the limit has grown past 2.2 cm (x 1.47: after 24.7 s, ALIGN_EXIT's cap of 3 x
+    # reached at 40 s), well before the retrace
+    s = c.settings
+    grown = s.align_patience_s + (0.022 / 0.015 - 1.0) / (s.exit_relax_max - 1.0) * s.align_relax_s
+    assert grown == pytest.approx(24.67, abs=0.01)
+    assert c.phase is Phase.EXIT and isinstance(d, Velocity) and t0 + grown < t < t0 + grown + 4.0
 
 
 def test_align_timeout_and_mission_timeout():

@@ -134,6 +134,9 @@ class ControllerSettings:
     align_patience_s: float = 20.0
     align_relax_s: float = 20.0
     align_relax_max: float = 2.0
+    #: ALIGN_EXIT's cap of the relaxed limits (see :func:`companion.control.estimate.relaxed`): inside the box,
+    #: where not aligning means the phase's 45 s and a retrace by odometry
+    exit_relax_max: float = 3.0
     range_fix_inside: bool = True
     range_fix_wall_margin_m: float = 0.08
     range_fix_max_m: float = 0.3

@@ -116,9 +116,12 @@ class LeavingPhases:
         heading_err = math.remainder(axis - tel.yaw_rad, 2.0 * math.pi)
         cmd = BodyVelocity(fwd, right, self.pid_z.update(z, t), self._toward_heading(heading_err))
         # the same patience as ALIGN's (see relaxed()): at 5-8 fps the errors dither across 1.5 cm until the
-        # phase times out into the retrace; the exit move's clearance is ten times the threshold
+        # phase times out into the retrace; the exit move's clearance is ten times the threshold.  Relaxed up to
+        # 3 x (``exit_relax_max``; ALIGN's 2 x): at 2 x four rig flights of 100 at 5-7 fps (rig seed 28) dithered
+        # by 2-7 cm through the 45 s and retraced; ALIGN's own cap stays, as an entry 3 cm off instead of 1.4
+        # turned longer inside and never saw the exit (dark-7-66)
         lim, band = relaxed((th.y_t_m, th.z_t_m, None), (th.d_t3_m, th.d_t4_m), t - self.phase_started_s,
-                            s.align_patience_s, s.align_relax_s, s.align_relax_max)
+                            s.align_patience_s, s.align_relax_s, s.exit_relax_max)
         aligned = self.filter.aligned(t, lim, band, sched) and abs(heading_err) <= s.exit_heading_tol_rad
         self.info = TickInfo(Phase.ALIGN_EXIT, y, z, None, d, aligned)
         if aligned:
