@@ -117,8 +117,8 @@ def test_a_dark_room_flight_is_followed_from_its_first_four_sided_fix(flight_300
     a rival edge 36-59 px beside a side, which the prediction's wide search holds.  Without the anchor the
     edges found the opening on 6 of 30 frames when the anchor was written; since the fourth side found on
     the second look decides against such a rival, on 21; since matches none of which lie near the
-    prediction count as none, on 27 (frames 15-21 as well).  Anchored on the first fix, the prediction is within a few pixels and the search narrow:
-    27 of 30, none wrong either way."""
+    prediction count as none, on 27 (frames 15-21 as well).  Anchored on the first fix, the prediction is
+    within a few pixels and the search narrow: 27 of 30, none wrong either way."""
     frames = flight_300001
     plain, anchored = _judged(ExitFinder(PAPER_CAMERA, W, anchor=None), frames), _judged(ExitFinder(PAPER_CAMERA, W), frames)
     assert plain.count("found") >= 25 and "wrong" not in plain, plain

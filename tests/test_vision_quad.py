@@ -75,7 +75,6 @@ def test_corner_order_from_any_start_and_direction():
         assert Q.order_corners(np.array(pts)).tolist() == [list(p) for p in (tl, tr, br, bl)]
 
 
-
 def _pushed(window: Window, yaw_deg: float, distance_m: float, push_px: float) -> np.ndarray:
     """The window's image, facing the camera ``distance_m`` away turned ``yaw_deg``, with its bottom-right
     corner ``push_px`` further right: a quad no rectangle's pose fits exactly (a homography's corners
