@@ -276,6 +276,8 @@ class _Mission:
         self.ended: str | None = None  # "cancelled", "error" or "crashed" when an exception ended the flight
         self._in_flight: tuple | None = None  # the tick whose action is being executed, for the log
         self._velocity_sent = False  # the last tick sent a velocity command (not an action)
+        self._history_s = -math.inf  # the newest backend telemetry row handed to the controller
+        self._history_failed = False
 
     async def run(self) -> FlightResult:
         frames = self.vehicle.frames().__aiter__()
@@ -309,6 +311,22 @@ class _Mission:
             except Exception as exc:  # keep going: landing matters more than the error
                 log.error("%s failed during the safe stop: %s", step.__name__, exc)
         self.controller.stopped()
+
+    def _hand_history(self) -> None:
+        """The backend's telemetry rows since the last ones to the controller, so that a frame is read with
+        the attitude it was exposed at (:meth:`Vehicle.telemetry_history`; its ticks alone are a camera
+        period apart).  A backend whose history fails is read without it, said once."""
+        try:
+            rows = self.vehicle.telemetry_history(self._history_s)
+        except Exception as exc:  # noqa: BLE001 - an optional extra: the flight goes on without it
+            if not self._history_failed:
+                self._history_failed = True
+                log.warning("the vehicle's telemetry history failed (%s): frames are read with the attitude "
+                            "of the controller's ticks", exc)
+            return
+        if rows:
+            self.controller.record_telemetry(rows)
+            self._history_s = rows[-1].time_s
 
     def _record_interrupted(self) -> None:
         """Log the tick whose action (a move, a turn ...) an exception cut short."""
@@ -364,6 +382,7 @@ class _Mission:
             else:
                 self._stale_since = None
                 mode = ctl.vision
+                self._hand_history()
                 pose = ctl.seen_from(ctl.exposure_pose(frame.time_s, self.vehicle.telemetry()), mode)
                 t0 = time.perf_counter()
                 try:

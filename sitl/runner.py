@@ -10,6 +10,7 @@ vehicle through a :class:`WorldRunner`; none of them calls ``World.step`` itself
     runner.velocity(0.3, 0.0, 0.0, 0.0, timeout_s=0.5)
     s = runner.state()                             # a consistent VehicleState snapshot
     runner.add_frame_listener(cb); runner.streaming = True   # cb(RenderedFrame) on delivery
+    runner.add_state_listener(cb, 0.01)            # cb(VehicleState) every 10 ms of sim time
     runner.close()
 
 **Modes.**
@@ -145,6 +146,15 @@ class _Action:
     status: ActionStatus = ActionStatus.RUNNING
 
 
+class _StateListener:
+    """One :meth:`WorldRunner.add_state_listener` registration: the callback, its period, when it is due."""
+
+    __slots__ = ("callback", "period_s", "due_s")
+
+    def __init__(self, callback: Callable[[VehicleState], None], period_s: float) -> None:
+        self.callback, self.period_s, self.due_s = callback, period_s, -math.inf
+
+
 def _finite(what: str, **values: float) -> None:
     for name, v in values.items():
         if not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -175,6 +185,7 @@ class WorldRunner:
         self._current: _Action | None = None
         self._ended: list[_Action] = []
         self._listeners: list[Callable[[RenderedFrame], None]] = []
+        self._state_listeners: list[_StateListener] = []
         self._anchor: tuple[float, float] | None = None   # (wall, sim) at the start of pacing
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -383,6 +394,20 @@ class WorldRunner:
                 self._listeners = [c for c in self._listeners if c is not callback]
         return remove
 
+    def add_state_listener(self, callback: Callable[[VehicleState], None], period_s: float) -> Callable[[], None]:
+        """Call ``callback(state)`` after the control period that ends ``period_s`` of sim time or more after
+        its last call (in the stepping thread; the first at the next period); returns a remover."""
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise CommandError(f"period_s must be a positive number, got {period_s!r}")
+        sl = _StateListener(callback, float(period_s))
+        with self._lock:
+            self._state_listeners = self._state_listeners + [sl]
+
+        def remove() -> None:
+            with self._lock:
+                self._state_listeners = [x for x in self._state_listeners if x is not sl]
+        return remove
+
     # -- state ------------------------------------------------------------------------------------------
     @property
     def time_s(self) -> float:
@@ -447,6 +472,12 @@ class WorldRunner:
                 for cb in self._listeners:
                     cb(f)
         self._state = None
+        for sl in self._state_listeners:
+            if w.time_s >= sl.due_s - 1e-9:
+                sl.due_s = w.time_s + sl.period_s
+                if self._state is None:
+                    self._state = self._snapshot()
+                sl.callback(self._state)
 
     def step(self) -> None:
         """Lockstep: one control period."""

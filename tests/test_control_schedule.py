@@ -130,6 +130,29 @@ def test_exposure_pose_is_the_pose_the_frame_was_exposed_at():
     assert c.attitude.at(0.45, (None,)) == (None,)
 
 
+def test_a_frame_between_ticks_is_levelled_with_the_backend_s_rows_not_the_ticks_line():
+    """At 5 fps the ticks are 200 ms apart; a vehicle that pitched 4 degrees nose down just after a tick
+    (its attitude settles in 60 ms) has that pitch at a frame exposed 80 ms before the next tick: the
+    straight line between the two ticks' rows says 2.3 degrees, the backend's 100 Hz rows 3.5."""
+    from companion.config import MissionConfig
+    from companion.control.passage import PassageController
+    from tests.scripted import telemetry
+
+    def pitch(t: float) -> float:
+        return 0.0 if t <= 0.0 else math.radians(-4.0) * (1.0 - math.exp(-t / 0.06))
+
+    ticks, tl = PassageController(MissionConfig()), PassageController(MissionConfig())
+    for c in (ticks, tl):
+        c.attitude.add_pose(telemetry(0.0, pitch_rad=pitch(0.0)))
+    tl.record_telemetry(telemetry(0.01 * k, pitch_rad=pitch(0.01 * k)) for k in range(1, 20))
+    now = telemetry(0.2, pitch_rad=pitch(0.2))
+    assert math.degrees(ticks.exposure_pose(0.12, now).pitch_rad) == pytest.approx(-2.31, abs=0.02)
+    assert math.degrees(tl.exposure_pose(0.12, now).pitch_rad) == pytest.approx(-3.46, abs=0.05)
+    assert math.degrees(pitch(0.12)) == pytest.approx(-3.46, abs=0.01)
+    tl.record_telemetry([telemetry(math.nan)])  # a row without a time is left out
+    assert math.degrees(tl.exposure_pose(0.12, now).pitch_rad) == pytest.approx(-3.46, abs=0.05)
+
+
 def test_relaxed_limits_keep_the_paper_s_for_the_patience_then_grow_to_the_cap():
     from companion.control.estimate import relaxed
     lim, band = (0.015, 0.015, 6.0), (1.55, 1.65)

@@ -128,6 +128,43 @@ def test_a_landing_that_never_finishes_keeps_the_flights_summary(tmp_path, monke
     assert json.loads((tmp_path / "f" / "summary.json").read_text())["after_flight"] == summary["after_flight"]
 
 
+def test_a_pitching_quad_at_5_fps_aligns_on_the_attitude_each_frame_was_exposed_at(tmp_path):
+    """Rig seed 41's flight 7: 5.4 fps, a 81 g quad that pitches 3-4 degrees within a frame of a forward
+    command.  Levelled with the attitude interpolated between the controller's ticks (185 ms apart), Z_e
+    jumped +-6 cm from frame to frame while the vehicle held its height; "lined up" and the walking pace
+    into the band (0.2 m/s) came and went each frame, and ALIGN timed out after 60 s.  With the
+    simulator's 100 Hz telemetry rows it aligns and flies in and out."""
+    from sitl.scenarios.hard import rig_scenarios
+
+    scenario = rig_scenarios(8, seed=41)[7]
+    assert scenario.camera.fps < 6.0
+    summary = asyncio.run(fly_scenario(scenario, tmp_path / "f", MissionConfig(), video=False))
+    assert summary["success"], summary["reason"]  # before: "ALIGN took longer than its timeout"
+    assert summary["collisions"] == 0 and summary["exit_by"] == "exit"
+    assert summary["phase_durations_s"]["ALIGN"] < 40.0
+
+
+class NoHistory(SimVehicle):
+    """The real SITL vehicle whose telemetry history fails (a backend written outside this repository)."""
+
+    def telemetry_history(self, since_s):
+        raise RuntimeError("no history here (injected)")
+
+
+def test_a_vehicle_whose_telemetry_history_fails_is_flown_without_it(caplog):
+    scenario = resolve("paper-1")[0]
+
+    async def go():
+        async with NoHistory(scenario) as vehicle:
+            return await fly(vehicle, mission_config(scenario))
+
+    with caplog.at_level("WARNING", logger="companion.mission"):
+        result = asyncio.run(go())
+    assert result.success, result.reason
+    said = [r for r in caplog.records if "telemetry history failed" in r.getMessage()]
+    assert len(said) == 1 and "no history here" in said[0].getMessage()
+
+
 def test_vehicle_error_mid_flight_ends_in_a_landing():
     scenario = resolve("paper-1")[0]
 

@@ -57,6 +57,34 @@ def test_lockstep_is_the_world_stepped_directly_bit_for_bit():
     a.close()
 
 
+def test_state_listeners_see_the_state_every_period_and_change_nothing():
+    a = World(PAPER, render=False)
+    fly_direct(a)
+    with WorldRunner(World(PAPER, render=False)) as r:
+        with pytest.raises(CommandError):
+            r.add_state_listener(lambda s: None, 0.0)
+        seen, late = [], []
+        r.add_state_listener(seen.append, 0.01)
+        remove = r.add_state_listener(late.append, 0.05)
+        fly_runner(r)
+        n_late = len(late)
+        remove()
+        r.run_until_sync(lambda: False, 0.5)
+        assert len(late) == n_late  # removed: not called again
+        times = [s.time_s for s in seen]
+        gaps = [b - a for a, b in zip(times, times[1:])]
+        assert min(gaps) >= 0.01 - 1e-9 and max(gaps) < 0.01 + r.world.control_dt + 1e-9
+        assert len(seen) == pytest.approx(times[-1] / 0.01, rel=0.2)
+        assert seen[-1].time_s == pytest.approx(r.time_s, abs=0.011)
+    # looking at the states moved nothing: the same flight bit for bit as the world stepped directly
+    with WorldRunner(World(PAPER, render=False)) as r2:
+        r2.add_state_listener(lambda s: None, 0.01)
+        fly_runner(r2)
+        assert r2.world.data.qpos.tolist() == a.data.qpos.tolist()
+        assert r2.world.odometry.position == a.odometry.position
+    a.close()
+
+
 async def test_async_run_until_reports_why_it_stopped():
     with WorldRunner(World(dataclasses.replace(CALM, time_limit_s=1.0), render=False)) as r:
         aid = r.takeoff()

@@ -10,6 +10,9 @@ A mission drives a :class:`Vehicle` through a small set of calls:
 * :meth:`Vehicle.move_relative` and :meth:`Vehicle.turn`: moves by the vehicle's own odometry that
   return when done (Tello ``go``/``cw``, MAVSDK offboard position, the simulator's position loop);
 * :meth:`Vehicle.telemetry`: the latest attitude, odometry and status, without waiting;
+  :meth:`Vehicle.telemetry_history`: the rows of the last second as they arrived (optional: a frame is
+  read with the attitude it was exposed at, which the rows at the controller's own ticks, a camera
+  period apart, do not give while the vehicle pitches);
 * :meth:`Vehicle.frames`: camera frames with the vehicle-clock time of their exposure;
 * :meth:`Vehicle.clock`: the vehicle's clock, the one frames and telemetry are stamped with (simulated
   time for the SITL, ``time.monotonic()`` for real vehicles).
@@ -22,7 +25,9 @@ class can be flown by ``companion.mission.fly``.
 from __future__ import annotations
 
 import abc
+import collections
 import math
+import threading
 from dataclasses import dataclass
 from types import TracebackType
 from typing import AsyncIterator
@@ -115,6 +120,38 @@ class Telemetry:
     height_m: float | None = None
     battery_pct: float | None = None
     flying: bool = False
+
+
+class TelemetryLog:
+    """The telemetry rows of the last ``horizon_s`` (vehicle clock), oldest first, for a backend's
+    :meth:`Vehicle.telemetry_history`: :meth:`add` from the receiver as rows arrive (a row not newer
+    than the last is ignored), :meth:`since` from the mission.  Appends and reads are safe across threads
+    (a backend's receiver thread and the event loop)."""
+
+    def __init__(self, horizon_s: float = 1.5) -> None:
+        if not horizon_s > 0:
+            raise InvalidArgument(f"horizon_s must be > 0, got {horizon_s!r}")
+        self.horizon_s = float(horizon_s)
+        self._rows: collections.deque[Telemetry] = collections.deque()
+        self._lock = threading.Lock()
+
+    def add(self, tel: Telemetry) -> None:
+        with self._lock:
+            rows = self._rows
+            if rows and not tel.time_s > rows[-1].time_s:
+                return
+            rows.append(tel)
+            while rows[0].time_s < tel.time_s - self.horizon_s:
+                rows.popleft()
+
+    def since(self, time_s: float) -> tuple[Telemetry, ...]:
+        """The rows newer than ``time_s``, oldest first."""
+        with self._lock:
+            rows = tuple(self._rows)
+        i = len(rows)
+        while i and rows[i - 1].time_s > time_s:
+            i -= 1
+        return rows[i:]
 
 
 @dataclass(frozen=True, eq=False)
@@ -216,6 +253,12 @@ class Vehicle(abc.ABC):
     @abc.abstractmethod
     def telemetry(self) -> Telemetry:
         """The latest telemetry, without waiting."""
+
+    def telemetry_history(self, since_s: float) -> tuple[Telemetry, ...]:
+        """The telemetry rows newer than ``since_s`` (vehicle clock) of about the last second, oldest
+        first, as the backend received them (a :class:`TelemetryLog`); empty when the backend keeps none,
+        and the mission then reads a frame's attitude off the telemetry of its own ticks alone."""
+        return ()
 
     @abc.abstractmethod
     def frames(self) -> AsyncIterator[Frame]:

@@ -67,7 +67,7 @@ from typing import AsyncIterator, Callable
 
 from companion.config import CameraModel, CameraMount
 from companion.errors import ConfigError
-from sitl.runner import ActionStatus, RunResult, WorldRunner
+from sitl.runner import ActionStatus, RunResult, VehicleState, WorldRunner
 from sitl.scenarios import Scenario, resolve
 from sitl.world import EntranceView, RenderedFrame, TruePose, Truth, World
 from vehicles.base import (
@@ -77,6 +77,7 @@ from vehicles.base import (
     NotFlying,
     PassageGeometry,
     Telemetry,
+    TelemetryLog,
     Vehicle,
     VehicleConnectionError,
     VehicleTimeout,
@@ -86,6 +87,8 @@ __all__ = ["SimVehicle"]
 
 #: Sim seconds without a delivered frame after which ``frames()`` raises VehicleTimeout.
 FRAME_TIMEOUT_S = 3.0
+#: Sim seconds between the rows of :meth:`SimVehicle.telemetry_history` (an autopilot's attitude stream).
+TELEMETRY_PERIOD_S = 0.01
 
 
 class SimVehicle(Vehicle):
@@ -114,6 +117,8 @@ class SimVehicle(Vehicle):
         self._runner = WorldRunner(self._world, realtime=self.realtime, yield_every_s=self.yield_every_s)
         self._delivered: collections.deque[RenderedFrame] = collections.deque(maxlen=max(1, frame_buffer))
         self._runner.add_frame_listener(self._on_frame)
+        self._history = TelemetryLog()
+        self._runner.add_state_listener(lambda st: self._history.add(_telemetry_of(st)), TELEMETRY_PERIOD_S)
         self._lock = asyncio.Lock()
         self._event = asyncio.Event()
         self._connected = False
@@ -315,19 +320,10 @@ class SimVehicle(Vehicle):
 
     # -- sensing ----------------------------------------------------------------------------------------
     def telemetry(self) -> Telemetry:
-        s = self._runner.state()
-        p = s.pose
-        return Telemetry(
-            time_s=s.time_s,
-            roll_rad=p.roll_rad,
-            pitch_rad=p.pitch_rad,
-            yaw_rad=s.odometry_yaw_rad,
-            position_ned_m=s.odometry_position_m,
-            velocity_body_m_s=s.odometry_velocity_m_s,
-            height_m=s.height_m,
-            battery_pct=s.battery_pct,
-            flying=s.flying,
-        )
+        return _telemetry_of(self._runner.state())
+
+    def telemetry_history(self, since_s: float) -> tuple[Telemetry, ...]:
+        return self._history.since(since_s)
 
     def clock(self) -> float:
         return self._world.time_s
@@ -366,3 +362,19 @@ class SimVehicle(Vehicle):
             if self._streams <= 0:
                 self._streams = 0
                 self._runner.streaming = False
+
+
+def _telemetry_of(s: VehicleState) -> Telemetry:
+    """What the vehicle reports of a runner state: the true attitude, its own odometry and status."""
+    p = s.pose
+    return Telemetry(
+        time_s=s.time_s,
+        roll_rad=p.roll_rad,
+        pitch_rad=p.pitch_rad,
+        yaw_rad=s.odometry_yaw_rad,
+        position_ned_m=s.odometry_position_m,
+        velocity_body_m_s=s.odometry_velocity_m_s,
+        height_m=s.height_m,
+        battery_pct=s.battery_pct,
+        flying=s.flying,
+    )

@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from companion.config import MissionConfig, PidGains
@@ -188,6 +189,13 @@ class PassageController(LeavingPhases, TrackedMoves):
             self.pending = decision
             self.rates.forget_gap()
         return decision
+
+    def record_telemetry(self, rows: Iterable[Telemetry]) -> None:
+        """Telemetry between two steps (a backend's history, oldest first): kept, with the telemetry
+        :meth:`step` gets, for the attitude and position a frame was exposed at (:meth:`exposure_pose`)."""
+        for tel in rows:
+            if math.isfinite(tel.time_s):
+                self.attitude.add_pose(tel)
 
     def exposure_pose(self, frame_time_s: float, telemetry: Telemetry) -> Telemetry:
         """``telemetry`` with the attitude and odometry position the vehicle had at ``frame_time_s`` (the

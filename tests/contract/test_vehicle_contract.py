@@ -88,6 +88,26 @@ async def test_a_flight_takeoff_velocity_deadman_move_turn_land(backend):
     assert not v.telemetry().flying and -backend.true_pose().position_ned_m[2] < 0.1
 
 
+async def test_telemetry_history_holds_the_attitude_between_frames(backend):
+    """The rows of the last second as they arrived: newer than asked, in time order, at 8 Hz or more (a
+    Tello's state at 10 Hz, an autopilot's attitude stream, the simulator's 100 Hz), the newest current,
+    and with the attitude the vehicle had: the nose down while it speeds up forward."""
+    v = backend.vehicle
+    await v.takeoff()
+    await watch(v, 1.0)
+    t0 = v.clock()
+    await watch(v, 0.8, BodyVelocity(0.4, 0.0, 0.0, 0.0))
+    rows = v.telemetry_history(t0)
+    times = [r.time_s for r in rows]
+    assert times == sorted(times) and len(set(times)) == len(times) and all(t > t0 for t in times)
+    span = times[-1] - times[0]
+    assert span > 0.5 and (len(rows) - 1) / span >= 8.0
+    assert v.clock() - times[-1] < 0.3
+    assert min(r.pitch_rad for r in rows) < math.radians(-1.0) and all(r.flying for r in rows)
+    assert v.telemetry_history(times[-1]) == ()
+    await v.land()
+
+
 async def test_close_is_safe_twice_and_refuses_later_use(backend):
     v = backend.vehicle
     await v.close()

@@ -12,7 +12,7 @@ import math
 import time
 from typing import Any, Callable, Coroutine
 
-from vehicles.base import Telemetry
+from vehicles.base import Telemetry, TelemetryLog
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +35,7 @@ class TelemetryState:
         self.rates_failed: tuple[str, ...] = ()
         self.counts: dict[str, int] = {}
         self.first_s: dict[str, float] = {}
+        self.history = TelemetryLog()  # a snapshot per attitude or position update
 
     def _count(self, name: str) -> None:
         now = time.monotonic()
@@ -56,6 +57,7 @@ class TelemetryState:
             self.position_ned_m = vals[:3]
             self.velocity_ned_m_s = vals[3:]
             self._count("position_velocity_ned")
+            self.history.add(self.snapshot())
 
     def _att(self, e: Any) -> None:
         vals = (e.roll_deg, e.pitch_deg, e.yaw_deg)
@@ -63,6 +65,7 @@ class TelemetryState:
             self.roll_rad, self.pitch_rad, self.yaw_rad = (math.radians(x) for x in vals)
             self.yaw_rad = (self.yaw_rad + math.pi) % (2 * math.pi) - math.pi
             self._count("attitude_euler")
+            self.history.add(self.snapshot())
 
     def _rates(self, w: Any) -> None:
         if math.isfinite(w.yaw_rad_s):

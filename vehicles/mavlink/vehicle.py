@@ -553,6 +553,9 @@ class MavlinkVehicle(Vehicle):
     def telemetry(self) -> Telemetry:
         return self.state.snapshot()
 
+    def telemetry_history(self, since_s: float) -> tuple[Telemetry, ...]:
+        return self.state.history.since(since_s)
+
     async def frames(self) -> AsyncIterator[Frame]:  # type: ignore[override]
         if self.camera_source is None:
             raise CommandRejected("this MAVLink vehicle has no camera: give --camera SOURCE (a V4L2 device, "

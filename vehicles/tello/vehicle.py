@@ -31,8 +31,8 @@ from typing import Any, AsyncIterator
 
 from companion.config import PAPER_CAMERA, CameraModel
 from companion.errors import ConfigError
-from vehicles.base import (HOVER, BodyVelocity, CommandRejected, Frame, NotFlying, Telemetry, Vehicle,
-                           VehicleConnectionError, VehicleTimeout)
+from vehicles.base import (HOVER, BodyVelocity, CommandRejected, Frame, NotFlying, Telemetry, TelemetryLog,
+                           Vehicle, VehicleConnectionError, VehicleTimeout)
 from vehicles.tello import protocol as P
 from vehicles.tello.link import CommandLink, StateReceiver
 from vehicles.tello.state import TelloState
@@ -92,6 +92,7 @@ class TelloVehicle(Vehicle):
         self._link = CommandLink(s.host, s.command_port, s.local_host, s.local_command_port)
         self._state = StateReceiver(s.host, s.local_host, s.state_port)
         self._state.listeners.append(self._integrate)
+        self._history = TelemetryLog()
         self._video = VideoReceiver(s.host, s.local_host, s.video_port, (self._camera.width, self._camera.height))
         self._flying = False
         self._setpoint: tuple[BodyVelocity, float] = (HOVER, 0.0)
@@ -430,6 +431,7 @@ class TelloVehicle(Vehicle):
                 self._flying = False
         else:
             self._ground_since = None
+        self._history.add(self.telemetry())
 
     def telemetry(self) -> Telemetry:
         s = self._state.latest
@@ -445,6 +447,9 @@ class TelloVehicle(Vehicle):
             velocity_body_m_s=(c * vn + sn * ve, -sn * vn + c * ve, s.vgz_dm_s * 0.1),
             height_m=s.tof_m, battery_pct=float(s.bat_pct), flying=self._flying,
         )
+
+    def telemetry_history(self, since_s: float) -> tuple[Telemetry, ...]:
+        return self._history.since(since_s)
 
     async def frames(self) -> AsyncIterator[Frame]:  # type: ignore[override]
         self._check()
