@@ -98,6 +98,10 @@ def test_attitude_history_levels_a_frame_with_the_attitude_it_was_exposed_at():
     assert h.at(0.3, (9.0, 9.0)) == (0.0, 0.0)
     assert h.at(0.9, (9.0, 9.0))[1] == pytest.approx(math.radians(10.0))
     assert h.at(5.0, (1.0, 2.0)) == (1.0, 2.0)  # outside the history: the caller's default
+    fresh = AttitudeHistory()
+    fresh.add(math.nan, 1.0)  # a row without a time is left out, and does not block the ones after it
+    fresh.add(0.1, 2.0)
+    assert fresh.at(0.1, (9.0,)) == (2.0,)
 
 
 def test_attitude_history_does_not_interpolate_across_an_action():

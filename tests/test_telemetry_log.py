@@ -23,6 +23,10 @@ def test_rows_newer_than_asked_oldest_first_within_the_horizon():
     assert len(log.since(-math.inf)) == len(rows)
     with pytest.raises(InvalidArgument):
         TelemetryLog(horizon_s=0.0)
+    first = TelemetryLog()
+    first.add(Telemetry(time_s=math.nan))  # a malformed first row does not block the ones after it
+    first.add(Telemetry(time_s=0.5))
+    assert [r.time_s for r in first.since(-math.inf)] == [0.5]
 
 
 def test_a_receiver_thread_appends_while_the_mission_reads():

@@ -124,8 +124,8 @@ class Telemetry:
 
 class TelemetryLog:
     """The telemetry rows of the last ``horizon_s`` (vehicle clock), oldest first, for a backend's
-    :meth:`Vehicle.telemetry_history`: :meth:`add` from the receiver as rows arrive (a row not newer
-    than the last is ignored), :meth:`since` from the mission.  Appends and reads are safe across threads
+    :meth:`Vehicle.telemetry_history`: :meth:`add` from the receiver as rows arrive (a row without a
+    finite time, or not newer than the last, is ignored), :meth:`since` from the mission.  Appends and reads are safe across threads
     (a backend's receiver thread and the event loop)."""
 
     def __init__(self, horizon_s: float = 1.5) -> None:
@@ -138,7 +138,7 @@ class TelemetryLog:
     def add(self, tel: Telemetry) -> None:
         with self._lock:
             rows = self._rows
-            if rows and not tel.time_s > rows[-1].time_s:
+            if not math.isfinite(tel.time_s) or rows and tel.time_s <= rows[-1].time_s:
                 return
             rows.append(tel)
             while rows[0].time_s < tel.time_s - self.horizon_s:

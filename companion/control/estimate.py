@@ -137,7 +137,8 @@ class AttitudeHistory:
         self._rows: collections.deque[tuple[float, ...]] = collections.deque()
 
     def add(self, t: float, *values: float) -> None:
-        if self._rows and t <= self._rows[-1][0]:
+        """A row at ``t``; one without a finite time, or not newer than the last, is left out."""
+        if not math.isfinite(t) or self._rows and t <= self._rows[-1][0]:
             return
         self._rows.append((t, *values))
         while self._rows and self._rows[0][0] < t - self.horizon_s:

@@ -194,8 +194,7 @@ class PassageController(LeavingPhases, TrackedMoves):
         """Telemetry between two steps (a backend's history, oldest first): kept, with the telemetry
         :meth:`step` gets, for the attitude and position a frame was exposed at (:meth:`exposure_pose`)."""
         for tel in rows:
-            if math.isfinite(tel.time_s):
-                self.attitude.add_pose(tel)
+            self.attitude.add_pose(tel)
 
     def exposure_pose(self, frame_time_s: float, telemetry: Telemetry) -> Telemetry:
         """``telemetry`` with the attitude and odometry position the vehicle had at ``frame_time_s`` (the
